@@ -1,0 +1,171 @@
+"""Policy networks SAIL trains: a softmax table and a fixed-noise Gaussian MLP.
+
+Both come as TorchRL :class:`~torchrl.modules.ProbabilisticActor` s, so
+collectors, ``env.rollout`` and the losses use them like any TorchRL actor.
+The per-sample score functions in :mod:`torchrl_sail.scores` recognise the
+inner modules defined here and use closed forms for them.
+"""
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import torch
+from tensordict.nn import TensorDictModule
+from torch import nn
+from torchrl.data import Categorical as CategoricalSpec
+from torchrl.data import Unbounded
+from torchrl.modules import MLP, IndependentNormal, ProbabilisticActor
+
+__all__ = ["TabularSoftmaxPolicy", "GaussianMLP", "make_tabular_actor", "make_gaussian_actor"]
+
+
+class TabularSoftmaxPolicy(nn.Module):
+    """``pi(a|s) = softmax(logits[s])``; ``theta = logits.flatten()`` (state major).
+
+    Examples:
+        >>> import torch
+        >>> from torchrl_sail.modules import TabularSoftmaxPolicy
+        >>> pol = TabularSoftmaxPolicy(4, 3)
+        >>> pol(torch.tensor([0, 3])).shape
+        torch.Size([2, 3])
+    """
+
+    def __init__(self, num_states: int, num_actions: int, logits: torch.Tensor | None = None):
+        super().__init__()
+        if logits is None:
+            logits = torch.zeros(num_states, num_actions)
+        logits = torch.as_tensor(logits, dtype=torch.float32)
+        if logits.shape != (num_states, num_actions):
+            raise ValueError(
+                f"logits must have shape [{num_states}, {num_actions}], got {list(logits.shape)}"
+            )
+        self.num_states, self.num_actions = num_states, num_actions
+        self.logits = nn.Parameter(logits.clone())
+
+    def forward(self, observation: torch.Tensor) -> torch.Tensor:
+        return self.logits[observation.long()]
+
+    def probs(self) -> torch.Tensor:
+        """``[S, A]`` action probabilities of every state."""
+        return torch.softmax(self.logits.detach(), -1)
+
+
+class GaussianMLP(nn.Module):
+    """``N(a; mlp(s), diag(exp(log_std))^2)`` with a state-independent scale.
+
+    ``theta`` is ``mlp``'s parameters followed by ``log_std`` when it is learned;
+    a fixed scale is a buffer and not part of ``theta`` (the paper's walker
+    policy: the network's output is the torque, the noise is exploration).
+
+    Examples:
+        >>> import torch
+        >>> from torchrl_sail.modules import GaussianMLP
+        >>> net = GaussianMLP(24, 4, hidden=(100,), std=0.1)
+        >>> loc, scale = net(torch.randn(2, 24))
+        >>> loc.shape, scale.shape
+        (torch.Size([2, 4]), torch.Size([2, 4]))
+    """
+
+    def __init__(
+        self,
+        in_features: int,
+        out_features: int,
+        hidden: Sequence[int] = (100,),
+        *,
+        activation: str = "tanh",
+        std: float = 0.1,
+        learn_std: bool = False,
+    ):
+        super().__init__()
+        acts = {"tanh": nn.Tanh, "relu": nn.ReLU}
+        if activation not in acts:
+            raise ValueError(f"activation must be one of {sorted(acts)}, got {activation!r}")
+        self.net = MLP(
+            in_features=in_features,
+            out_features=out_features,
+            num_cells=list(hidden),
+            activation_class=acts[activation],
+        )
+        log_std = torch.full((out_features,), float(torch.log(torch.tensor(std))))
+        if learn_std:
+            self.log_std = nn.Parameter(log_std)
+        else:
+            self.register_buffer("log_std", log_std)
+        self.learn_std = learn_std
+
+    def forward(self, observation: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        loc = self.net(observation)
+        return loc, self.log_std.exp().expand_as(loc)
+
+
+def make_tabular_actor(
+    num_states: int,
+    num_actions: int,
+    logits: torch.Tensor | None = None,
+    *,
+    observation_key="observation",
+    action_key="action",
+) -> ProbabilisticActor:
+    """A ``ProbabilisticActor`` over a :class:`TabularSoftmaxPolicy` (Categorical).
+
+    Examples:
+        >>> import torch
+        >>> from tensordict import TensorDict
+        >>> from torchrl_sail.modules import make_tabular_actor
+        >>> actor = make_tabular_actor(4, 3)
+        >>> td = actor(TensorDict({"observation": torch.tensor([1, 2])}, [2]))
+        >>> td["action"].shape, td["action_log_prob"].shape
+        (torch.Size([2]), torch.Size([2]))
+    """
+    module = TensorDictModule(
+        TabularSoftmaxPolicy(num_states, num_actions, logits),
+        in_keys=[observation_key],
+        out_keys=["logits"],
+    )
+    return ProbabilisticActor(
+        module,
+        in_keys=["logits"],
+        out_keys=[action_key],
+        distribution_class=torch.distributions.Categorical,
+        return_log_prob=True,
+        spec=CategoricalSpec(num_actions, dtype=torch.int64),
+    )
+
+
+def make_gaussian_actor(
+    in_features: int,
+    out_features: int,
+    hidden: Sequence[int] = (100,),
+    *,
+    activation: str = "tanh",
+    std: float = 0.1,
+    learn_std: bool = False,
+    observation_key="observation",
+    action_key="action",
+) -> ProbabilisticActor:
+    """A ``ProbabilisticActor`` over a :class:`GaussianMLP` (``IndependentNormal``).
+
+    Examples:
+        >>> import torch
+        >>> from tensordict import TensorDict
+        >>> from torchrl.envs.utils import ExplorationType, set_exploration_type
+        >>> from torchrl_sail.modules import make_gaussian_actor
+        >>> actor = make_gaussian_actor(24, 4, std=0.1)
+        >>> with set_exploration_type(ExplorationType.RANDOM):
+        ...     td = actor(TensorDict({"observation": torch.randn(5, 24)}, [5]))
+        >>> td["action"].shape
+        torch.Size([5, 4])
+    """
+    module = TensorDictModule(
+        GaussianMLP(in_features, out_features, hidden, activation=activation, std=std, learn_std=learn_std),
+        in_keys=[observation_key],
+        out_keys=["loc", "scale"],
+    )
+    return ProbabilisticActor(
+        module,
+        in_keys=["loc", "scale"],
+        out_keys=[action_key],
+        distribution_class=IndependentNormal,
+        return_log_prob=True,
+        spec=Unbounded(shape=(out_features,)),
+    )

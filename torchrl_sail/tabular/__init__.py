@@ -1,0 +1,29 @@
+"""Tabular MDPs: the model, its batched TorchRL env and exact references."""
+from .mdp import MDPValidationError, TabularMDP
+from .exact import (
+    ChainError,
+    finite_horizon_return,
+    grad_log_stationary,
+    policy_chain,
+    softmax_scores,
+    stationary_distribution,
+    td_fixed_point,
+    value_iteration,
+)
+from .env import TabularEnv
+from .random import random_mdp
+
+__all__ = [
+    "TabularMDP",
+    "MDPValidationError",
+    "ChainError",
+    "TabularEnv",
+    "finite_horizon_return",
+    "grad_log_stationary",
+    "policy_chain",
+    "softmax_scores",
+    "stationary_distribution",
+    "td_fixed_point",
+    "value_iteration",
+    "random_mdp",
+]

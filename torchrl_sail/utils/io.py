@@ -1,0 +1,43 @@
+"""Atomic writes: a crash mid-write never leaves a truncated result or checkpoint."""
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+from typing import Any
+
+import torch
+
+__all__ = ["atomic_write_bytes", "atomic_torch_save", "atomic_json_dump"]
+
+
+def _atomic(path: str, write) -> None:
+    path = os.fspath(path)
+    directory = os.path.dirname(os.path.abspath(path))
+    os.makedirs(directory, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=directory, prefix=".tmp-", suffix=os.path.basename(path))
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            write(fh)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+def atomic_write_bytes(path: str, data: bytes) -> None:
+    """Write ``data`` to ``path`` through a temporary file and ``os.replace``."""
+    _atomic(path, lambda fh: fh.write(data))
+
+
+def atomic_torch_save(obj: Any, path: str) -> None:
+    """``torch.save`` that is atomic on POSIX filesystems."""
+    _atomic(path, lambda fh: torch.save(obj, fh))
+
+
+def atomic_json_dump(obj: Any, path: str) -> None:
+    """``json.dump`` (indented) that is atomic on POSIX filesystems."""
+    atomic_write_bytes(path, (json.dumps(obj, indent=2, sort_keys=True) + "\n").encode())

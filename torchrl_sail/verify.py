@@ -1,0 +1,192 @@
+"""Check the package's TD estimator against the exact ``grad log d^pi`` of an MDP.
+
+Usage::
+
+    python -m torchrl_sail.verify --mdp FILE [--gamma G] [--transitions N] [--seed S] [--out OUT]
+
+``FILE`` is a ``torch.save``d dict with ``transition [S, A, S]`` (each ``[s, a]``
+row sums to 1), ``initial [S]`` and ``logits [S, A]`` (the policy); other keys
+are ignored. Transitions are collected on-policy by a TorchRL ``Collector``
+over :class:`~torchrl_sail.tabular.TabularEnv` with the package's tabular
+actor, and fed to :class:`~torchrl_sail.objectives.StateDistGradLoss`
+(per-transition SGD, then Polyak averaging of ``f`` over the second half).
+The centred estimate (``f`` minus its mean over the sampled states) is written
+to ``OUT`` as a float tensor ``[S, S*A]`` (``theta = logits.flatten()``), and
+one JSON line is printed with ``relative_error`` (``||est - ref||_F /
+||ref||_F``; for ``gamma < 1`` the reference is that update's exact fixed
+point) and ``transitions``. A bad file prints one line and exits with code 2.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+from dataclasses import dataclass
+
+import torch
+
+from .modules import make_tabular_actor, make_tabular_grad_net
+from .objectives import StateDistGradLoss
+from .tabular import ChainError, MDPValidationError, TabularEnv, TabularMDP, grad_log_stationary, td_fixed_point
+
+__all__ = ["VerifyInputError", "load_mdp_file", "estimate_state_dist_grad", "verify", "main"]
+
+
+class VerifyInputError(ValueError):
+    """The MDP file cannot be verified (missing key, wrong shape, bad chain)."""
+
+
+def load_mdp_file(path: str) -> tuple[TabularMDP, torch.Tensor, dict]:
+    """Read and validate an MDP file: ``(mdp, logits, raw dict)``."""
+    if not os.path.exists(path):
+        raise VerifyInputError(f"no such file: {path}")
+    try:
+        raw = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as err:  # noqa: BLE001 - any unreadable file is a user error here
+        raise VerifyInputError(f"cannot read {path} with torch.load: {err}") from None
+    if not isinstance(raw, dict):
+        raise VerifyInputError(f"{path} must hold a dict, found {type(raw).__name__}")
+    for key in ("transition", "initial", "logits"):
+        if key not in raw:
+            raise VerifyInputError(f"{path} is missing key {key!r} (found {sorted(map(str, raw))})")
+        if not isinstance(raw[key], torch.Tensor):
+            raise VerifyInputError(f"{key!r} must be a tensor, found {type(raw[key]).__name__}")
+    transition = raw["transition"]
+    if transition.ndim != 3 or transition.shape[0] != transition.shape[2]:
+        raise VerifyInputError(f"'transition' must have shape [S, A, S], got {list(transition.shape)}")
+    S, A, _ = transition.shape
+    logits = raw["logits"]
+    if logits.shape != (S, A):
+        raise VerifyInputError(f"'logits' must have shape [S, A] = [{S}, {A}], got {list(logits.shape)}")
+    if not logits.is_floating_point() or not torch.isfinite(logits).all():
+        raise VerifyInputError("'logits' must be a finite float tensor")
+    try:
+        mdp = TabularMDP.from_dense(transition, raw["initial"])
+    except MDPValidationError as err:
+        raise VerifyInputError(str(err)) from None
+    return mdp, logits.float(), raw
+
+
+def reference(mdp: TabularMDP, logits: torch.Tensor, gamma: float) -> torch.Tensor:
+    """The exact target of the estimator, ``[S, S*A]`` float64."""
+    try:
+        if gamma >= 1.0:
+            return grad_log_stationary(mdp, logits)
+        ref = td_fixed_point(mdp, logits, gamma)
+    except ChainError as err:
+        raise VerifyInputError(f"the policy's chain is not usable: {err}") from None
+    return ref
+
+
+@dataclass
+class Estimate:
+    centred: torch.Tensor  # [S, P]
+    transitions: int
+    seconds: float
+
+
+def estimate_state_dist_grad(
+    mdp: TabularMDP,
+    logits: torch.Tensor,
+    *,
+    gamma: float = 1.0,
+    transitions: int = 1_000_000,
+    seed: int = 0,
+    num_envs: int = 64,
+    steps_per_batch: int = 250,
+    lr: float = 0.05,
+    average_from: float = 0.5,
+    average_every: int = 4,
+) -> Estimate:
+    """Learn ``f`` on-policy with :class:`StateDistGradLoss` and return it centred.
+
+    Polyak-averages the table every ``average_every`` steps of each env after
+    the ``average_from`` fraction of the budget (snapshots must be closer than
+    the ``1 / lr`` visits a constant-step TD iterate remembers, or averaging
+    removes little noise), and centres with the mean of ``f`` over the states
+    sampled in that phase.
+    """
+    from torchrl.collectors import Collector
+
+    torch.manual_seed(seed)
+    S, A = mdp.num_states, mdp.num_actions
+    env = TabularEnv(mdp, num_envs=num_envs, seed=seed)
+    actor = make_tabular_actor(S, A, logits)
+    f = make_tabular_grad_net(S, S * A)
+    loss = StateDistGradLoss(f, actor, gamma=gamma)
+    frames_per_batch = num_envs * steps_per_batch
+    n_batches = max(1, -(-transitions // frames_per_batch))
+    start_avg = int(n_batches * average_from)
+    table = f.module.table.data
+    avg = torch.zeros_like(table, dtype=torch.float64)
+    visits = torch.zeros(S, dtype=torch.float64)
+    n_avg = 0
+    t0 = time.perf_counter()
+    collector = Collector(env, actor, frames_per_batch=frames_per_batch, total_frames=n_batches * frames_per_batch)
+    try:
+        for i, batch in enumerate(collector):
+            if i < start_avg:
+                loss.online_update_(batch, lr=lr)
+                continue
+            for chunk in batch.split(average_every, dim=-1):
+                loss.online_update_(chunk, lr=lr)
+                n_avg += 1
+                avg += (table.double() - avg) / n_avg
+            visits += torch.bincount(batch.get(("next", "observation")).reshape(-1), minlength=S).double()
+    finally:
+        collector.shutdown()
+        torch.set_num_threads(1)
+    seconds = time.perf_counter() - t0
+    weights = visits / visits.sum()
+    centred = avg - weights @ avg
+    return Estimate(centred=centred.float(), transitions=n_batches * frames_per_batch, seconds=seconds)
+
+
+def verify(path: str, *, gamma: float = 1.0, transitions: int = 1_000_000, seed: int = 0, out: str | None = None) -> dict:
+    """Run the check on ``path``; write the estimate to ``out``; return the JSON record."""
+    if not 0.0 <= gamma <= 1.0:
+        raise VerifyInputError(f"--gamma must lie in [0, 1], got {gamma}")
+    if transitions <= 0:
+        raise VerifyInputError(f"--transitions must be positive, got {transitions}")
+    mdp, logits, _ = load_mdp_file(path)
+    ref = reference(mdp, logits, gamma)
+    est = estimate_state_dist_grad(mdp, logits, gamma=gamma, transitions=transitions, seed=seed)
+    err = (est.centred.double() - ref).norm() / ref.norm().clamp_min(1e-300)
+    if out:
+        from .utils.io import atomic_torch_save
+
+        atomic_torch_save(est.centred, out)
+    return {
+        "relative_error": float(err),
+        "transitions": est.transitions,
+        "gamma": gamma,
+        "states": mdp.num_states,
+        "actions": mdp.num_actions,
+        "seed": seed,
+        "seconds": round(est.seconds, 3),
+        "out": out,
+    }
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m torchrl_sail.verify", description=__doc__.split("\n")[1])
+    parser.add_argument("--mdp", required=True, help="torch.save'd dict with transition, initial, logits")
+    parser.add_argument("--gamma", type=float, default=1.0)
+    parser.add_argument("--transitions", type=int, default=1_000_000)
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--out", default=None, help="where to write the centred estimate [S, S*A]")
+    args = parser.parse_args(argv)
+    torch.set_num_threads(1)
+    try:
+        record = verify(args.mdp, gamma=args.gamma, transitions=args.transitions, seed=args.seed, out=args.out)
+    except VerifyInputError as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
+    print(json.dumps(record))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
