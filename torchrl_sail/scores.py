@@ -205,9 +205,11 @@ class GaussianMLPScore(ScoreFunction):
         for i in range(len(layers) - 1, -1, -1):
             layer = layers[i]
             if isinstance(layer, nn.Linear):
-                o, nw = col[id(layer.weight)], layer.weight.numel()
-                torch.mul(delta[:, :, None], acts[i][:, None, :], out=out[:, o : o + nw].view(B, *layer.weight.shape))
-                if layer.bias is not None:
+                # frozen (requires_grad=False) parameters have no column
+                if id(layer.weight) in col:
+                    o, nw = col[id(layer.weight)], layer.weight.numel()
+                    torch.mul(delta[:, :, None], acts[i][:, None, :], out=out[:, o : o + nw].view(B, *layer.weight.shape))
+                if layer.bias is not None and id(layer.bias) in col:
                     o = col[id(layer.bias)]
                     out[:, o : o + layer.bias.numel()] = delta
                 if i > 0:
@@ -216,7 +218,7 @@ class GaussianMLPScore(ScoreFunction):
                 delta = delta * (1 - acts[i + 1] ** 2) if i + 1 < len(acts) else delta * (1 - loc**2)
             elif isinstance(layer, nn.ReLU):
                 delta = delta * (acts[i] > 0)
-        if self.gmlp.learn_std:
+        if self.gmlp.learn_std and id(self.gmlp.log_std) in col:
             o = col[id(self.gmlp.log_std)]
             out[:, o : o + z.shape[-1]] = z * z * inv_var - 1
         return out

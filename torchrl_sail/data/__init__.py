@@ -1,4 +1,12 @@
 """Data handling: episodes, demonstrations, replay-buffer transforms."""
+from .demonstrations import DemonstrationError, load_demonstrations, save_demonstrations, validate_demonstrations
 from .episodes import episode_starts, link_episode_restarts
 
-__all__ = ["episode_starts", "link_episode_restarts"]
+__all__ = [
+    "DemonstrationError",
+    "episode_starts",
+    "link_episode_restarts",
+    "load_demonstrations",
+    "save_demonstrations",
+    "validate_demonstrations",
+]

@@ -256,30 +256,51 @@ class StateDistGradLoss(LossModule):
                 raise IndexError(f"{type(self).__name__}: {name} index out of range [0, {S}): [{int(idx.min())}, {int(idx.max())}]")
         w = self._weights(td)
         gains = torch.full((s.numel(),), lr) if w is None else (lr * w.to(torch.float32))
-        gains = gains.clamp_max(self.max_gain).tolist()
+        gains = gains.clamp_max(self.max_gain)
         table = self.grad_net_params.get(("module", "table")).data if ("module", "table") in self.grad_net_params.keys(True) else table_net.table.data
         gamma = self.gamma
+        # Speed (see benchmarks/bench_td_tabular.py): python lists instead of
+        # per-step tensor indexing, one row view per distinct state, one fused
+        # lerp pass for gamma == 1, no-op self-loop scalings skipped, and the
+        # score added pre-scaled (c * g).
+        rows: dict[int, torch.Tensor] = {}
+
+        def row_of(i: int) -> torch.Tensor:
+            r = rows.get(i)
+            if r is None:
+                r = rows[i] = table[i]
+            return r
+
+        def bootstrap(si: int, ni: int, c: float) -> torch.Tensor:
+            # row f[s'] <- (1 - c) f[s'] + c gamma f[s]; returns the row f[s']
+            row = row_of(ni)
+            if si == ni:  # aliasing: f[s] is f[s'] itself; a no-op when gamma == 1
+                if gamma != 1.0:
+                    row.mul_(1.0 - c + c * gamma)
+            elif gamma == 1.0:
+                row.lerp_(row_of(si), c)
+            else:
+                row.mul_(1.0 - c).add_(row_of(si), alpha=c * gamma)
+            return row
+
         if self.tensor_keys.score not in td.keys(True) and isinstance(self.score_fn, TabularSoftmaxScore):
             bs, vals = self.score_fn.blocks(td)
             A = vals.shape[-1]
             if not torch.isfinite(vals).all():
                 raise ValueError(f"{type(self).__name__}: the policy's scores hold NaN or inf")
-            lo = (bs * A).tolist()
-            for i, (si, ni, c) in enumerate(zip(s.tolist(), sn.tolist(), gains)):
-                row = table[ni]
-                if si == ni:
-                    row.mul_(1.0 - c + c * gamma)
-                else:
-                    row.mul_(1.0 - c).add_(table[si], alpha=c * gamma)
-                row[lo[i] : lo[i] + A].add_(vals[i], alpha=c)
+            scaled = (vals * gains[:, None]).unbind(0)  # c * g block per transition
+            if table.is_contiguous():  # block s of row s' as one slice of the flat table
+                flat = table.view(-1)
+                offsets = (sn * table.shape[-1] + bs * A).tolist()
+                for si, ni, c, o, v in zip(s.tolist(), sn.tolist(), gains.tolist(), offsets, scaled):
+                    bootstrap(si, ni, c)
+                    flat[o : o + A].add_(v)
+            else:
+                for si, ni, c, lo, v in zip(s.tolist(), sn.tolist(), gains.tolist(), (bs * A).tolist(), scaled):
+                    bootstrap(si, ni, c)[lo : lo + A].add_(v)
         else:
             g = self._scores(td)
-            for i, (si, ni, c) in enumerate(zip(s.tolist(), sn.tolist(), gains)):
-                row = table[ni]
-                if si == ni:
-                    row.mul_(1.0 - c + c * gamma)
-                else:
-                    row.mul_(1.0 - c).add_(table[si], alpha=c * gamma)
-                row.add_(g[i], alpha=c)
+            for si, ni, c, gi in zip(s.tolist(), sn.tolist(), gains.tolist(), g.unbind(0)):
+                bootstrap(si, ni, c).add_(gi, alpha=c)
         if sn.numel() and not torch.isfinite(table[sn[-1]]).all():
             raise TDDivergenceError(f"{type(self).__name__}: f_w became non-finite (lower the TD learning rate)")

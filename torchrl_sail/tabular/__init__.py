@@ -12,6 +12,7 @@ from .exact import (
 )
 from .env import TabularEnv
 from .random import random_mdp
+from .rollout import EpisodeStats, sample_episodes
 
 __all__ = [
     "TabularMDP",
@@ -26,4 +27,6 @@ __all__ = [
     "td_fixed_point",
     "value_iteration",
     "random_mdp",
+    "sample_episodes",
+    "EpisodeStats",
 ]

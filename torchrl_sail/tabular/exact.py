@@ -150,11 +150,23 @@ def value_iteration(
     return V, _backup(mdp, V, gamma)
 
 
+def _continuation_matrix(mdp: TabularMDP) -> torch.Tensor:
+    """Sparse CSR ``[S*A, S]``: probability of each non-terminal successor."""
+    S, A, K = mdp.successors.shape
+    rows = torch.arange(S * A).repeat_interleave(K)
+    vals = (mdp.probs.to(torch.float64) * (~mdp.terminal)[mdp.successors].to(torch.float64)).reshape(-1)
+    coo = torch.sparse_coo_tensor(torch.stack([rows, mdp.successors.reshape(-1).long()]), vals, (S * A, S))
+    return coo.coalesce().to_sparse_csr()
+
+
 def finite_horizon_return(mdp: TabularMDP, policy_probs: torch.Tensor, horizon: int) -> float:
     """Exact expected undiscounted return from ``initial`` within ``horizon`` steps."""
+    S, A = mdp.num_states, mdp.num_actions
     pi = policy_probs.to(torch.float64)
-    V = torch.zeros(mdp.num_states, dtype=torch.float64)
+    P = _continuation_matrix(mdp)
+    R = (pi * mdp.expected_reward().to(torch.float64)).sum(-1)
+    V = torch.zeros(S, dtype=torch.float64)
     for _ in range(horizon):
-        V = (pi * _backup(mdp, V, 1.0)).sum(-1)
+        V = R + (pi * (P @ V).view(S, A)).sum(-1)
         V[mdp.terminal] = 0.0
     return float(mdp.initial.to(torch.float64) @ V)

@@ -163,6 +163,9 @@ class TabularMDP:
         states themselves are set to ``initial`` (they are never visited).
         """
         P = self.dense_transition(dtype)
+        # rows pass validation within atol (float32 storage): renormalise in the
+        # wide dtype so the chain is exactly stochastic, as the env samples it
+        P = P / P.sum(-1, keepdim=True)
         term = self.terminal.to(dtype)
         into_terminal = P @ term  # [S, A]
         P = P * (1 - term) + into_terminal[..., None] * self.initial.to(dtype)

@@ -1,0 +1,49 @@
+"""Shared helpers of the benchmarks: timing, medians, table printing."""
+from __future__ import annotations
+
+import statistics
+import sys
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+if str(ROOT) not in sys.path:  # run as `python benchmarks/<name>.py` from a checkout
+    sys.path.insert(0, str(ROOT))
+
+
+def interleaved(variants: dict[str, Callable[[], int]], repeats: int, warmup: int = 1) -> dict[str, list[float]]:
+    """Items per second of each variant: ``fn()`` runs once and returns how many items it did.
+
+    Variants run alternately (one round = each variant once, the order rotated
+    every round), so a slow phase of the shared machine hits all of them.
+    """
+    names = list(variants)
+    for _ in range(warmup):
+        for n in names:
+            variants[n]()
+    rates: dict[str, list[float]] = {n: [] for n in names}
+    for r in range(repeats):
+        order = names[r % len(names):] + names[: r % len(names)]
+        for n in order:
+            t0 = time.perf_counter()
+            items = variants[n]()
+            rates[n].append(items / (time.perf_counter() - t0))
+    return rates
+
+
+def median(xs: list[float]) -> float:
+    return statistics.median(xs)
+
+
+def print_table(title: str, rates: dict[str, list[float]], reference: str, unit: str) -> dict[str, float]:
+    """Print median rates and their ratio to ``reference``; returns the medians."""
+    med = {n: median(v) for n, v in rates.items()}
+    ref = med[reference]
+    width = max(len(n) for n in med) + 2
+    print(f"\n{title}")
+    print(f"{'variant':<{width}}{unit:>16}{'vs reference':>14}   spread (min..max)")
+    for n, m in med.items():
+        lo, hi = min(rates[n]), max(rates[n])
+        print(f"{n:<{width}}{m:>16,.0f}{m / ref:>13.2f}x   {lo:,.0f}..{hi:,.0f}")
+    return med

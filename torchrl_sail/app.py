@@ -1,0 +1,93 @@
+"""The Hydra entry point: ``sail`` and ``python -m torchrl_sail``.
+
+Examples::
+
+    sail                                        # short racetrack SAIL run
+    sail domain=racetrack algo=sail seed=1      # the paper's setting
+    sail domain=racetrack algo=supervised
+    sail trainer.iterations=50 hydra.run.dir=/tmp/run
+"""
+from __future__ import annotations
+
+import json
+import logging
+import os
+import sys
+
+import hydra
+import torch
+from omegaconf import DictConfig, OmegaConf
+
+from .utils.io import atomic_json_dump
+
+log = logging.getLogger("torchrl_sail")
+
+__all__ = ["main", "run_app"]
+
+
+def _run_dir() -> str:
+    try:
+        from hydra.core.hydra_config import HydraConfig
+
+        return HydraConfig.get().runtime.output_dir
+    except Exception:  # noqa: BLE001 - outside Hydra: current directory
+        return os.getcwd()
+
+
+def _make_logger(cfg: DictConfig, run_dir: str):
+    backend = cfg.logger.backend
+    if backend in (None, "none"):
+        return None
+    if backend == "csv":
+        from torchrl.record.loggers.csv import CSVLogger
+
+        return CSVLogger(exp_name="logs", log_dir=run_dir)
+    raise ValueError(f"logger.backend={backend!r} is not one of: csv, none")
+
+
+def run_app(cfg: DictConfig, run_dir: str) -> dict:
+    """Run the experiment ``cfg`` describes, writing results into ``run_dir``."""
+    torch.set_num_threads(1)
+    os.makedirs(run_dir, exist_ok=True)
+    if cfg.mode not in ("train", "eval"):
+        raise ValueError(f"mode={cfg.mode!r} is not one of: train, eval")
+    logger = _make_logger(cfg, run_dir)
+    name = cfg.domain.name
+    if name == "racetrack":
+        from .experiments import racetrack
+
+        if cfg.mode != "train":
+            raise ValueError("mode=eval is for domains with shipped checkpoints; the racetrack trains in minutes")
+        results = racetrack.run(cfg, run_dir, logger=logger)
+        fig = os.path.join(run_dir, "fig1.png")
+        from .plots import plot_fig1
+
+        plot_fig1(results, fig)
+        results["figure"] = fig
+    else:
+        raise ValueError(f"domain.name={name!r} is not one of: racetrack")
+    results["config"] = OmegaConf.to_container(cfg, resolve=True)
+    out = os.path.join(run_dir, "results.json")
+    atomic_json_dump(results, out)
+    summary = {k: {m: round(v[m], 3) for m in ("score_mean", "score_std", "optimal_action_mass_all",
+                                               "optimal_action_mass_visited") if m in v}
+               for k, v in results["policies"].items()}
+    print(json.dumps(summary))
+    print(f"results: {out}")
+    if "figure" in results:
+        print(f"figure:  {results['figure']}")
+    return results
+
+
+@hydra.main(config_path="conf", config_name="config", version_base="1.3")
+def _hydra_main(cfg: DictConfig) -> None:
+    run_app(cfg, _run_dir())
+
+
+def main() -> None:
+    """Console script ``sail``."""
+    _hydra_main()
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,38 @@
+# torchrl-sail: the command line picks domain and algorithm, e.g.
+#   sail                                   short racetrack SAIL run (default)
+#   sail domain=racetrack algo=sail        the paper's setting (5000 iterations)
+#   sail domain=racetrack algo=supervised  the supervised baseline only
+defaults:
+  - _self_
+  - domain: racetrack_quick
+  - algo: sail
+
+seed: 0
+mode: train            # train | eval
+
+demos:
+  path: null           # a demonstration dataset to use instead of the generated one
+  episodes: 100        # oracle episodes to generate when path is null
+  seed: 0
+
+eval:
+  episodes: 1000       # Monte-Carlo evaluation episodes per policy
+
+trainer:
+  iterations: 5000
+  episodes_per_iteration: 20
+  eval_interval: 100
+  log_interval: 10
+  progress: true
+
+logger:
+  backend: csv         # csv | none
+
+hydra:
+  run:
+    dir: outputs/${domain.name}/${algo.name}/${now:%Y-%m-%d_%H-%M-%S}
+  sweep:
+    dir: multirun/${now:%Y-%m-%d_%H-%M-%S}
+    subdir: ${hydra.job.override_dirname}
+  job:
+    chdir: false

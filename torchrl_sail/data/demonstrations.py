@@ -1,0 +1,152 @@
+"""Demonstrations: one validating loader for every domain, and a saver.
+
+A demonstration dataset is a flat TensorDict ``[N]`` of transitions with at
+least the observation key(s) and the action; ``("next", ...)`` entries,
+``("next", "done")`` and ``"episode"`` (episode index) are kept when present.
+It is stored as a TensorDict memory-mapped directory (``TensorDict.memmap``)
+or as a ``torch.save``d TensorDict / dict of tensors (``.pt``).
+"""
+from __future__ import annotations
+
+import os
+import shutil
+import tempfile
+
+import torch
+from tensordict import TensorDict, TensorDictBase
+from tensordict.utils import NestedKey
+from torchrl.data import Categorical, TensorSpec
+
+__all__ = ["DemonstrationError", "load_demonstrations", "validate_demonstrations", "save_demonstrations"]
+
+
+class DemonstrationError(ValueError):
+    """Demonstrations are unusable; the message names the key and the problem."""
+
+
+def _name(key: NestedKey) -> str:
+    return repr(key) if isinstance(key, str) else repr(tuple(key))
+
+
+def _read(source) -> TensorDictBase:
+    if isinstance(source, TensorDictBase):
+        return source
+    path = os.fspath(source)
+    if not os.path.exists(path):
+        raise DemonstrationError(f"no demonstrations at {path!r}")
+    if os.path.isdir(path):
+        try:
+            return TensorDict.load_memmap(path)
+        except Exception as err:  # noqa: BLE001
+            raise DemonstrationError(f"{path!r} is not a TensorDict memmap directory: {err}") from None
+    try:
+        obj = torch.load(path, map_location="cpu", weights_only=False)
+    except Exception as err:  # noqa: BLE001
+        raise DemonstrationError(f"cannot read demonstrations from {path!r}: {err}") from None
+    if isinstance(obj, TensorDictBase):
+        return obj
+    if isinstance(obj, dict):
+        try:
+            return TensorDict(obj, batch_size=[]).auto_batch_size_(batch_dims=1)
+        except Exception as err:  # noqa: BLE001
+            raise DemonstrationError(f"{path!r}: the dict's tensors do not share a leading dimension: {err}") from None
+    raise DemonstrationError(f"{path!r} holds a {type(obj).__name__}, expected a TensorDict or a dict of tensors")
+
+
+def validate_demonstrations(
+    demos: TensorDictBase,
+    *,
+    observation_keys: tuple[NestedKey, ...] | list[NestedKey] = ("observation",),
+    action_key: NestedKey = "action",
+    action_spec: TensorSpec | None = None,
+    observation_shapes: dict | None = None,
+) -> TensorDictBase:
+    """Check keys, shapes, dtypes, finiteness, non-emptiness and the action range.
+
+    Returns the demonstrations flattened to ``[N]``; raises
+    :class:`DemonstrationError` naming the first problem.
+    """
+    if demos.batch_dims == 0:
+        raise DemonstrationError("demonstrations have no batch dimension: expected a TensorDict [N] of steps")
+    if demos.batch_dims > 1:
+        demos = demos.reshape(-1)
+    if demos.numel() == 0:
+        raise DemonstrationError("demonstrations are empty: no steps")
+    present = sorted(str(k) for k in demos.keys(True, True))
+    for key in (*observation_keys, action_key):
+        if key not in demos.keys(True):
+            raise DemonstrationError(f"demonstrations are missing key {_name(key)} (present: {present})")
+    for key in (*observation_keys, action_key):
+        value = demos.get(key)
+        if value.is_floating_point() and not torch.isfinite(value).all():
+            n = int((~torch.isfinite(value)).sum())
+            raise DemonstrationError(f"demonstrations key {_name(key)} holds {n} NaN/inf value(s)")
+    for key, shape in (observation_shapes or {}).items():
+        got = tuple(demos.get(key).shape[1:])
+        if got != tuple(shape):
+            raise DemonstrationError(f"demonstrations key {_name(key)} has per-step shape {list(got)}, expected {list(shape)}")
+    action = demos.get(action_key)
+    if action_spec is not None:
+        if isinstance(action_spec, Categorical):
+            if action.is_floating_point():
+                raise DemonstrationError(f"demonstrations key {_name(action_key)} must hold integer actions, got {action.dtype}")
+            if action.ndim > 1 and action.shape[1:] != (1,):
+                raise DemonstrationError(f"demonstrations key {_name(action_key)} has per-step shape {list(action.shape[1:])}, expected []")
+            n = action_spec.space.n
+            if action.numel() and (action.min() < 0 or action.max() >= n):
+                raise DemonstrationError(
+                    f"demonstrations key {_name(action_key)} has actions in [{int(action.min())}, {int(action.max())}], outside the action spec [0, {n})"
+                )
+        else:
+            want = tuple(action_spec.shape[-1:]) if action_spec.shape else ()
+            if tuple(action.shape[1:]) != want:
+                raise DemonstrationError(
+                    f"demonstrations key {_name(action_key)} has per-step shape {list(action.shape[1:])}, the action spec wants {list(want)}"
+                )
+            if not action.is_floating_point():
+                raise DemonstrationError(f"demonstrations key {_name(action_key)} must hold float actions, got {action.dtype}")
+            low = getattr(action_spec.space, "low", None)
+            high = getattr(action_spec.space, "high", None)
+            if low is not None and ((action < low - 1e-6) | (action > high + 1e-6)).any():
+                raise DemonstrationError(
+                    f"demonstrations key {_name(action_key)} has actions outside the action spec bounds [{low.min().item()}, {high.max().item()}]"
+                )
+    return demos
+
+
+def load_demonstrations(source, **checks) -> TensorDictBase:
+    """Load demonstrations from a path or TensorDict and validate them.
+
+    Keyword arguments are those of :func:`validate_demonstrations`.
+
+    Examples:
+        >>> import torch, tempfile, os
+        >>> from tensordict import TensorDict
+        >>> from torchrl_sail.data import load_demonstrations, save_demonstrations
+        >>> td = TensorDict({"observation": torch.tensor([0, 1]), "action": torch.tensor([1, 0])}, [2])
+        >>> path = os.path.join(tempfile.mkdtemp(), "demos")
+        >>> save_demonstrations(td, path)
+        >>> load_demonstrations(path)["action"]
+        tensor([1, 0])
+    """
+    return validate_demonstrations(_read(source), **checks).clone()
+
+
+def save_demonstrations(demos: TensorDictBase, path: str) -> None:
+    """Write ``demos`` as a TensorDict memmap directory, atomically (rename)."""
+    path = os.fspath(path)
+    parent = os.path.dirname(os.path.abspath(path))
+    os.makedirs(parent, exist_ok=True)
+    tmp = tempfile.mkdtemp(dir=parent, prefix=".tmp-demos-")
+    try:
+        demos.memmap(tmp)
+        if os.path.isdir(path):
+            old = tempfile.mkdtemp(dir=parent, prefix=".old-demos-")
+            os.rename(path, os.path.join(old, "d"))
+            os.rename(tmp, path)
+            shutil.rmtree(old, ignore_errors=True)
+        else:
+            os.rename(tmp, path)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise

@@ -1,0 +1,1 @@
+"""Ready experiments of the paper: each builds its domain's pieces and runs the trainer."""

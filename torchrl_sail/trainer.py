@@ -1,0 +1,249 @@
+"""The collector-driven SAIL trainer (paper Algorithm 1), generic over domains.
+
+One iteration:
+
+1. take a batch of whole unsupervised episodes from a TorchRL ``Collector``
+   running the current policy (``S_E, A_E``);
+2. update ``f_w`` with :class:`~torchrl_sail.objectives.StateDistGradLoss`:
+   per-transition SGD in place for a tabular ``f`` (``online_update_``), or
+   optimiser steps on minibatches for a neural one;
+3. refresh ``mu`` (mean of ``f_w`` over the sampled states);
+4. step the policy on :class:`~torchrl_sail.objectives.SAILObjective` over the
+   demonstrations (once ``policy_start_episodes`` episodes have been seen);
+5. call the hooks: evaluation, logging, checkpointing.
+
+The trainer knows nothing about a domain: the racetrack and the walker build
+their own collector, networks and evaluation and hand them in.
+"""
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import torch
+from tensordict import TensorDictBase
+from tensordict.utils import NestedKey
+
+from .data.episodes import link_episode_restarts
+from .objectives import SAILObjective, StateDistGradLoss
+
+__all__ = ["SAILTrainer", "TrainerConfig"]
+
+
+@dataclass
+class TrainerConfig:
+    """Knobs of :class:`SAILTrainer` (the Hydra ``trainer`` group maps onto these).
+
+    Attributes:
+        iterations: number of Algorithm-1 iterations.
+        td_lr: SGD step of the tabular online TD update (ignored with a TD optimiser).
+        td_lr_decay: multiply ``td_lr`` by this after every iteration.
+        td_minibatch: transitions per optimiser step for a neural ``f`` (None: whole batch).
+        first_state: ``"wrap"`` (link each terminating transition to its episode's
+            first state, the restart chain) or ``"none"``.
+        policy_start_episodes: episodes to collect before the policy moves.
+        demo_batch_size: demonstration pairs per policy step (None: all).
+        eval_interval: call ``eval_fn`` every this many iterations (0: never).
+        log_interval: log training metrics every this many iterations.
+    """
+
+    iterations: int = 5000
+    td_lr: float = 0.1
+    td_lr_decay: float = 1.0
+    td_minibatch: int | None = None
+    first_state: str = "wrap"
+    policy_start_episodes: int = 0
+    demo_batch_size: int | None = None
+    eval_interval: int = 0
+    log_interval: int = 10
+    observation_keys: tuple = ("observation",)
+    progress: bool = True
+
+    def __post_init__(self):
+        if self.first_state not in ("wrap", "none"):
+            raise ValueError(f"first_state must be 'wrap' or 'none', got {self.first_state!r}")
+        if self.iterations < 0:
+            raise ValueError(f"iterations must be >= 0, got {self.iterations}")
+
+
+@dataclass
+class TrainerState:
+    iteration: int = 0
+    episodes: int = 0
+    frames: int = 0
+    history: list = field(default_factory=list)
+
+
+class SAILTrainer:
+    """Runs Algorithm 1 from a collector, the two SAIL losses and optimisers.
+
+    Args:
+        collector: an iterable of batches of whole episodes (a TorchRL
+            ``Collector`` with ``trajs_per_batch`` and ``traj_format="cat"``).
+        td_loss: the :class:`StateDistGradLoss` of ``f_w``.
+        objective: the :class:`SAILObjective` of the policy.
+        policy_optimizer: optimiser over ``objective.parameters()``.
+        demonstrations: flat TensorDict ``[N]`` of demonstrated pairs.
+        config: :class:`TrainerConfig`.
+        td_optimizer: optimiser over ``td_loss.parameters()`` for a neural
+            ``f``; None uses ``online_update_`` (tabular ``f``).
+        eval_fn: ``eval_fn(iteration) -> dict`` of metrics, called every
+            ``config.eval_interval`` iterations and at the end.
+        logger: a TorchRL logger (``log_scalar(name, value, step)``) or None.
+        hooks: extra callables ``hook(trainer)`` after each iteration
+            (checkpointing, early stopping).
+
+    Examples:
+        >>> # see examples/racetrack_sail.py and tests/test_trainer.py
+    """
+
+    def __init__(
+        self,
+        collector,
+        td_loss: StateDistGradLoss,
+        objective: SAILObjective,
+        policy_optimizer: torch.optim.Optimizer,
+        demonstrations: TensorDictBase,
+        config: TrainerConfig | None = None,
+        *,
+        td_optimizer: torch.optim.Optimizer | None = None,
+        eval_fn: Callable[[int], dict] | None = None,
+        logger=None,
+        hooks: list[Callable] | None = None,
+        generator: torch.Generator | None = None,
+    ) -> None:
+        if demonstrations.numel() == 0:
+            raise ValueError("SAILTrainer: the demonstrations are empty")
+        self.collector = collector
+        self.td_loss = td_loss
+        self.objective = objective
+        self.policy_optimizer = policy_optimizer
+        self.td_optimizer = td_optimizer
+        self.demonstrations = demonstrations.reshape(-1)
+        self.config = config or TrainerConfig()
+        self.eval_fn = eval_fn
+        self.logger = logger
+        self.hooks = list(hooks or [])
+        self.state = TrainerState()
+        self.generator = generator or torch.Generator().manual_seed(0)
+        self._iter = None
+        self.timings = {"collect": 0.0, "td": 0.0, "policy": 0.0, "eval": 0.0}
+
+    # ---------------------------------------------------------------- pieces
+    def _next_batch(self) -> TensorDictBase:
+        if self._iter is None:
+            self._iter = iter(self.collector)
+        return next(self._iter)
+
+    def td_update(self, batch: TensorDictBase) -> float:
+        """Step ``f_w`` on one batch; returns the mean TD-error norm (or NaN)."""
+        cfg = self.config
+        if cfg.first_state == "wrap":
+            batch = link_episode_restarts(batch, list(cfg.observation_keys))
+        if self.td_optimizer is None:
+            lr = cfg.td_lr * cfg.td_lr_decay ** self.state.iteration
+            self.td_loss.online_update_(batch, lr=lr)
+            return math.nan
+        flat = batch.reshape(-1)
+        size = cfg.td_minibatch or flat.numel()
+        errs = []
+        for mb in flat.split(size):
+            out = self.td_loss(mb)
+            self.td_optimizer.zero_grad(set_to_none=True)
+            out["loss_state_dist_grad"].backward()
+            self.td_optimizer.step()
+            errs.append(float(out["td_error"]))
+        return sum(errs) / max(1, len(errs))
+
+    def demo_batch(self) -> TensorDictBase:
+        n = self.config.demo_batch_size
+        if n is None or n >= self.demonstrations.numel():
+            return self.demonstrations
+        idx = torch.randint(self.demonstrations.numel(), (n,), generator=self.generator)
+        return self.demonstrations[idx]
+
+    def policy_update(self) -> dict:
+        losses = self.objective(self.demo_batch())
+        total = sum(v for k, v in losses.items() if k.startswith("loss_"))
+        self.policy_optimizer.zero_grad(set_to_none=True)
+        total.backward()
+        self.policy_optimizer.step()
+        if hasattr(self.collector, "update_policy_weights_"):
+            self.collector.update_policy_weights_()
+        return {k: float(v.detach()) for k, v in losses.items()}
+
+    # ------------------------------------------------------------- main loop
+    def step(self) -> dict:
+        """One iteration of Algorithm 1; returns its metrics."""
+        t0 = time.perf_counter()
+        batch = self._next_batch()
+        t1 = time.perf_counter()
+        n_eps = int(batch.get(("next", "done")).sum())
+        td_err = self.td_update(batch)
+        self.objective.update_mu(batch.select(*self.config.observation_keys))
+        t2 = time.perf_counter()
+        metrics = {"td_error": td_err, "episodes_in_batch": n_eps, "frames_in_batch": batch.numel()}
+        self.state.episodes += n_eps
+        self.state.frames += batch.numel()
+        if self.state.episodes >= self.config.policy_start_episodes:
+            metrics.update(self.policy_update())
+        t3 = time.perf_counter()
+        self.timings["collect"] += t1 - t0
+        self.timings["td"] += t2 - t1
+        self.timings["policy"] += t3 - t2
+        self.state.iteration += 1
+        return metrics
+
+    def evaluate(self) -> dict:
+        if self.eval_fn is None:
+            return {}
+        t0 = time.perf_counter()
+        out = self.eval_fn(self.state.iteration)
+        self.timings["eval"] += time.perf_counter() - t0
+        self.state.history.append({"iteration": self.state.iteration, "episodes": self.state.episodes, **out})
+        if self.logger is not None:
+            for k, v in out.items():
+                if isinstance(v, (int, float)):
+                    self.logger.log_scalar(f"eval/{k}", float(v), step=self.state.iteration)
+        return out
+
+    def train(self) -> TrainerState:
+        """Run until ``config.iterations``; evaluates at the start and the end."""
+        cfg = self.config
+        bar = None
+        if cfg.progress:
+            try:
+                from tqdm.auto import tqdm
+
+                bar = tqdm(total=cfg.iterations, initial=self.state.iteration, desc="SAIL", dynamic_ncols=True)
+            except ImportError:  # pragma: no cover - tqdm is a dependency
+                bar = None
+        if self.state.iteration == 0 and cfg.eval_interval:
+            self.evaluate()
+        last_eval = {}
+        try:
+            while self.state.iteration < cfg.iterations:
+                metrics = self.step()
+                it = self.state.iteration
+                if self.logger is not None and it % cfg.log_interval == 0:
+                    for k, v in metrics.items():
+                        if isinstance(v, (int, float)) and not (isinstance(v, float) and math.isnan(v)):
+                            self.logger.log_scalar(f"train/{k}", float(v), step=it)
+                if cfg.eval_interval and it % cfg.eval_interval == 0:
+                    last_eval = self.evaluate()
+                for hook in self.hooks:
+                    hook(self)
+                if bar is not None:
+                    bar.update(1)
+                    if it % cfg.log_interval == 0:
+                        show = {k: v for k, v in last_eval.items() if isinstance(v, float)}
+                        show["eps"] = self.state.episodes
+                        bar.set_postfix({k: (round(v, 3) if isinstance(v, float) else v) for k, v in show.items()})
+        finally:
+            if bar is not None:
+                bar.close()
+        if cfg.eval_interval and (not self.state.history or self.state.history[-1]["iteration"] != self.state.iteration):
+            self.evaluate()
+        return self.state
