@@ -148,8 +148,17 @@ def test_gaussian_scores_match_autograd(hidden, activation, learn_std):
     assert_scores_close(closed, ref, 1e-9)
     assert_scores_close(func, ref, 1e-9)
     if learn_std:
-        # the last out_f columns are d/d log_std = z^2 / sigma^2 - 1
-        assert expected_p == num_parameters(actor) and closed[:, -out_f:].abs().max() > 1e-3
+        # the log_std columns hold z^2 / sigma^2 - 1, wherever parameters() puts them
+        off = 0
+        for name, p in actor.named_parameters():
+            if name.endswith("log_std"):
+                break
+            off += p.numel()
+        else:
+            raise AssertionError("log_std is not a parameter")
+        loc, scale = td["loc"], td["scale"]
+        z2 = ((td["action"] - loc) / scale) ** 2
+        torch.testing.assert_close(closed[:, off : off + out_f], z2 - 1)
     else:
         # a fixed scale is a buffer, not a parameter
         assert all("log_std" not in n for n, _ in actor.named_parameters())
@@ -245,5 +254,8 @@ def test_missing_action_key_raises(kind):
     td = TensorDict({"observation": obs}, [3])
     with pytest.raises(KeyError, match="'action'"):
         make_score_function(actor)(td)
+    if kind == "tabular":
+        with pytest.raises(KeyError, match="'action'"):
+            TabularSoftmaxScore(actor).blocks(td)
     with pytest.raises(KeyError, match="'my_action'"):
         make_score_function(actor, action_key="my_action")(td.set("action", torch.zeros(3)))

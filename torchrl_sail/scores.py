@@ -136,6 +136,9 @@ class TabularSoftmaxScore(ScoreFunction):
 
     def blocks(self, td: TensorDictBase) -> tuple[torch.Tensor, torch.Tensor]:
         """``(s [B], values [B, A])``: ``g`` is ``values`` in columns ``s*A .. s*A+A-1``."""
+        for key in (self.observation_key, self.action_key):
+            if td.get(key, default=None) is None:
+                raise KeyError(f"score function: input is missing the key {key!r}")
         s = td.get(self.observation_key).reshape(-1).long()
         a = td.get(self.action_key).reshape(-1).long()
         with torch.no_grad():

@@ -2,8 +2,10 @@
 
 One iteration:
 
-1. take a batch of whole unsupervised episodes from a TorchRL ``Collector``
-   running the current policy (``S_E, A_E``);
+1. take ``[N, T]`` batches from a TorchRL ``Collector`` running the current
+   policy until ``episodes_per_iteration`` episodes have finished
+   (``S_E, A_E``; episodes run on across iterations, so the stream of
+   transitions is the policy's own, with no bias toward short episodes);
 2. update ``f_w`` with :class:`~torchrl_sail.objectives.StateDistGradLoss`:
    per-transition SGD in place for a tabular ``f`` (``online_update_``), or
    optimiser steps on minibatches for a neural one;
@@ -26,7 +28,7 @@ import torch
 from tensordict import TensorDictBase
 from tensordict.utils import NestedKey
 
-from .data.episodes import link_episode_restarts
+from .data.episodes import RestartLinker
 from .objectives import SAILObjective, StateDistGradLoss
 
 __all__ = ["SAILTrainer", "TrainerConfig"]
@@ -38,11 +40,14 @@ class TrainerConfig:
 
     Attributes:
         iterations: number of Algorithm-1 iterations.
+        episodes_per_iteration: finished episodes that end an iteration (None:
+            one collector batch per iteration).
         td_lr: SGD step of the tabular online TD update (ignored with a TD optimiser).
         td_lr_decay: multiply ``td_lr`` by this after every iteration.
         td_minibatch: transitions per optimiser step for a neural ``f`` (None: whole batch).
-        first_state: ``"wrap"`` (link each terminating transition to its episode's
-            first state, the restart chain) or ``"none"``.
+        first_state: ``"wrap"`` (link each terminating transition to the reset
+            state that follows it, the restart chain; see
+            :class:`~torchrl_sail.data.RestartLinker`) or ``"none"``.
         policy_start_episodes: episodes to collect before the policy moves.
         demo_batch_size: demonstration pairs per policy step (None: all).
         eval_interval: call ``eval_fn`` every this many iterations (0: never).
@@ -50,6 +55,7 @@ class TrainerConfig:
     """
 
     iterations: int = 5000
+    episodes_per_iteration: int | None = 20
     td_lr: float = 0.1
     td_lr_decay: float = 1.0
     td_minibatch: int | None = None
@@ -80,8 +86,8 @@ class SAILTrainer:
     """Runs Algorithm 1 from a collector, the two SAIL losses and optimisers.
 
     Args:
-        collector: an iterable of batches of whole episodes (a TorchRL
-            ``Collector`` with ``trajs_per_batch`` and ``traj_format="cat"``).
+        collector: an iterable of ``[N, T]`` batches (a TorchRL ``Collector``
+            over a batched env, in its ordinary frames mode).
         td_loss: the :class:`StateDistGradLoss` of ``f_w``.
         objective: the :class:`SAILObjective` of the policy.
         policy_optimizer: optimiser over ``objective.parameters()``.
@@ -114,7 +120,7 @@ class SAILTrainer:
         hooks: list[Callable] | None = None,
         generator: torch.Generator | None = None,
     ) -> None:
-        if demonstrations.numel() == 0:
+        if demonstrations.batch_size.numel() == 0:
             raise ValueError("SAILTrainer: the demonstrations are empty")
         self.collector = collector
         self.td_loss = td_loss
@@ -129,6 +135,7 @@ class SAILTrainer:
         self.state = TrainerState()
         self.generator = generator or torch.Generator().manual_seed(0)
         self._iter = None
+        self.linker = RestartLinker(self.config.observation_keys)
         self.timings = {"collect": 0.0, "td": 0.0, "policy": 0.0, "eval": 0.0}
 
     # ---------------------------------------------------------------- pieces
@@ -138,16 +145,17 @@ class SAILTrainer:
         return next(self._iter)
 
     def td_update(self, batch: TensorDictBase) -> float:
-        """Step ``f_w`` on one batch; returns the mean TD-error norm (or NaN)."""
+        """Step ``f_w`` on one ``[N, T]`` batch; returns the mean TD-error norm (or NaN)."""
         cfg = self.config
-        if cfg.first_state == "wrap":
-            batch = link_episode_restarts(batch, list(cfg.observation_keys))
+        batch = self.linker(batch) if cfg.first_state == "wrap" else batch.reshape(-1)
+        if batch.batch_size.numel() == 0:
+            return math.nan
         if self.td_optimizer is None:
             lr = cfg.td_lr * cfg.td_lr_decay ** self.state.iteration
             self.td_loss.online_update_(batch, lr=lr)
             return math.nan
         flat = batch.reshape(-1)
-        size = cfg.td_minibatch or flat.numel()
+        size = cfg.td_minibatch or flat.batch_size.numel()
         errs = []
         for mb in flat.split(size):
             out = self.td_loss(mb)
@@ -159,9 +167,9 @@ class SAILTrainer:
 
     def demo_batch(self) -> TensorDictBase:
         n = self.config.demo_batch_size
-        if n is None or n >= self.demonstrations.numel():
+        if n is None or n >= self.demonstrations.batch_size.numel():
             return self.demonstrations
-        idx = torch.randint(self.demonstrations.numel(), (n,), generator=self.generator)
+        idx = torch.randint(self.demonstrations.batch_size.numel(), (n,), generator=self.generator)
         return self.demonstrations[idx]
 
     def policy_update(self) -> dict:
@@ -177,21 +185,35 @@ class SAILTrainer:
     # ------------------------------------------------------------- main loop
     def step(self) -> dict:
         """One iteration of Algorithm 1; returns its metrics."""
-        t0 = time.perf_counter()
-        batch = self._next_batch()
+        cfg = self.config
+        n_eps, frames, t_collect, t_td = 0, 0, 0.0, 0.0
+        sampled, errs = [], []
+        while True:
+            t0 = time.perf_counter()
+            batch = self._next_batch()
+            t1 = time.perf_counter()
+            n_eps += int(batch.get(("next", "done")).sum())
+            frames += batch.batch_size.numel()
+            errs.append(self.td_update(batch))
+            sampled.append(batch.select(*cfg.observation_keys).reshape(-1))
+            t_collect += t1 - t0
+            t_td += time.perf_counter() - t1
+            if cfg.episodes_per_iteration is None or n_eps >= cfg.episodes_per_iteration:
+                break
         t1 = time.perf_counter()
-        n_eps = int(batch.get(("next", "done")).sum())
-        td_err = self.td_update(batch)
-        self.objective.update_mu(batch.select(*self.config.observation_keys))
+        self.objective.update_mu(torch.cat(sampled) if len(sampled) > 1 else sampled[0])
         t2 = time.perf_counter()
-        metrics = {"td_error": td_err, "episodes_in_batch": n_eps, "frames_in_batch": batch.numel()}
+        t_td += t2 - t1
+        finite = [e for e in errs if not math.isnan(e)]
+        td_err = sum(finite) / len(finite) if finite else math.nan
+        metrics = {"td_error": td_err, "episodes_in_iteration": n_eps, "frames_in_iteration": frames}
         self.state.episodes += n_eps
-        self.state.frames += batch.numel()
+        self.state.frames += frames
         if self.state.episodes >= self.config.policy_start_episodes:
             metrics.update(self.policy_update())
         t3 = time.perf_counter()
-        self.timings["collect"] += t1 - t0
-        self.timings["td"] += t2 - t1
+        self.timings["collect"] += t_collect
+        self.timings["td"] += t_td
         self.timings["policy"] += t3 - t2
         self.state.iteration += 1
         return metrics

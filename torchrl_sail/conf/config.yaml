@@ -20,7 +20,8 @@ eval:
 
 trainer:
   iterations: 5000
-  episodes_per_iteration: 20
+  episodes_per_iteration: 20   # finished episodes per iteration (= parallel envs)
+  steps_per_batch: 5           # env steps per collector batch (amortises TorchRL's per-call cost)
   eval_interval: 100
   log_interval: 10
   progress: true

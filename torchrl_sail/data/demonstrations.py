@@ -70,7 +70,7 @@ def validate_demonstrations(
         raise DemonstrationError("demonstrations have no batch dimension: expected a TensorDict [N] of steps")
     if demos.batch_dims > 1:
         demos = demos.reshape(-1)
-    if demos.numel() == 0:
+    if demos.batch_size.numel() == 0:
         raise DemonstrationError("demonstrations are empty: no steps")
     present = sorted(str(k) for k in demos.keys(True, True))
     for key in (*observation_keys, action_key):

@@ -82,3 +82,83 @@ def link_episode_restarts(
         nxt.set(key, torch.where(mask, first_obs, nxt.get(key)))
     nxt.set("restart", term.unsqueeze(-1))
     return out
+
+
+class RestartLinker:
+    """Streaming version of :func:`link_episode_restarts` for collector batches.
+
+    A TorchRL collector in its ordinary (frames) mode yields ``[N, T]`` batches
+    in which episodes run across batch boundaries and a finished env is reset
+    in place, so the root observation after a terminating step is the reset
+    state: a fresh draw from the initial distribution. The restart chain pairs
+    the terminating ``(s_last, a_last)`` with exactly that state. This linker
+    rewrites ``("next", obs)`` of each terminated transition to the following
+    root observation of the same env; a terminated transition in a batch's
+    last column is held back and emitted, linked, at the start of the next
+    call. ``("next", "restart")`` marks linked transitions.
+
+    Returns flat ``[M]`` transitions in env-major, time-ordered order.
+
+    Examples:
+        >>> import torch
+        >>> from tensordict import TensorDict
+        >>> from torchrl_sail.data import RestartLinker
+        >>> def batch(obs, nxt, term):
+        ...     t = torch.tensor(term)[..., None]
+        ...     return TensorDict({"observation": torch.tensor(obs),
+        ...                        "next": {"observation": torch.tensor(nxt), "terminated": t, "done": t}}, [1, 3])
+        >>> linker = RestartLinker()
+        >>> linker(batch([[0, 1, 0]], [[1, 9, 2]], [[False, True, False]]))["next", "observation"]
+        tensor([1, 0, 2])
+        >>> out = linker(batch([[2, 3, 9]], [[3, 9, 9]], [[False, True, True]]))
+        >>> out["next", "observation"]  # the held [0,-1] transition is not terminated here
+        tensor([3, 9])
+    """
+
+    def __init__(self, observation_keys=("observation",), *, terminated_key="terminated"):
+        self.observation_keys = list(observation_keys)
+        self.terminated_key = terminated_key
+        self._held: TensorDictBase | None = None
+        self._held_rows: torch.Tensor | None = None
+
+    def reset(self) -> None:
+        """Forget transitions held back from the last batch."""
+        self._held, self._held_rows = None, None
+
+    def __call__(self, batch: TensorDictBase) -> TensorDictBase:
+        if batch.batch_dims != 2:
+            batch = batch.reshape(-1, batch.shape[-1]) if batch.batch_dims > 2 else batch.unsqueeze(0)
+        N, T = batch.shape
+        term = batch.get(_next(self.terminated_key)).reshape(N, T)
+        out = batch.copy()
+        nxt = out.get("next").copy()
+        out.set("next", nxt)
+        inner = term.clone()
+        inner[:, -1] = False
+        for key in self.observation_keys:
+            obs = batch.get(key)
+            shifted = torch.cat([obs[:, 1:], obs[:, -1:]], 1)
+            mask = inner.reshape(N, T, *([1] * (obs.ndim - 2)))
+            nxt.set(key, torch.where(mask, shifted, nxt.get(key)))
+        nxt.set("restart", inner.unsqueeze(-1))
+        keep = ~term[:, -1:].expand(N, T).clone()
+        keep[:, :-1] = True
+        parts = []
+        if self._held is not None:
+            held = self._held.copy()
+            hn = held.get("next").copy()
+            for key in self.observation_keys:
+                hn.set(key, batch.get(key)[self._held_rows, 0])
+            hn.set("restart", torch.ones(held.shape[0], 1, dtype=torch.bool))
+            held.set("next", hn)
+            parts.append(held)
+        last_term = term[:, -1]
+        if last_term.any():
+            self._held = out[:, -1][last_term]
+            self._held_rows = last_term.nonzero().squeeze(-1)
+        else:
+            self._held, self._held_rows = None, None
+        parts.append(out[keep] if not keep.all() else out.reshape(-1))
+        if len(parts) == 1:
+            return parts[0]
+        return torch.cat([p.select(*parts[-1].keys(True, True)) for p in parts], 0)

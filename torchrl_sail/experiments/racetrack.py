@@ -150,7 +150,8 @@ def train_sail(cfg: DictConfig, rt, demos, logger=None):
     opt = torch.optim.RMSprop(objective.parameters(), lr=float(algo.policy_lr))
     n_eps = int(tr.episodes_per_iteration)
     env = rt.make_env(num_envs=n_eps, seed=int(cfg.seed))
-    collector = Collector(env, actor, frames_per_batch=n_eps, trajs_per_batch=n_eps, traj_format="cat", total_frames=-1)
+    steps = int(tr.steps_per_batch)
+    collector = Collector(env, actor, frames_per_batch=n_eps * steps, total_frames=-1)
     policy = actor.module[0].module  # the TabularSoftmaxPolicy
 
     def eval_fn(iteration):
@@ -158,7 +159,7 @@ def train_sail(cfg: DictConfig, rt, demos, logger=None):
         return {"score_exact": finite_horizon_return(rt.mdp, probs, rt.config.max_steps)}
 
     config = TrainerConfig(
-        iterations=int(tr.iterations), td_lr=float(algo.td_lr), td_lr_decay=float(algo.td_lr_decay),
+        iterations=int(tr.iterations), episodes_per_iteration=n_eps, td_lr=float(algo.td_lr), td_lr_decay=float(algo.td_lr_decay),
         first_state=str(algo.first_state), eval_interval=int(tr.eval_interval), log_interval=int(tr.log_interval),
         progress=bool(tr.progress),
     )

@@ -133,7 +133,7 @@ class SAILObjective(LossModule):
     def mean_state_dist_grad(self, tensordict: TensorDictBase) -> torch.Tensor:
         """Mean of ``f_w`` over the states of ``tensordict`` (``[|theta|]``)."""
         owner = type(self).__name__
-        if tensordict.numel() == 0:
+        if tensordict.batch_size.numel() == 0:
             raise ValueError(f"{owner}: cannot average f_w over zero states")
         if self._tabular is not None:
             key = self.grad_net.in_keys[0]
@@ -171,7 +171,7 @@ class SAILObjective(LossModule):
         if sampled is not None:
             demos = require_key(tensordict, self.tensor_keys.demonstrations, owner,
                                 "with 'sampled' the demonstrations go in a sub-tensordict")
-        if demos.numel() == 0:
+        if demos.batch_size.numel() == 0:
             raise ValueError(f"{owner}: the demonstration batch is empty")
         if sampled is not None:
             self.update_mu(sampled)

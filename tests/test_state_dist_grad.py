@@ -1,0 +1,403 @@
+"""StateDistGradLoss: the TD loss, its in-place tabular update and its convergence."""
+from __future__ import annotations
+
+import copy
+
+import pytest
+import torch
+from tensordict import TensorDict
+from tensordict.nn import TensorDictModule
+from torch import nn
+from torchrl.envs.utils import ExplorationType, set_exploration_type
+
+from torchrl_sail.modules import make_gaussian_actor, make_mlp_grad_net, make_tabular_actor, make_tabular_grad_net
+from torchrl_sail.objectives import StateDistGradLoss, TDDivergenceError
+from torchrl_sail.scores import make_score_function
+from torchrl_sail.tabular import grad_log_stationary, random_mdp, td_fixed_point
+from torchrl_sail.verify import estimate_state_dist_grad
+
+
+def tabular_batch(S, A, B, *, seed=0, self_loops=0):
+    gen = torch.Generator().manual_seed(seed)
+    s = torch.randint(0, S, (B,), generator=gen)
+    sn = torch.randint(0, S, (B,), generator=gen)
+    sn[:self_loops] = s[:self_loops]
+    a = torch.randint(0, A, (B,), generator=gen)
+    return TensorDict({"observation": s, "action": a, "next": {"observation": sn}}, [B])
+
+
+def weighted(loss, key):
+    """``loss`` reading per-transition weights from ``key`` (``set_keys`` returns None)."""
+    loss.set_keys(weight=key)
+    return loss
+
+
+def key_error_names(excinfo, key):
+    """The KeyError's message (not its repr) names ``key``."""
+    assert excinfo.type is KeyError
+    msg = excinfo.value.args[0]
+    assert repr(key) in msg, msg
+
+
+def random_table_(f, seed=0):
+    gen = torch.Generator().manual_seed(seed)
+    with torch.no_grad():
+        f.module.table.copy_(torch.randn(f.module.table.shape, generator=gen))
+    return f
+
+
+# ------------------------------------------------------------ forward
+@pytest.mark.parametrize("gamma", [1.0, 0.7])
+def test_forward_gradient_by_hand(gamma):
+    S, A, B = 6, 2, 4
+    actor = make_tabular_actor(S, A, torch.randn(S, A))
+    f = random_table_(make_tabular_grad_net(S, S * A, sparse_grad=False))
+    loss = StateDistGradLoss(f, actor, gamma=gamma)
+    # distinct next states, one of which (s'=3) is also a previous state
+    td = TensorDict(
+        {"observation": torch.tensor([0, 3, 1, 0]), "action": torch.tensor([1, 0, 1, 0]),
+         "next": {"observation": torch.tensor([3, 2, 4, 5])}},
+        [B],
+    )
+    g = make_score_function(actor)(td)
+    table = f.module.table.detach().clone()
+    s, sn = td["observation"], td["next", "observation"]
+    err = gamma * table[s] + g - table[sn]
+    out = loss(td)
+    torch.testing.assert_close(out["loss_state_dist_grad"], 0.5 * err.pow(2).sum(-1).mean())
+    torch.testing.assert_close(out["td_error"], err.norm(dim=-1).mean())
+    out["loss_state_dist_grad"].backward()
+    grad = f.module.table.grad
+    expected = torch.zeros_like(table)
+    expected[sn] = -err / B  # semi-gradient: only f(s') gets a gradient
+    torch.testing.assert_close(grad, expected)
+    assert grad[0].abs().max() == 0 and grad[1].abs().max() == 0  # previous states only
+    assert not out["td_error"].requires_grad
+
+
+def test_forward_repeated_next_state_accumulates_and_reductions():
+    S, A, B = 5, 3, 12
+    actor = make_tabular_actor(S, A, torch.randn(S, A))
+    f = random_table_(make_tabular_grad_net(S, S * A, sparse_grad=False), seed=1)
+    td = tabular_batch(S, A, B, seed=2)
+    g = make_score_function(actor)(td)
+    table = f.module.table.detach().clone()
+    err = table[td["observation"]] + g - table[td["next", "observation"]]
+    per = 0.5 * err.pow(2).sum(-1)
+    for red, want in (("mean", per.mean()), ("sum", per.sum()), ("none", per)):
+        out = StateDistGradLoss(f, actor, reduction=red)(td)["loss_state_dist_grad"]
+        torch.testing.assert_close(out, want)
+    f.module.table.grad = None
+    StateDistGradLoss(f, actor, reduction="sum")(td)["loss_state_dist_grad"].backward()
+    expected = torch.zeros_like(table).index_add_(0, td["next", "observation"], -err)
+    torch.testing.assert_close(f.module.table.grad, expected)
+
+
+def test_weights_scale_the_loss():
+    S, A, B = 5, 2, 8
+    actor = make_tabular_actor(S, A, torch.randn(S, A))
+    f = random_table_(make_tabular_grad_net(S, S * A))
+    td = tabular_batch(S, A, B)
+    w = torch.rand(B) * 3
+    td["w"] = w
+    plain = StateDistGradLoss(f, actor, reduction="none")(td)["loss_state_dist_grad"]
+    scaled = weighted(StateDistGradLoss(f, actor, reduction="none"), "w")(td)["loss_state_dist_grad"]
+    torch.testing.assert_close(scaled, plain * w)
+    mean = weighted(StateDistGradLoss(f, actor), "w")(td)["loss_state_dist_grad"]
+    torch.testing.assert_close(mean, (plain * w).mean())
+    td["w"] = w[:, None]  # [B, 1] is accepted too
+    torch.testing.assert_close(weighted(StateDistGradLoss(f, actor), "w")(td)["loss_state_dist_grad"], mean)
+
+
+def test_precomputed_score_key_is_used():
+    S, A, B = 4, 2, 6
+    P = S * A
+    f = random_table_(make_tabular_grad_net(S, P, sparse_grad=False))
+    td = tabular_batch(S, A, B)
+    td["score"] = torch.randn(B, P)
+    loss = StateDistGradLoss(f, num_params=P)
+    table = f.module.table.detach()
+    err = table[td["observation"]] + td["score"] - table[td["next", "observation"]]
+    torch.testing.assert_close(loss(td)["loss_state_dist_grad"], 0.5 * err.pow(2).sum(-1).mean())
+    with pytest.raises(KeyError) as excinfo:
+        loss(td.exclude("score"))
+    key_error_names(excinfo, 'score')
+
+
+# ------------------------------------------------------------ online update
+def sgd_reference(f, actor, td, lr, gamma, weight_key=None):
+    """One torch.optim.SGD step of forward(reduction='sum') per transition, in order."""
+    loss = StateDistGradLoss(f, actor, gamma=gamma, reduction="sum")
+    if weight_key is not None:
+        weighted(loss, weight_key)
+    opt = torch.optim.SGD(loss.parameters(), lr=lr)
+    for i in range(td.shape[0]):
+        opt.zero_grad()
+        loss(td[i : i + 1])["loss_state_dist_grad"].backward()
+        assert f.module.table.grad.is_sparse
+        opt.step()
+    return f.module.table.detach()
+
+
+@pytest.mark.parametrize("gamma", [1.0, 0.8])
+@pytest.mark.parametrize("precomputed_score", [False, True])
+def test_online_update_equals_per_transition_sgd(gamma, precomputed_score):
+    S, A, B, lr = 5, 3, 40, 0.3
+    actor = make_tabular_actor(S, A, torch.randn(S, A))
+    td = tabular_batch(S, A, B, seed=3, self_loops=6)
+    assert (td["observation"] == td["next", "observation"]).sum() >= 6
+    if precomputed_score:
+        td["score"] = make_score_function(actor)(td)
+    f_ref = random_table_(make_tabular_grad_net(S, S * A), seed=4)
+    f_fast = copy.deepcopy(f_ref)
+    start = f_ref.module.table.detach().clone()
+    ref = sgd_reference(f_ref, actor, td, lr, gamma)
+    StateDistGradLoss(f_fast, actor, gamma=gamma).online_update_(td, lr=lr)
+    got = f_fast.module.table.detach()
+    assert (got - start).abs().max() > 0.1
+    torch.testing.assert_close(got, ref, atol=1e-5, rtol=1e-5)
+
+
+def test_online_update_self_loop_by_hand():
+    S, A, lr, gamma = 3, 2, 0.25, 0.9
+    actor = make_tabular_actor(S, A, torch.tensor([[0.0, 1.0], [0.5, -0.5], [2.0, 0.0]]))
+    f = random_table_(make_tabular_grad_net(S, S * A), seed=5)
+    before = f.module.table.detach().clone()
+    td = TensorDict({"observation": torch.tensor([1]), "action": torch.tensor([0]), "next": {"observation": torch.tensor([1])}}, [1])
+    g = make_score_function(actor)(td)[0]
+    StateDistGradLoss(f, actor, gamma=gamma).online_update_(td, lr=lr)
+    want = before.clone()
+    want[1] = before[1] + lr * (gamma * before[1] + g - before[1])
+    torch.testing.assert_close(f.module.table.detach(), want)
+
+
+def test_online_update_with_weights_and_gain_cap():
+    S, A, B, lr = 4, 2, 20, 0.2
+    actor = make_tabular_actor(S, A, torch.randn(S, A))
+    td = tabular_batch(S, A, B, seed=6, self_loops=3)
+    td["w"] = torch.rand(B) * 2  # lr * w <= 0.4 < max_gain
+    f_ref = random_table_(make_tabular_grad_net(S, S * A), seed=7)
+    f_fast = copy.deepcopy(f_ref)
+    ref = sgd_reference(f_ref, actor, td, lr, 1.0, weight_key="w")
+    weighted(StateDistGradLoss(f_fast, actor), "w").online_update_(td, lr=lr)
+    torch.testing.assert_close(f_fast.module.table.detach(), ref, atol=1e-5, rtol=1e-5)
+    # a huge weight is capped at max_gain = 1: f(s') becomes the target exactly
+    f = random_table_(make_tabular_grad_net(S, S * A), seed=8)
+    one = TensorDict({"observation": torch.tensor([0]), "action": torch.tensor([1]),
+                      "next": {"observation": torch.tensor([2])}, "w": torch.tensor([1e6])}, [1])
+    before = f.module.table.detach().clone()
+    g = make_score_function(actor)(one)[0]
+    weighted(StateDistGradLoss(f, actor, gamma=0.5), "w").online_update_(one, lr=lr)
+    torch.testing.assert_close(f.module.table.detach()[2], 0.5 * before[0] + g)
+
+
+def test_online_update_divergence_and_range_errors():
+    S, A = 3, 2
+    actor = make_tabular_actor(S, A)
+    f = make_tabular_grad_net(S, S * A)
+    loss = StateDistGradLoss(f, actor)
+    bad = TensorDict({"observation": torch.tensor([0]), "action": torch.tensor([0]), "next": {"observation": torch.tensor([3])}}, [1])
+    with pytest.raises(IndexError, match="next state"):
+        loss.online_update_(bad, lr=0.1)
+    with torch.no_grad():
+        f.module.table[0, 0] = float("inf")
+    td = TensorDict({"observation": torch.tensor([0]), "action": torch.tensor([0]), "next": {"observation": torch.tensor([1])}}, [1])
+    with pytest.raises(TDDivergenceError):
+        loss.online_update_(td, lr=0.1)
+
+
+def test_online_update_rejects_non_tabular_f():
+    actor = make_gaussian_actor(3, 2, (4,))
+    P = sum(p.numel() for p in actor.parameters())
+    loss = StateDistGradLoss(make_mlp_grad_net(3, P, (8,)), actor)
+    td = TensorDict({"observation": torch.randn(2, 3), "action": torch.randn(2, 2), "next": {"observation": torch.randn(2, 3)}}, [2])
+    with pytest.raises(TypeError, match="TabularGradNet"):
+        loss.online_update_(td, lr=0.1)
+
+
+# ------------------------------------------------------------ neural f
+def gaussian_transitions(actor, B, obs_dim, seed=0):
+    gen = torch.Generator().manual_seed(seed)
+    obs = torch.randn(B, obs_dim, generator=gen)
+    with set_exploration_type(ExplorationType.RANDOM), torch.no_grad():
+        td = actor(TensorDict({"observation": obs}, [B]))
+    td["next"] = TensorDict({"observation": 0.8 * obs + 0.3 * torch.randn(B, obs_dim, generator=gen)}, [B])
+    return td.select("observation", "action", ("next", "observation"))
+
+
+def test_mlp_f_with_gaussian_actor_learns():
+    obs_dim, act_dim, B = 4, 2, 64
+    actor = make_gaussian_actor(obs_dim, act_dim, (8,), std=0.5)
+    P = sum(p.numel() for p in actor.parameters())
+    f = make_mlp_grad_net(obs_dim, P, (32,))
+    loss = StateDistGradLoss(f, actor, gamma=0.5)
+    # only f is trained by this loss: the policy is not among its parameters
+    assert {id(p) for p in loss.parameters()} == {id(p) for p in f.parameters()}
+    td = gaussian_transitions(actor, B, obs_dim)
+    opt = torch.optim.Adam(loss.parameters(), lr=3e-2)
+    values = []
+    for _ in range(100):
+        opt.zero_grad()
+        out = loss(td)
+        out["loss_state_dist_grad"].backward()
+        opt.step()
+        values.append(out["loss_state_dist_grad"].item())
+    assert values[0] > 1.0
+    assert values[-1] < 0.5 * values[0], values[::10]
+    # the actor was not touched
+    assert all(p.grad is None for p in actor.parameters())
+
+
+# ------------------------------------------------------------ errors
+def test_output_size_mismatch_at_construction():
+    actor = make_tabular_actor(4, 2)
+    with pytest.raises(ValueError, match=r"outputs 9 entries.*\|theta\| = 8"):
+        StateDistGradLoss(make_tabular_grad_net(4, 9), actor)
+    g_actor = make_gaussian_actor(3, 2, (4,))
+    P = sum(p.numel() for p in g_actor.parameters())
+    with pytest.raises(ValueError, match=f"outputs {P + 1} entries"):
+        StateDistGradLoss(make_mlp_grad_net(3, P + 1, (8,)), g_actor)
+
+
+def test_output_size_mismatch_at_forward():
+    actor = make_gaussian_actor(3, 2, (4,))
+    P = sum(p.numel() for p in actor.parameters())
+    # an nn.Sequential has no out_features: only forward can tell
+    f = TensorDictModule(nn.Sequential(nn.Linear(3, P - 1)), in_keys=["observation"], out_keys=["state_dist_grad"])
+    loss = StateDistGradLoss(f, actor)
+    td = gaussian_transitions(actor, 5, 3)
+    with pytest.raises(ValueError, match=rf"output has {P - 1} entries.*\|theta\| = {P}"):
+        loss(td)
+
+
+def test_missing_keys_are_named():
+    S, A = 4, 2
+    actor = make_tabular_actor(S, A)
+    loss = StateDistGradLoss(make_tabular_grad_net(S, S * A), actor)
+    td = tabular_batch(S, A, 5)
+    with pytest.raises(KeyError) as excinfo:
+        loss(td.exclude("next"))
+    key_error_names(excinfo, 'next')
+    with pytest.raises(KeyError) as excinfo:
+        loss(td.exclude(("next", "observation")))
+    key_error_names(excinfo, 'observation')
+    with pytest.raises(KeyError) as excinfo:
+        loss(td.exclude("observation"))
+    key_error_names(excinfo, 'observation')
+    with pytest.raises(KeyError) as excinfo:
+        loss(td.exclude("action"))
+    key_error_names(excinfo, 'action')
+    with pytest.raises(KeyError) as excinfo:
+        weighted(StateDistGradLoss(make_tabular_grad_net(S, S * A), actor), "my_weight")(td)
+    key_error_names(excinfo, 'my_weight')
+    with pytest.raises(KeyError) as excinfo:
+        loss.online_update_(td.exclude("action"), lr=0.1)
+    key_error_names(excinfo, 'action')
+
+
+@pytest.mark.parametrize("where", ["observation", "next", "score", "weight"])
+@pytest.mark.parametrize("bad", [float("nan"), float("inf")])
+def test_non_finite_inputs_raise_value_error(where, bad):
+    obs_dim = 3
+    actor = make_gaussian_actor(obs_dim, 2, (4,))
+    P = sum(p.numel() for p in actor.parameters())
+    loss = weighted(StateDistGradLoss(make_mlp_grad_net(obs_dim, P, (8,)), actor), "w")
+    td = gaussian_transitions(actor, 6, obs_dim)
+    td["w"] = torch.ones(6)
+    td["score"] = make_score_function(actor)(td)
+    loss(td)  # clean input works
+    if where == "observation":
+        td["observation"][2, 1] = bad
+        match = "'observation'"
+    elif where == "next":
+        td["next", "observation"][0, 0] = bad
+        match = r"\('next', 'observation'\)"
+    elif where == "score":
+        td["score"][1, 3] = bad
+        match = "'score'"
+    else:
+        td["w"][4] = bad
+        match = "'w'"
+    with pytest.raises(ValueError, match=match):
+        loss(td)
+
+
+def test_non_finite_tabular_score_and_weight_in_online_update():
+    S, A = 4, 2
+    actor = make_tabular_actor(S, A)
+    td = tabular_batch(S, A, 5)
+    td["score"] = torch.zeros(5, S * A)
+    td["score"][3, 1] = float("nan")
+    loss = StateDistGradLoss(make_tabular_grad_net(S, S * A), actor)
+    with pytest.raises(ValueError, match="'score'"):
+        loss.online_update_(td, lr=0.1)
+    td = tabular_batch(S, A, 5)
+    td["w"] = torch.tensor([1.0, float("nan"), 1.0, 1.0, 1.0])
+    with pytest.raises(ValueError, match="'w'"):
+        weighted(loss, "w").online_update_(td, lr=0.1)
+    td["w"] = torch.tensor([1.0, -1.0, 1.0, 1.0, 1.0])
+    with pytest.raises(ValueError, match="negative"):
+        loss(td)
+
+
+def test_constructor_argument_errors():
+    f = make_tabular_grad_net(3, 6)
+    with pytest.raises(ValueError, match="gamma"):
+        StateDistGradLoss(f, make_tabular_actor(3, 2), gamma=1.5)
+    with pytest.raises(ValueError, match="reduction"):
+        StateDistGradLoss(f, make_tabular_actor(3, 2), reduction="max")
+    with pytest.raises(ValueError, match="num_params"):
+        StateDistGradLoss(f)
+
+
+# ------------------------------------------------------------ TD convergence
+CASES = [(8, 2, 0), (10, 3, 1), (9, 2, 2)]
+TRANSITIONS = 200_000  # measured: ~5-6% error, ~4-5 s per run on this machine
+
+
+def relative_error(est, ref):
+    return float((est.double() - ref).norm() / ref.norm())
+
+
+@pytest.mark.parametrize("S,A,seed", CASES)
+@pytest.mark.parametrize("gamma", [1.0, 0.9])
+def test_td_estimate_converges_to_exact(S, A, seed, gamma):
+    mdp, logits = random_mdp(S, A, seed=seed)
+    ref = grad_log_stationary(mdp, logits) if gamma == 1.0 else td_fixed_point(mdp, logits, gamma)
+    est = estimate_state_dist_grad(mdp, logits, gamma=gamma, transitions=TRANSITIONS, seed=seed)
+    assert est.centred.shape == (S, S * A)
+    assert est.transitions >= TRANSITIONS
+    err = relative_error(est.centred, ref)
+    assert err < 0.10, err
+    if gamma == 0.9:
+        # the discounted estimate is measured against its own fixed point, not grad log d
+        assert relative_error(td_fixed_point(mdp, logits, gamma), grad_log_stationary(mdp, logits)) > 0.01
+
+
+def test_without_centring_the_constant_drifts():
+    """gamma = 1 leaves the constant free: the raw table is far off, the centred one is not."""
+    from torchrl.collectors import Collector
+
+    from torchrl_sail.tabular import TabularEnv
+
+    S, A, seed = 8, 2, 0
+    mdp, logits = random_mdp(S, A, seed=seed)
+    ref = grad_log_stationary(mdp, logits)
+    env = TabularEnv(mdp, num_envs=64, seed=seed)
+    actor = make_tabular_actor(S, A, logits)
+    f = make_tabular_grad_net(S, S * A)
+    loss = StateDistGradLoss(f, actor)
+    visits = torch.zeros(S, dtype=torch.float64)
+    collector = Collector(env, actor, frames_per_batch=64 * 250, total_frames=64 * 250 * 5)
+    try:
+        for batch in collector:
+            loss.online_update_(batch, lr=0.05)
+            visits += torch.bincount(batch["next", "observation"].reshape(-1), minlength=S).double()
+    finally:
+        collector.shutdown()
+        torch.set_num_threads(1)
+    raw = f.module.table.detach().double()
+    centred = raw - (visits / visits.sum()) @ raw
+    raw_err, centred_err = relative_error(raw, ref), relative_error(centred, ref)
+    assert raw_err > 2.0, raw_err
+    assert centred_err < 0.25 * raw_err, (raw_err, centred_err)
