@@ -14,7 +14,9 @@ The optimiser is tried as RMSprop's default CPU loop and with
 ``foreach=True`` (RMSprop has no ``fused`` option in this torch).
 
 Then the score functions alone (samples/s): a per-sample autograd loop (the
-reference), ``FuncScore`` (vmap of grad) and ``GaussianMLPScore``.
+reference), ``FuncScore`` (vmap of grad), ``GaussianMLPScore``, and for
+information the inline closed form of the TD reference (``torch.cat`` of
+batched outer products, fixed to this 1-hidden-layer shape).
 
 Run: ``python benchmarks/bench_td_neural.py [--quick] [--threads N]``.
 The figures are only comparable within one run (shared, noisy machine).
@@ -193,7 +195,24 @@ def main() -> None:
                 closed(td)
             return n_fast * batch
 
-        rates = interleaved({"per-sample autograd loop": auto, "FuncScore (vmap grad)": vm, "GaussianMLPScore": cf}, repeats)
+        lin = [m for m in net.net if isinstance(m, nn.Linear)]
+        W1, b1, W2, b2 = (t.detach() for t in (lin[0].weight, lin[0].bias, lin[1].weight, lin[1].bias))
+        inv_var = float(torch.exp(-2 * net.log_std[0]))
+
+        def inline():
+            for _ in range(n_fast):
+                inline_scores(W1, b1, W2, b2, x, a, inv_var)
+            return n_fast * batch
+
+        rates = interleaved(
+            {
+                "per-sample autograd loop": auto,
+                "FuncScore (vmap grad)": vm,
+                "GaussianMLPScore": cf,
+                "inline closed form, plain torch [info]": inline,
+            },
+            repeats,
+        )
         print_table(f"score function grad log pi(a|s), batch {batch}", rates, "per-sample autograd loop", "samples/s")
 
 

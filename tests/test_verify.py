@@ -10,7 +10,7 @@ import pytest
 import torch
 
 from torchrl_sail.tabular import grad_log_stationary, random_mdp, td_fixed_point
-from torchrl_sail.verify import VerifyInputError, load_mdp_file, verify
+from torchrl_sail.verify import VerifyInputError, load_mdp_file, main, verify
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 S, A = 6, 2
@@ -66,22 +66,32 @@ def bad_files(tmp):
     return cases
 
 
+# the cases the command is run for as a subprocess; every case also runs in-process through main()
+SUBPROCESS_CASES = ["missing_logits", "logits_shape", "rows", "two_classes", "no_such_path", "garbage"]
+
+
 @pytest.fixture(scope="module")
 def cli_runs(tmp_path_factory):
-    """Start every command at once (they spend most of their time importing), then collect."""
+    """Start the commands together (the bad ones spend their time importing), then collect."""
     tmp = str(tmp_path_factory.mktemp("verify"))
     good = os.path.join(tmp, "good.pt")
     torch.save(good_model(), good)
     out = os.path.join(tmp, "estimate.pt")
+    cases = bad_files(tmp)
     procs = {"good": (popen(["--mdp", good, "--transitions", 300_000, "--out", out], tmp), None)}
-    for name, (path, match) in bad_files(tmp).items():
+    for name in SUBPROCESS_CASES:
+        path, match = cases[name]
         procs[name] = (popen(["--mdp", path, "--transitions", 1000], tmp), match)
-    procs["bad_gamma"] = (popen(["--mdp", good, "--gamma", 1.5], tmp), "--gamma must lie in [0, 1]")
-    procs["bad_transitions"] = (popen(["--mdp", good, "--transitions", 0], tmp), "--transitions must be positive")
     results = {}
-    for name, (proc, match) in procs.items():
-        stdout, stderr = proc.communicate(timeout=120)
-        results[name] = (proc.returncode, stdout, stderr, match)
+    try:
+        for name, (proc, match) in procs.items():
+            stdout, stderr = proc.communicate(timeout=300)
+            results[name] = (proc.returncode, stdout, stderr, match)
+    finally:
+        for proc, _ in procs.values():  # only on a timeout: stop what this fixture started
+            if proc.poll() is None:
+                proc.kill()
+                proc.wait()
     return {"results": results, "good": good, "out": out}
 
 
@@ -95,22 +105,13 @@ def test_cli_success(cli_runs):
     est = torch.load(cli_runs["out"], weights_only=True)
     assert est.dtype == torch.float32 and est.shape == (S, S * A)
     # the written estimate is the one the reported error was computed from
-    model = good_model()
     mdp, logits, _ = load_mdp_file(cli_runs["good"])
-    ref = grad_log_stationary(mdp, model["logits"])
+    ref = grad_log_stationary(mdp, logits)
     err = float((est.double() - ref).norm() / ref.norm())
     assert abs(err - record["relative_error"]) < 1e-4
 
 
-BAD = [
-    "missing_logits", "missing_transition", "logits_shape", "transition_shape", "rows", "nan_logits",
-    "two_classes", "transient", "not_a_dict", "garbage", "no_such_path", "bad_gamma", "bad_transitions",
-]
-
-
-@pytest.mark.parametrize("name", BAD)
-def test_cli_bad_input(cli_runs, name):
-    rc, stdout, stderr, match = cli_runs["results"][name]
+def check_error_output(rc, stdout, stderr, match):
     assert rc == 2, (rc, stdout, stderr)
     lines = [line for line in stderr.splitlines() if line.strip()]
     assert len(lines) == 1, stderr
@@ -118,6 +119,37 @@ def test_cli_bad_input(cli_runs, name):
     assert match in lines[0], lines[0]
     assert "Traceback" not in stderr
     assert stdout.strip() == ""
+
+
+@pytest.mark.parametrize("name", SUBPROCESS_CASES)
+def test_cli_bad_input_subprocess(cli_runs, name):
+    check_error_output(*cli_runs["results"][name])
+
+
+BAD = [
+    "missing_logits", "missing_transition", "logits_shape", "transition_shape", "rows", "nan_logits",
+    "two_classes", "transient", "not_a_dict", "garbage", "no_such_path",
+]
+
+
+@pytest.mark.parametrize("name", BAD)
+def test_main_bad_input(tmp_path, capsys, name):
+    path, match = bad_files(str(tmp_path))[name]
+    rc = main(["--mdp", path, "--transitions", "1000"])
+    out = capsys.readouterr()
+    check_error_output(rc, out.out, out.err, match)
+
+
+@pytest.mark.parametrize(
+    "args,match",
+    [(["--gamma", "1.5"], "--gamma must lie in [0, 1]"), (["--transitions", "0"], "--transitions must be positive")],
+)
+def test_main_bad_arguments(tmp_path, capsys, args, match):
+    path = str(tmp_path / "good.pt")
+    torch.save(good_model(), path)
+    rc = main(["--mdp", path, *args])
+    out = capsys.readouterr()
+    check_error_output(rc, out.out, out.err, match)
 
 
 def test_verify_discounted_in_process(tmp_path):
@@ -133,6 +165,6 @@ def test_verify_discounted_in_process(tmp_path):
     ref = td_fixed_point(mdp, logits, 0.9)
     est = torch.load(out, weights_only=True)
     assert abs(float((est.double() - ref).norm() / ref.norm()) - record["relative_error"]) < 1e-4
+    torch.save({k: v for k, v in model.items() if k != "logits"}, path)
     with pytest.raises(VerifyInputError, match="missing key 'logits'"):
-        torch.save({k: v for k, v in model.items() if k != "logits"}, path)
         load_mdp_file(path)

@@ -209,21 +209,25 @@ class GaussianMLPScore(ScoreFunction):
             layer = layers[i]
             if isinstance(layer, nn.Linear):
                 # frozen (requires_grad=False) parameters have no column
-                if id(layer.weight) in col:
-                    o, nw = col[id(layer.weight)], layer.weight.numel()
-                    torch.mul(delta[:, :, None], acts[i][:, None, :], out=out[:, o : o + nw].view(B, *layer.weight.shape))
-                if layer.bias is not None and id(layer.bias) in col:
-                    o = col[id(layer.bias)]
-                    out[:, o : o + layer.bias.numel()] = delta
+                w = layer.weight
+                o = col.get(id(w))
+                if o is not None:
+                    torch.mul(delta.unsqueeze(2), acts[i].unsqueeze(1), out=out.narrow(1, o, w.numel()).view(B, *w.shape))
+                b = layer.bias
+                if b is not None:
+                    o = col.get(id(b))
+                    if o is not None:
+                        out.narrow(1, o, b.numel()).copy_(delta)
                 if i > 0:
-                    delta = delta @ layer.weight
+                    delta = delta @ w
             elif isinstance(layer, nn.Tanh):
                 delta = delta * (1 - acts[i + 1] ** 2) if i + 1 < len(acts) else delta * (1 - loc**2)
             elif isinstance(layer, nn.ReLU):
                 delta = delta * (acts[i] > 0)
-        if self.gmlp.learn_std and id(self.gmlp.log_std) in col:
-            o = col[id(self.gmlp.log_std)]
-            out[:, o : o + z.shape[-1]] = z * z * inv_var - 1
+        if self.gmlp.learn_std:
+            o = col.get(id(self.gmlp.log_std))
+            if o is not None:
+                out.narrow(1, o, z.shape[-1]).copy_(z * z * inv_var - 1)
         return out
 
 

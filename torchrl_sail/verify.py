@@ -3,6 +3,7 @@
 Usage::
 
     python -m torchrl_sail.verify --mdp FILE [--gamma G] [--transitions N] [--seed S] [--out OUT]
+                                  [--behavior-logits-key KEY [--no-weights]]
 
 ``FILE`` is a ``torch.save``d dict with ``transition [S, A, S]`` (each ``[s, a]``
 row sums to 1), ``initial [S]`` and ``logits [S, A]`` (the policy); other keys
@@ -45,7 +46,9 @@ def load_mdp_file(path: str) -> tuple[TabularMDP, torch.Tensor, dict]:
     try:
         raw = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as err:  # noqa: BLE001 - any unreadable file is a user error here
-        raise VerifyInputError(f"cannot read {path} with torch.load: {err}") from None
+        # torch.load's messages span many lines: keep the first, the CLI prints one line
+        detail = next((line.strip() for line in str(err).splitlines() if line.strip()), type(err).__name__)
+        raise VerifyInputError(f"cannot read {path} with torch.load: {detail}") from None
     if not isinstance(raw, dict):
         raise VerifyInputError(f"{path} must hold a dict, found {type(raw).__name__}")
     for key in ("transition", "initial", "logits"):
@@ -99,6 +102,8 @@ def estimate_state_dist_grad(
     lr: float = 0.05,
     average_from: float = 0.5,
     average_every: int = 4,
+    behavior_logits: torch.Tensor | None = None,
+    weighting: dict | None = None,
 ) -> Estimate:
     """Learn ``f`` on-policy with :class:`StateDistGradLoss` and return it centred.
 
@@ -107,6 +112,11 @@ def estimate_state_dist_grad(
     the ``1 / lr`` visits a constant-step TD iterate remembers, or averaging
     removes little noise), and centres with the mean of ``f`` over the states
     sampled in that phase.
+
+    With ``behavior_logits`` the transitions come from that policy and are
+    weighted by :class:`~torchrl_sail.data.OffPolicyWeights` (keyword
+    arguments from ``weighting``; ``{"mode": "none"}`` turns them off); the
+    centring then uses the same weights.
     """
     from torchrl.collectors import Collector
 
@@ -116,6 +126,13 @@ def estimate_state_dist_grad(
     actor = make_tabular_actor(S, A, logits)
     f = make_tabular_grad_net(S, S * A)
     loss = StateDistGradLoss(f, actor, gamma=gamma)
+    behavior = actor if behavior_logits is None else make_tabular_actor(S, A, behavior_logits)
+    weigher = None
+    if behavior_logits is not None:
+        from .data import OffPolicyWeights
+
+        weigher = OffPolicyWeights(actor, carry=True, **(weighting or {}))
+        loss.set_keys(weight=weigher.out_key)
     frames_per_batch = num_envs * steps_per_batch
     n_batches = max(1, -(-transitions // frames_per_batch))
     start_avg = int(n_batches * average_from)
@@ -124,9 +141,11 @@ def estimate_state_dist_grad(
     visits = torch.zeros(S, dtype=torch.float64)
     n_avg = 0
     t0 = time.perf_counter()
-    collector = Collector(env, actor, frames_per_batch=frames_per_batch, total_frames=n_batches * frames_per_batch)
+    collector = Collector(env, behavior, frames_per_batch=frames_per_batch, total_frames=n_batches * frames_per_batch)
     try:
         for i, batch in enumerate(collector):
+            if weigher is not None:
+                batch = weigher(batch)
             if i < start_avg:
                 loss.online_update_(batch, lr=lr)
                 continue
@@ -134,7 +153,8 @@ def estimate_state_dist_grad(
                 loss.online_update_(chunk, lr=lr)
                 n_avg += 1
                 avg += (table.double() - avg) / n_avg
-            visits += torch.bincount(batch.get(("next", "observation")).reshape(-1), minlength=S).double()
+            w = None if weigher is None else batch.get(weigher.out_key).reshape(-1).double()
+            visits += torch.bincount(batch.get(("next", "observation")).reshape(-1), weights=w, minlength=S).double()
     finally:
         collector.shutdown()
         torch.set_num_threads(1)
@@ -144,15 +164,44 @@ def estimate_state_dist_grad(
     return Estimate(centred=centred.float(), transitions=n_batches * frames_per_batch, seconds=seconds)
 
 
-def verify(path: str, *, gamma: float = 1.0, transitions: int = 1_000_000, seed: int = 0, out: str | None = None) -> dict:
+def verify(
+    path: str,
+    *,
+    gamma: float = 1.0,
+    transitions: int = 1_000_000,
+    seed: int = 0,
+    out: str | None = None,
+    behavior_logits_key: str | None = None,
+    weighting: dict | None = None,
+) -> dict:
     """Run the check on ``path``; write the estimate to ``out``; return the JSON record."""
     if not 0.0 <= gamma <= 1.0:
         raise VerifyInputError(f"--gamma must lie in [0, 1], got {gamma}")
     if transitions <= 0:
         raise VerifyInputError(f"--transitions must be positive, got {transitions}")
-    mdp, logits, _ = load_mdp_file(path)
+    mdp, logits, raw = load_mdp_file(path)
+    behavior = None
+    if behavior_logits_key is not None:
+        if behavior_logits_key not in raw:
+            raise VerifyInputError(f"{path} has no key {behavior_logits_key!r} for the behaviour logits (found {sorted(map(str, raw))})")
+        behavior = raw[behavior_logits_key]
+        if not isinstance(behavior, torch.Tensor) or behavior.shape != logits.shape:
+            raise VerifyInputError(
+                f"{behavior_logits_key!r} must be a tensor of shape [S, A] = {list(logits.shape)}, "
+                f"got {list(behavior.shape) if isinstance(behavior, torch.Tensor) else type(behavior).__name__}"
+            )
+        if not behavior.is_floating_point() or not torch.isfinite(behavior).all():
+            raise VerifyInputError(f"{behavior_logits_key!r} must be a finite float tensor")
+        behavior = behavior.float()
+        try:  # the behaviour policy must visit every state too
+            from .tabular import stationary_distribution
+
+            stationary_distribution(mdp, behavior, require_positive=True)
+        except ChainError as err:
+            raise VerifyInputError(f"the behaviour policy's chain is not usable: {err}") from None
     ref = reference(mdp, logits, gamma)
-    est = estimate_state_dist_grad(mdp, logits, gamma=gamma, transitions=transitions, seed=seed)
+    est = estimate_state_dist_grad(mdp, logits, gamma=gamma, transitions=transitions, seed=seed,
+                                   behavior_logits=behavior, weighting=weighting)
     err = (est.centred.double() - ref).norm() / ref.norm().clamp_min(1e-300)
     if out:
         from .utils.io import atomic_torch_save
@@ -167,6 +216,8 @@ def verify(path: str, *, gamma: float = 1.0, transitions: int = 1_000_000, seed:
         "seed": seed,
         "seconds": round(est.seconds, 3),
         "out": out,
+        "off_policy": behavior_logits_key is not None,
+        "weights": None if behavior_logits_key is None else (weighting or {}).get("mode", "trace"),
     }
 
 
@@ -177,12 +228,27 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--transitions", type=int, default=1_000_000)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--out", default=None, help="where to write the centred estimate [S, S*A]")
+    parser.add_argument("--behavior-logits-key", default=None,
+                        help="key of an [S, A] entry with a behaviour policy's logits: learn off-policy")
+    parser.add_argument("--no-weights", action="store_true", help="off-policy without importance weights")
+    parser.add_argument("--weight-mode", default="trace", choices=["trace", "rho"])
+    parser.add_argument("--truncation", type=float, default=None, help="c, the truncation of rho")
+    parser.add_argument("--beta", type=float, default=None, help="emphatic trace decay")
+    parser.add_argument("--trace-clip", type=float, default=None, help="upper clip of the trace F")
     args = parser.parse_args(argv)
     torch.set_num_threads(1)
+    weighting = {"mode": "none" if args.no_weights else args.weight_mode}
+    for name in ("truncation", "beta", "trace_clip"):
+        if getattr(args, name) is not None:
+            weighting[name] = getattr(args, name)
+    if args.behavior_logits_key is None and (args.no_weights or len(weighting) > 1):
+        print("error: --no-weights and the weight options need --behavior-logits-key", file=sys.stderr)
+        return 2
     try:
-        record = verify(args.mdp, gamma=args.gamma, transitions=args.transitions, seed=args.seed, out=args.out)
+        record = verify(args.mdp, gamma=args.gamma, transitions=args.transitions, seed=args.seed, out=args.out,
+                        behavior_logits_key=args.behavior_logits_key, weighting=weighting)
     except VerifyInputError as err:
-        print(f"error: {err}", file=sys.stderr)
+        print("error: " + " ".join(str(err).split()), file=sys.stderr)  # always one line
         return 2
     print(json.dumps(record))
     return 0

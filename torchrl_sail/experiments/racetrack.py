@@ -133,8 +133,12 @@ def run(cfg: DictConfig, run_dir: str, logger=None) -> dict:
     return results
 
 
-def train_sail(cfg: DictConfig, rt, demos, logger=None):
-    """Algorithm 1 on the racetrack from the supervised start; returns ``(probs, history, timings)``."""
+def build_sail_trainer(cfg: DictConfig, rt, demos, logger=None):
+    """The racetrack's :class:`SAILTrainer` (collector, losses, optimiser) from the supervised start.
+
+    Returns ``(trainer, policy)`` where ``policy`` is the trained
+    :class:`~torchrl_sail.modules.TabularSoftmaxPolicy`.
+    """
     from torchrl.collectors import Collector
 
     S, A = rt.mdp.num_states, rt.num_actions
@@ -165,6 +169,13 @@ def train_sail(cfg: DictConfig, rt, demos, logger=None):
     )
     trainer = SAILTrainer(collector, td_loss, objective, opt, demos, config, eval_fn=eval_fn, logger=logger,
                           generator=torch.Generator().manual_seed(int(cfg.seed)))
+    return trainer, policy
+
+
+def train_sail(cfg: DictConfig, rt, demos, logger=None):
+    """Algorithm 1 on the racetrack from the supervised start; returns ``(probs, history, timings)``."""
+    trainer, policy = build_sail_trainer(cfg, rt, demos, logger=logger)
+    collector = trainer.collector
     try:
         trainer.train()
     finally:

@@ -84,8 +84,8 @@ class StateDistGradLoss(LossModule):
         >>> out = loss(td)
         >>> out["loss_state_dist_grad"].backward()
         >>> loss.online_update_(td, lr=0.1)
-        >>> f.module.table[1, :2]
-        tensor([ 0.0500, -0.0500])
+        >>> f.module.table.data[1, :2]  # 0.1 * (f(0) + g(0, 1)), g = e_1 - pi(.|0)
+        tensor([-0.0500,  0.0500])
     """
 
     @dataclass
@@ -209,15 +209,75 @@ class StateDistGradLoss(LossModule):
     @dispatch
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         """``loss_state_dist_grad`` (and the detached metric ``td_error``)."""
+        # Speed (see benchmarks/bench_td_neural.py), with the results and errors
+        # of the plain path: the finiteness of the scores is implied by that of
+        # the loss (checked exactly, first, only when the loss is not finite),
+        # and a plain TensorDictModule ``f`` whose parameters are
+        # ``grad_net_params`` themselves is called on the tensors directly (no
+        # ``to_module`` swap, no TensorDict round trip).
+        from tensordict.utils import unravel_key
+        from torch.nn.modules import module as torch_module
+
+        owner = type(self).__name__
         self._check_inputs(tensordict)
-        g = self._scores(tensordict)
+        score_key = self.tensor_keys.score
+        g = tensordict.get(score_key, default=None)
+        if g is None:
+            if self.score_fn is None:
+                require_key(tensordict, score_key, owner, "no policy was given to compute scores")
+            require_key(tensordict, self.tensor_keys.action, owner)
+            g = self.score_fn(tensordict)
+        if g.shape[-1] != self.num_params:
+            require_finite(g, score_key, owner)
+            raise ValueError(f"{owner}: score has {g.shape[-1]} entries, expected |theta| = {self.num_params}")
         w = self._weights(tensordict)
-        with self.grad_net_params.to_module(self.grad_net, preserve_module_state=False):
+        nxt = tensordict.get("next")
+
+        gn = self.grad_net
+        direct = (
+            type(gn) is TensorDictModule
+            and gn._kwargs is None
+            and gn.method is None
+            and not gn.method_kwargs
+            and not gn._get_kwargs
+            and len(gn.out_keys) == 1
+            and unravel_key(gn.out_keys[0]) == unravel_key(self.tensor_keys.state_dist_grad)
+            and not (gn._forward_hooks or gn._forward_pre_hooks or gn._backward_hooks or gn._backward_pre_hooks)
+            and not any(
+                getattr(torch_module, h, None)  # torch's global module hooks
+                for h in ("_global_forward_hooks", "_global_forward_pre_hooks", "_global_backward_hooks", "_global_backward_pre_hooks")
+            )
+        )
+        if direct:
+            own = dict(gn.named_parameters(remove_duplicate=False))
+            own.update(gn.named_buffers(remove_duplicate=False))
+            params = list(self.grad_net_params.items(True, True))
+            direct = len(params) == len(own) and all(own.get(".".join(k)) is v for k, v in params)
+        f_s = f_next = None
+        if direct:
+            in_keys = gn.in_keys
             with torch.no_grad():
-                f_s = self._f(tensordict)
-            f_next = self._f(tensordict.get("next"))
-        err = (self.gamma * f_s + g).detach() - f_next
-        loss = 0.5 * err.pow(2).sum(-1)
+                f_s = gn.module(*[tensordict.get(k) for k in in_keys])
+            if isinstance(f_s, torch.Tensor):
+                f_next = gn.module(*[nxt.get(k) for k in in_keys])
+        if not isinstance(f_next, torch.Tensor):  # the general path
+            with self.grad_net_params.to_module(gn, preserve_module_state=False):
+                with torch.no_grad():
+                    f_s = self._f(tensordict)
+                f_next = self._f(nxt)
+        else:
+            for out in (f_s, f_next):
+                if out.shape[-1] != self.num_params:
+                    require_finite(g, score_key, owner)
+                    raise ValueError(
+                        f"{owner}: grad_net output has {out.shape[-1]} entries, "
+                        f"but the policy has |theta| = {self.num_params} parameters"
+                    )
+        with torch.no_grad():
+            target = f_s + g if self.gamma == 1.0 else self.gamma * f_s + g
+        err = target - f_next
+        sq = err.pow(2).sum(-1)  # ||err||^2 per transition
+        loss = 0.5 * sq
         if w is not None:
             loss = loss * w
         if self.reduction == "mean":
@@ -225,12 +285,11 @@ class StateDistGradLoss(LossModule):
         elif self.reduction == "sum":
             loss = loss.sum()
         if not torch.isfinite(loss).all():
+            require_finite(g, score_key, owner)
             raise TDDivergenceError(
-                f"{type(self).__name__}: the TD loss is not finite: f_w diverged (lower the TD learning rate)"
+                f"{owner}: the TD loss is not finite: f_w diverged (lower the TD learning rate)"
             )
-        return TensorDict(
-            {"loss_state_dist_grad": loss, "td_error": err.detach().norm(dim=-1).mean()}, batch_size=[]
-        )
+        return TensorDict({"loss_state_dist_grad": loss, "td_error": sq.detach().sqrt().mean()}, batch_size=[])
 
     # ---------------------------------------------------- tabular fast path
     @torch.no_grad()

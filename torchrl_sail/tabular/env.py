@@ -27,8 +27,7 @@ class TabularEnv(EnvBase):
         >>> P = torch.softmax(torch.randn(5, 2, 5), -1)
         >>> env = TabularEnv(TabularMDP.from_dense(P, torch.full((5,), 0.2)), num_envs=3)
         >>> check_env_specs(env)
-        >>> env.set_seed(0)
-        0
+        >>> _ = env.set_seed(0)
         >>> env.rollout(4)["next", "observation"].shape
         torch.Size([3, 4])
     """

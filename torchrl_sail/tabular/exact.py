@@ -155,7 +155,8 @@ def _continuation_matrix(mdp: TabularMDP) -> torch.Tensor:
     S, A, K = mdp.successors.shape
     rows = torch.arange(S * A).repeat_interleave(K)
     vals = (mdp.probs.to(torch.float64) * (~mdp.terminal)[mdp.successors].to(torch.float64)).reshape(-1)
-    coo = torch.sparse_coo_tensor(torch.stack([rows, mdp.successors.reshape(-1).long()]), vals, (S * A, S))
+    coo = torch.sparse_coo_tensor(torch.stack([rows, mdp.successors.reshape(-1).long()]), vals, (S * A, S),
+                                  check_invariants=True)
     return coo.coalesce().to_sparse_csr()
 
 

@@ -31,7 +31,7 @@ def sample_episodes(
         >>> mdp = TabularMDP.from_dense(P, torch.tensor([1.0, 0.0]), reward=torch.ones(2, 1),
         ...                             terminal=torch.tensor([False, True]))
         >>> sample_episodes(mdp, torch.ones(2, 1), 3, 10).returns
-        tensor([1., 1., 1.])
+        tensor([1., 1., 1.], dtype=torch.float64)
     """
     gen = torch.Generator().manual_seed(seed)
     S = mdp.num_states

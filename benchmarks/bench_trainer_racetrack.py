@@ -1,0 +1,143 @@
+"""Racetrack SAIL through the trainer vs a plain-torch loop of the same algorithm.
+
+Both start from the supervised policy and run Algorithm 1 with the paper's
+setting (20 parallel episodes per iteration, per-transition SGD lr 0.1 on a
+dense 7426 x 37130 f, RMSprop lr 0.01 on the policy):
+
+* ``trainer``: :func:`torchrl_sail.experiments.racetrack.build_sail_trainer`,
+  i.e. a TorchRL ``Collector`` over the batched :class:`TabularEnv`, the
+  ``RestartLinker``, ``StateDistGradLoss.online_update_``, ``SAILObjective``.
+* ``plain``: the same math in plain torch: env stepping on the model's
+  successor arrays, a Python loop of row updates, the closed-form policy
+  gradient, the same optimiser. No TensorDict, no TorchRL.
+
+Each round runs ``--chunk`` iterations of each variant (alternating), continuing
+its own run. Printed: iterations/s and env steps/s, and their ratio to plain.
+
+Run: ``python benchmarks/bench_trainer_racetrack.py [--quick]``.
+"""
+from __future__ import annotations
+
+import argparse
+import time
+
+import _common  # noqa: F401
+import torch
+from hydra import compose, initialize_config_module
+
+from torchrl_sail.baselines import tabular_supervised_logits
+from torchrl_sail.experiments import racetrack
+
+
+class PlainSAIL:
+    """Algorithm 1 on a tabular MDP in plain torch (the benchmark's reference)."""
+
+    def __init__(self, mdp, logits0, demo_s, demo_a, *, n_envs=20, steps=5, td_lr=0.1, policy_lr=0.01,
+                 max_steps=500, seed=0):
+        self.succ, self.cdf = mdp.successors, mdp.probs.float().cumsum(-1)
+        self.cdf[..., -1] = 1 + 1e-6
+        self.terminal = mdp.terminal
+        self.start = int(mdp.initial.argmax())
+        S, A = logits0.shape
+        self.S, self.A = S, A
+        self.table = torch.zeros(S, S * A)
+        self.logits = logits0.clone().requires_grad_(True)
+        self.opt = torch.optim.RMSprop([self.logits], lr=policy_lr)
+        self.demo_s, self.demo_a = demo_s, demo_a
+        self.n, self.steps, self.td_lr, self.max_steps = n_envs, steps, td_lr, max_steps
+        self.state = torch.full((n_envs,), self.start)
+        self.count = torch.zeros(n_envs, dtype=torch.long)
+        self.gen = torch.Generator().manual_seed(seed)
+        self.frames = 0
+
+    def iteration(self):
+        done_eps, sampled = 0, []
+        while done_eps < self.n:
+            s_hist, a_hist, n_hist = [], [], []
+            with torch.no_grad():
+                probs = torch.softmax(self.logits, -1)
+                for _ in range(self.steps):
+                    s = self.state
+                    a = torch.multinomial(probs[s], 1, generator=self.gen).squeeze(-1)
+                    k = (torch.rand(self.n, generator=self.gen)[:, None] >= self.cdf[s, a]).sum(-1)
+                    nxt = self.succ[s, a, k]
+                    self.count += 1
+                    term = self.terminal[nxt]
+                    done = term | (self.count >= self.max_steps)
+                    reset = torch.where(done, torch.full_like(nxt, self.start), nxt)
+                    # wrap: a terminating step leads to the reset state
+                    s_hist.append(s)
+                    a_hist.append(a)
+                    n_hist.append(torch.where(term, reset, nxt))
+                    self.state = reset
+                    self.count = torch.where(done, torch.zeros_like(self.count), self.count)
+                    done_eps += int(done.sum())
+                ss = torch.stack(s_hist, 1).reshape(-1).tolist()  # env-major, time-ordered
+                aa = torch.stack(a_hist, 1).reshape(-1).tolist()
+                nn_ = torch.stack(n_hist, 1).reshape(-1).tolist()
+                A, c, T = self.A, self.td_lr, self.table
+                G = -probs
+                for s, a, sn in zip(ss, aa, nn_):
+                    row = T[sn]
+                    if s != sn:  # (a self-loop keeps the row: 1 - c + c * gamma = 1)
+                        row.mul_(1 - c).add_(T[s], alpha=c)
+                    blk = row[s * A:(s + 1) * A]
+                    blk.add_(G[s], alpha=c)
+                    blk[a] += c
+                sampled.append(torch.tensor(ss))
+                self.frames += len(ss)
+        with torch.no_grad():
+            mu = self.table[torch.cat(sampled)].mean(0)
+            direction = self.table[self.demo_s].mean(0) - mu
+        logp = torch.log_softmax(self.logits[self.demo_s], -1).gather(-1, self.demo_a[:, None]).mean()
+        loss = -logp - (direction * self.logits.flatten()).sum()
+        self.opt.zero_grad()
+        loss.backward()
+        self.opt.step()
+
+
+def main():
+    parser = argparse.ArgumentParser()
+    parser.add_argument("--quick", action="store_true")
+    parser.add_argument("--chunk", type=int, default=50)
+    parser.add_argument("--rounds", type=int, default=5)
+    args = parser.parse_args()
+    torch.set_num_threads(1)
+    chunk, rounds = (10, 2) if args.quick else (args.chunk, args.rounds)
+    with initialize_config_module("torchrl_sail.conf", version_base="1.3"):
+        cfg = compose("config", overrides=["domain=racetrack", "trainer.progress=false", "trainer.eval_interval=0",
+                                           "logger.backend=none"])
+    rt, oracle = racetrack.build_racetrack(cfg.domain)
+    demos = racetrack.oracle_demonstrations(rt, oracle, 100, 0)
+    trainer, _ = racetrack.build_sail_trainer(cfg, rt, demos)
+    S, A = rt.mdp.num_states, rt.num_actions
+    logits0 = tabular_supervised_logits(demos, S, A, logit_scale=float(cfg.algo.init_logit_scale))
+    plain = PlainSAIL(rt.mdp, logits0, demos["observation"], demos["action"])
+    rates = {"trainer": {"it": [], "steps": []}, "plain": {"it": [], "steps": []}}
+
+    def run(name):
+        f0 = trainer.state.frames if name == "trainer" else plain.frames
+        t0 = time.perf_counter()
+        for _ in range(chunk):
+            trainer.step() if name == "trainer" else plain.iteration()
+        dt = time.perf_counter() - t0
+        f1 = trainer.state.frames if name == "trainer" else plain.frames
+        rates[name]["it"].append(chunk / dt)
+        rates[name]["steps"].append((f1 - f0) / dt)
+
+    for r in range(rounds):
+        for name in (("trainer", "plain") if r % 2 == 0 else ("plain", "trainer")):
+            run(name)
+    trainer.collector.shutdown()
+    print(f"\nracetrack SAIL, {rounds} rounds x {chunk} iterations per variant (medians)")
+    print(f"{'variant':<10}{'iterations/s':>14}{'env steps/s':>14}{'it/s vs plain':>16}{'steps/s vs plain':>18}")
+    med = {n: {k: sorted(v)[len(v) // 2] for k, v in d.items()} for n, d in rates.items()}
+    for n in ("trainer", "plain"):
+        print(f"{n:<10}{med[n]['it']:>14.1f}{med[n]['steps']:>14,.0f}"
+              f"{med[n]['it'] / med['plain']['it']:>15.2f}x{med[n]['steps'] / med['plain']['steps']:>17.2f}x")
+    print("per-round iterations/s:", {n: [round(x, 1) for x in d["it"]] for n, d in rates.items()})
+    print("trainer time split (s):", {k: round(v, 2) for k, v in trainer.timings.items()})
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,80 @@
+"""The validating demonstration loader names every problem it finds."""
+import os
+
+import pytest
+import torch
+from tensordict import TensorDict
+from torchrl.data import Bounded, Categorical
+
+from torchrl_sail.baselines import tabular_supervised_logits, tabular_supervised_policy
+from torchrl_sail.data import DemonstrationError, load_demonstrations, save_demonstrations
+
+
+def demos(n=5):
+    return TensorDict({"observation": torch.arange(n), "action": torch.arange(n) % 3,
+                       "next": {"observation": torch.arange(n) + 1}}, [n])
+
+
+def test_roundtrip_memmap_and_torch_save(tmp_path):
+    d = demos()
+    save_demonstrations(d, tmp_path / "dir")
+    save_demonstrations(d, tmp_path / "dir")  # overwriting keeps a valid dataset
+    assert torch.equal(load_demonstrations(tmp_path / "dir", action_spec=Categorical(3))["action"], d["action"])
+    torch.save(d, tmp_path / "td.pt")
+    assert torch.equal(load_demonstrations(tmp_path / "td.pt")["observation"], d["observation"])
+    torch.save(d.to_dict(), tmp_path / "dict.pt")
+    assert load_demonstrations(tmp_path / "dict.pt").batch_size == torch.Size([5])
+    assert not [p for p in os.listdir(tmp_path) if p.startswith(".tmp")]
+
+
+def test_trajectory_shaped_demos_are_flattened():
+    d = TensorDict({"observation": torch.zeros(2, 3, 4), "action": torch.zeros(2, 3, 1)}, [2, 3])
+    out = load_demonstrations(d, action_spec=Bounded(-1, 1, (1,)), observation_shapes={"observation": (4,)})
+    assert out.batch_size == torch.Size([6])
+
+
+@pytest.mark.parametrize(
+    "data, checks, message",
+    [
+        (TensorDict({"observation": torch.arange(3)}, [3]), {}, "missing key 'action'"),
+        (TensorDict({"action": torch.arange(3)}, [3]), {}, "missing key 'observation'"),
+        (TensorDict({"observation": torch.zeros(0), "action": torch.zeros(0)}, [0]), {}, "empty"),
+        (TensorDict({"observation": torch.tensor([0.0, float("nan")]), "action": torch.tensor([0, 1])}, [2]), {}, "NaN"),
+        (TensorDict({"observation": torch.arange(3), "action": torch.tensor([0, 1, 5])}, [3]),
+         {"action_spec": Categorical(3)}, "outside the action spec"),
+        (TensorDict({"observation": torch.arange(3), "action": torch.tensor([0.0, 1.0, 2.0])}, [3]),
+         {"action_spec": Categorical(3)}, "integer actions"),
+        (TensorDict({"observation": torch.zeros(3, 4), "action": torch.zeros(3, 2)}, [3]),
+         {"action_spec": Bounded(-1, 1, (4,))}, "shape"),
+        (TensorDict({"observation": torch.zeros(3, 4), "action": torch.full((3, 4), 2.0)}, [3]),
+         {"action_spec": Bounded(-1, 1, (4,))}, "bounds"),
+        (TensorDict({"observation": torch.zeros(3, 5), "action": torch.zeros(3, 4)}, [3]),
+         {"observation_shapes": {"observation": (24,)}}, "per-step shape"),
+        (TensorDict({"observation": torch.zeros(3), "action": torch.zeros(3)}, []), {}, "no batch dimension"),
+    ],
+)
+def test_bad_demonstrations_named(data, checks, message):
+    with pytest.raises(DemonstrationError, match=message):
+        load_demonstrations(data, **checks)
+
+
+def test_bad_paths_named(tmp_path):
+    with pytest.raises(DemonstrationError, match="no demonstrations at"):
+        load_demonstrations(tmp_path / "nope")
+    (tmp_path / "junk.pt").write_bytes(b"not a torch file")
+    with pytest.raises(DemonstrationError, match="cannot read"):
+        load_demonstrations(tmp_path / "junk.pt")
+    torch.save([1, 2], tmp_path / "list.pt")
+    with pytest.raises(DemonstrationError, match="holds a list"):
+        load_demonstrations(tmp_path / "list.pt")
+
+
+def test_tabular_supervised_baseline():
+    d = TensorDict({"observation": torch.tensor([0, 0, 0, 2]), "action": torch.tensor([1, 1, 0, 2])}, [4])
+    probs, seen = tabular_supervised_policy(d, 4, 3)
+    assert seen.tolist() == [True, False, True, False]
+    assert probs[0].tolist() == [0.0, 1.0, 0.0]  # majority action
+    assert probs[2].tolist() == [0.0, 0.0, 1.0]
+    assert torch.allclose(probs[1], torch.full((3,), 1 / 3))
+    logits = tabular_supervised_logits(d, 4, 3, logit_scale=7.0)
+    assert logits[0].tolist() == [0.0, 7.0, 0.0] and logits[3].tolist() == [0.0, 0.0, 0.0]
