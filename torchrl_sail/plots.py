@@ -27,16 +27,19 @@ def plot_fig1(results: dict, path: str) -> None:
     fig, axes = plt.subplots(1, ncols, figsize=(4.2 * ncols, 3.6))
     ax = axes[0]
     names = [n for n in ("supervised", "sail") if n in pols]
-    ref = pols[names[0]]
-    width = 0.8 / (len(names) + 1)
-    for i, (label, key, chance) in enumerate((("all states", "optimal_action_mass_all", None),
-                                              ("visited states", "optimal_action_mass_visited", None))):
+    width = 0.8 / len(names)
+    groups = (("all states", "optimal_action_mass_all", "states_all"),
+              ("visited states", "optimal_action_mass_visited", "states_visited"))
+    for i, (_, key, count) in enumerate(groups):
         for j, n in enumerate(names):
-            ax.bar(i + j * width, pols[n][key], width, label=n if i == 0 else None, color=f"C{j}")
-        ch = ref["chance_all"] if i == 0 else max(p["chance_visited"] for p in pols.values())
-        ax.bar(i + len(names) * width, ch, width, label="chance" if i == 0 else None, color="0.7")
-    ax.set_xticks([i + width * len(names) / 2 for i in range(2)], ["all states", "visited states"])
-    ax.set_ylabel("sum of pi(optimal action | s)")
+            mean = pols[n][key] / max(1, pols[n][count])
+            ax.bar(i + (j - (len(names) - 1) / 2) * width, mean, width, label=n if i == 0 else None, color=f"C{j}")
+            ax.text(i + (j - (len(names) - 1) / 2) * width, mean, f"{pols[n][key]:.0f}/{pols[n][count]}",
+                    ha="center", va="bottom", fontsize=7)
+    ax.axhline(0.2, color="0.5", ls="--", label="chance (1/5)")
+    ax.set_xticks(range(2), [g[0] for g in groups])
+    ax.set_ylim(0, 1.05)
+    ax.set_ylabel("mean pi(optimal action | s)  (label: soft count / states)")
     ax.set_title("(a) agreement with the optimal policy")
     ax.legend(fontsize=8)
     ax = axes[1]

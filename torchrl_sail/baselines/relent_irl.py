@@ -318,9 +318,14 @@ def greedy_value_iteration(mdp: TabularMDP, gamma: float = 0.99, *, tie_tol: flo
     R = mdp.expected_reward().to(torch.float64).reshape(S * A)
     rmax = float(mdp.rewards.abs().max()) or 1.0
     V = torch.zeros(S, dtype=torch.float64)
+    # one column per successor slot: K fused multiply-adds beat a [S*A, K] reduction
+    cols = [(succ[:, j].contiguous(), (gamma * P[:, j]).contiguous()) for j in range(K)]
 
     def backup(V):
-        return (R + gamma * (P * V[succ]).sum(-1)).view(S, A)
+        out = R.clone()
+        for s_j, p_j in cols:
+            out.addcmul_(p_j, V[s_j])
+        return out.view(S, A)
 
     k = 0
     for k in range(1, max_iter + 1):
@@ -394,7 +399,9 @@ def relent_irl_score(
     ``seed + j``, step limit ``max_steps``, default ``rt.config.max_steps``),
     learns ``theta`` (:func:`relent_irl_reward`, ``reward_kwargs`` passed on),
     takes the policy (:func:`relent_irl_policy`, discount ``gamma``) and scores
-    it exactly within the step limit (:func:`finite_horizon_return`).
+    it exactly within the step limit (:func:`finite_horizon_return`);
+    ``finish_rates`` are the exact probabilities of ending the episode in a
+    terminal state within the limit.
     ``pad_absorbing`` counts the terminal state for the rest of the feature
     window and pays it accordingly in the policy step.
 
@@ -411,7 +418,9 @@ def relent_irl_score(
         sup, _ = tabular_supervised_policy(demos, mdp.num_states, mdp.num_actions)
         supervised_score = finite_horizon_return(mdp, sup, limit)
     absorbing = mdp.terminal if pad_absorbing else None
-    scores, seconds = [], []
+    # P(the episode ends in a terminal state within the limit), by the same exact recursion
+    reach = replace(mdp, rewards=mdp.terminal[mdp.successors.long()].to(mdp.rewards.dtype))
+    scores, finish, seconds = [], [], []
     for j in range(trials):
         t0 = time.perf_counter()
         samples = sample_uniform_episodes(mdp, n_sample_episodes, limit, seed=seed + j)
@@ -422,6 +431,7 @@ def relent_irl_score(
             steps = math.inf if pad_absorbing else 0.0
         probs = relent_irl_policy(mdp, theta, gamma, absorbing_steps=steps)
         scores.append(finite_horizon_return(mdp, probs, limit))
+        finish.append(finite_horizon_return(reach, probs, limit))
         seconds.append(time.perf_counter() - t0)
     s = torch.tensor(scores, dtype=torch.float64)
     bounded = s.clamp_min(supervised_score)
@@ -433,6 +443,7 @@ def relent_irl_score(
         "min": float(s.min()),
         "max": float(s.max()),
         "scores": scores,
+        "finish_rates": finish,
         "supervised_score": float(supervised_score),
         "bounded_mean": float(bounded.mean()),
         "bounded_of_mean": max(float(s.mean()), float(supervised_score)),

@@ -321,26 +321,41 @@ class StateDistGradLoss(LossModule):
         # Speed (see benchmarks/bench_td_tabular.py): python lists instead of
         # per-step tensor indexing, one row view per distinct state, one fused
         # lerp pass for gamma == 1, no-op self-loop scalings skipped, and the
-        # score added pre-scaled (c * g).
-        rows: dict[int, torch.Tensor] = {}
+        # score added pre-scaled (c * g). With several torch threads each row
+        # is handled in pieces below torch's parallel grain (32768 entries):
+        # a parallel region per row op made this 15-25x slower on a busy
+        # 2-core machine (one thread: one piece).
+        P = table.shape[-1]
+        n_pieces = 1 if torch.get_num_threads() == 1 else -(-P // 32768)
+        bounds = [(k * P // n_pieces, (k + 1) * P // n_pieces) for k in range(n_pieces)]
+        rows: dict[int, tuple[torch.Tensor, ...]] = {}
 
-        def row_of(i: int) -> torch.Tensor:
+        def pieces_of(i: int) -> tuple[torch.Tensor, ...]:
             r = rows.get(i)
             if r is None:
-                r = rows[i] = table[i]
+                row = table[i]
+                r = rows[i] = (row,) if n_pieces == 1 else tuple(row[a:b] for a, b in bounds)
             return r
 
-        def bootstrap(si: int, ni: int, c: float) -> torch.Tensor:
-            # row f[s'] <- (1 - c) f[s'] + c gamma f[s]; returns the row f[s']
-            row = row_of(ni)
+        def bootstrap(si: int, ni: int, c: float) -> tuple[torch.Tensor, ...]:
+            # row f[s'] <- (1 - c) f[s'] + c gamma f[s]; returns the pieces of f[s']
+            dst = pieces_of(ni)
             if si == ni:  # aliasing: f[s] is f[s'] itself; a no-op when gamma == 1
                 if gamma != 1.0:
-                    row.mul_(1.0 - c + c * gamma)
-            elif gamma == 1.0:
-                row.lerp_(row_of(si), c)
+                    for d in dst:
+                        d.mul_(1.0 - c + c * gamma)
+            elif n_pieces == 1:
+                if gamma == 1.0:
+                    dst[0].lerp_(pieces_of(si)[0], c)
+                else:
+                    dst[0].mul_(1.0 - c).add_(pieces_of(si)[0], alpha=c * gamma)
             else:
-                row.mul_(1.0 - c).add_(row_of(si), alpha=c * gamma)
-            return row
+                for d, q in zip(dst, pieces_of(si)):
+                    if gamma == 1.0:
+                        d.lerp_(q, c)
+                    else:
+                        d.mul_(1.0 - c).add_(q, alpha=c * gamma)
+            return dst
 
         if self.tensor_keys.score not in td.keys(True) and isinstance(self.score_fn, TabularSoftmaxScore):
             bs, vals = self.score_fn.blocks(td)
@@ -350,16 +365,18 @@ class StateDistGradLoss(LossModule):
             scaled = (vals * gains[:, None]).unbind(0)  # c * g block per transition
             if table.is_contiguous():  # block s of row s' as one slice of the flat table
                 flat = table.view(-1)
-                offsets = (sn * table.shape[-1] + bs * A).tolist()
+                offsets = (sn * P + bs * A).tolist()
                 for si, ni, c, o, v in zip(s.tolist(), sn.tolist(), gains.tolist(), offsets, scaled):
                     bootstrap(si, ni, c)
                     flat[o : o + A].add_(v)
             else:
                 for si, ni, c, lo, v in zip(s.tolist(), sn.tolist(), gains.tolist(), (bs * A).tolist(), scaled):
-                    bootstrap(si, ni, c)[lo : lo + A].add_(v)
+                    bootstrap(si, ni, c)
+                    table[ni, lo : lo + A].add_(v)
         else:
             g = self._scores(td)
             for si, ni, c, gi in zip(s.tolist(), sn.tolist(), gains.tolist(), g.unbind(0)):
-                bootstrap(si, ni, c).add_(gi, alpha=c)
+                for d, (a, b) in zip(bootstrap(si, ni, c), bounds):
+                    d.add_(gi[a:b] if n_pieces > 1 else gi, alpha=c)
         if sn.numel() and not torch.isfinite(table[sn[-1]]).all():
             raise TDDivergenceError(f"{type(self).__name__}: f_w became non-finite (lower the TD learning rate)")
