@@ -28,6 +28,7 @@ import torch
 from tensordict import TensorDictBase
 from tensordict.utils import NestedKey
 
+from .data.episode_buffer import EpisodeAssembler, EpisodeReplayBuffer
 from .data.episodes import RestartLinker
 from .objectives import SAILObjective, StateDistGradLoss
 
@@ -52,6 +53,8 @@ class TrainerConfig:
         demo_batch_size: demonstration pairs per policy step (None: all).
         eval_interval: call ``eval_fn`` every this many iterations (0: never).
         log_interval: log training metrics every this many iterations.
+        replay_episodes: with a replay buffer, episodes sampled for the TD
+            update each iteration.
     """
 
     iterations: int = 5000
@@ -66,6 +69,7 @@ class TrainerConfig:
     log_interval: int = 10
     observation_keys: tuple = ("observation",)
     progress: bool = True
+    replay_episodes: int = 20
 
     def __post_init__(self):
         if self.first_state not in ("wrap", "none"):
@@ -100,6 +104,11 @@ class SAILTrainer:
         logger: a TorchRL logger (``log_scalar(name, value, step)``) or None.
         hooks: extra callables ``hook(trainer)`` after each iteration
             (checkpointing, early stopping).
+        replay: an :class:`~torchrl_sail.data.EpisodeReplayBuffer` for
+            off-policy SAIL: each iteration adds the newly finished episodes
+            (none when ``episodes_per_iteration == 0``: a fixed set) and the TD
+            update runs on ``replay_episodes`` episodes sampled from it, weighted
+            by the buffer's transform (set the loss's ``weight`` key to match).
 
     Examples:
         >>> # see examples/racetrack_sail.py and tests/test_trainer.py
@@ -119,6 +128,7 @@ class SAILTrainer:
         logger=None,
         hooks: list[Callable] | None = None,
         generator: torch.Generator | None = None,
+        replay: EpisodeReplayBuffer | None = None,
     ) -> None:
         if demonstrations.batch_size.numel() == 0:
             raise ValueError("SAILTrainer: the demonstrations are empty")
@@ -136,6 +146,8 @@ class SAILTrainer:
         self.generator = generator or torch.Generator().manual_seed(0)
         self._iter = None
         self.linker = RestartLinker(self.config.observation_keys)
+        self.replay = replay
+        self.assembler = EpisodeAssembler()
         self.timings = {"collect": 0.0, "td": 0.0, "policy": 0.0, "eval": 0.0}
 
     # ---------------------------------------------------------------- pieces
@@ -185,6 +197,8 @@ class SAILTrainer:
     # ------------------------------------------------------------- main loop
     def step(self) -> dict:
         """One iteration of Algorithm 1; returns its metrics."""
+        if self.replay is not None:
+            return self._replay_step()
         cfg = self.config
         n_eps, frames, t_collect, t_td = 0, 0, 0.0, 0.0
         sampled, errs = [], []
@@ -214,6 +228,42 @@ class SAILTrainer:
         t3 = time.perf_counter()
         self.timings["collect"] += t_collect
         self.timings["td"] += t_td
+        self.timings["policy"] += t3 - t2
+        self.state.iteration += 1
+        return metrics
+
+    def _replay_step(self) -> dict:
+        cfg = self.config
+        t0 = time.perf_counter()
+        new, frames = [], 0
+        while cfg.episodes_per_iteration and len(new) < cfg.episodes_per_iteration:
+            batch = self._next_batch()
+            frames += batch.batch_size.numel()
+            new.extend(self.assembler(batch))
+        self.replay.extend(new)
+        t1 = time.perf_counter()
+        sample = self.replay.transitions(self.replay.sample(cfg.replay_episodes))
+        weight_key = self.td_loss.tensor_keys.weight
+        lr = cfg.td_lr * cfg.td_lr_decay ** self.state.iteration
+        if self.td_optimizer is None:
+            self.td_loss.online_update_(sample, lr=lr)
+        else:
+            for mb in sample.split(cfg.td_minibatch or sample.batch_size.numel()):
+                out = self.td_loss(mb)
+                self.td_optimizer.zero_grad(set_to_none=True)
+                out["loss_state_dist_grad"].backward()
+                self.td_optimizer.step()
+        weights = sample.get(weight_key) if weight_key is not None and weight_key in sample.keys(True) else None
+        self.objective.update_mu(sample.select(*cfg.observation_keys), weights)
+        t2 = time.perf_counter()
+        metrics = {"episodes_in_iteration": len(new), "frames_in_iteration": frames,
+                   "replay_transitions": sample.batch_size.numel()}
+        self.state.episodes += len(new)
+        self.state.frames += frames
+        metrics.update(self.policy_update())
+        t3 = time.perf_counter()
+        self.timings["collect"] += t1 - t0
+        self.timings["td"] += t2 - t1
         self.timings["policy"] += t3 - t2
         self.state.iteration += 1
         return metrics

@@ -1,10 +1,13 @@
 """Data handling: episodes, demonstrations, replay-buffer transforms."""
 from .demonstrations import DemonstrationError, load_demonstrations, save_demonstrations, validate_demonstrations
+from .episode_buffer import EpisodeAssembler, EpisodeReplayBuffer
 from .episodes import RestartLinker, episode_starts, link_episode_restarts
 from .offpolicy import OffPolicyWeights, emphatic_trace
 
 __all__ = [
     "DemonstrationError",
+    "EpisodeAssembler",
+    "EpisodeReplayBuffer",
     "OffPolicyWeights",
     "RestartLinker",
     "emphatic_trace",

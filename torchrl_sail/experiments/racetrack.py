@@ -20,7 +20,10 @@ from ..trainer import SAILTrainer, TrainerConfig
 
 log = logging.getLogger(__name__)
 
-__all__ = ["build_racetrack", "oracle_demonstrations", "evaluate_policy", "run"]
+__all__ = ["build_racetrack", "oracle_demonstrations", "evaluate_policy", "run", "SAIL_ALGOS"]
+
+#: SAIL variants: on-policy, reuse of the last episodes, a fixed set of uniform-policy episodes.
+SAIL_ALGOS = ("sail", "sail_reuse", "sail_uniform")
 
 
 def build_racetrack(domain_cfg) -> tuple:
@@ -122,13 +125,20 @@ def run(cfg: DictConfig, run_dir: str, logger=None) -> dict:
     results["policies"]["optimal"] = evaluate_policy(rt, oracle_probs, oracle_actions, episodes=n_eval, seed=eval_seed)
     sup_probs, _ = tabular_supervised_policy(demos, S, A)
     results["policies"]["supervised"] = evaluate_policy(rt, sup_probs, oracle_actions, episodes=n_eval, seed=eval_seed)
-    if cfg.algo.name == "sail":
+    if cfg.algo.name in SAIL_ALGOS:
         trained, history, timings = train_sail(cfg, rt, demos, logger=logger)
         results["policies"]["sail"] = evaluate_policy(rt, trained, oracle_actions, episodes=n_eval, seed=eval_seed)
         results["history"] = history
         results["timings"] = timings
+        if "sample_episodes" in cfg.algo:
+            results["sample_episodes"] = int(cfg.algo.sample_episodes)
+    elif cfg.algo.name == "relent_irl":
+        results.update(run_relent_irl(cfg, rt, demos, results["policies"]["supervised"]["score_exact"]))
     elif cfg.algo.name != "supervised":
-        raise ValueError(f"algo.name={cfg.algo.name!r} is not available on the racetrack (choose sail or supervised)")
+        raise ValueError(
+            f"algo.name={cfg.algo.name!r} is not available on the racetrack "
+            f"(choose one of: {', '.join(SAIL_ALGOS + ('supervised', 'relent_irl'))})"
+        )
     results["wall_seconds"] = time.perf_counter() - t_start
     return results
 
@@ -162,14 +172,56 @@ def build_sail_trainer(cfg: DictConfig, rt, demos, logger=None):
         probs = policy.probs()
         return {"score_exact": finite_horizon_return(rt.mdp, probs, rt.config.max_steps)}
 
+    replay = None
+    if algo.name in ("sail_reuse", "sail_uniform"):
+        replay, n_eps, collector = _replay_setup(cfg, rt, actor, td_loss, collector)
+    iterations = int(algo.get("iterations") or tr.iterations)
+    if algo.name == "sail_reuse":  # one new episode per iteration: N sample episodes = N iterations
+        iterations = int(algo.sample_episodes)
     config = TrainerConfig(
-        iterations=int(tr.iterations), episodes_per_iteration=n_eps, td_lr=float(algo.td_lr), td_lr_decay=float(algo.td_lr_decay),
+        iterations=iterations, episodes_per_iteration=n_eps, replay_episodes=int(algo.get("replay_episodes", 20)), td_lr=float(algo.td_lr), td_lr_decay=float(algo.td_lr_decay),
         first_state=str(algo.first_state), eval_interval=int(tr.eval_interval), log_interval=int(tr.log_interval),
         progress=bool(tr.progress),
     )
     trainer = SAILTrainer(collector, td_loss, objective, opt, demos, config, eval_fn=eval_fn, logger=logger,
-                          generator=torch.Generator().manual_seed(int(cfg.seed)))
+                          generator=torch.Generator().manual_seed(int(cfg.seed)), replay=replay)
     return trainer, policy
+
+
+def uniform_episodes(rt, episodes: int, seed: int) -> list:
+    """``episodes`` episodes of the uniform policy through the TorchRL env (with behaviour log-probs)."""
+    actor = make_tabular_actor(rt.mdp.num_states, rt.num_actions)  # zero logits: uniform
+    env = rt.make_env(num_envs=episodes, seed=seed)
+    with set_exploration_type(ExplorationType.RANDOM), torch.no_grad():
+        roll = env.rollout(rt.config.max_steps, actor, break_when_any_done=False, break_when_all_done=True)
+    done = roll.get(("next", "done")).squeeze(-1)
+    first_end = done.int().argmax(-1).tolist()  # the step limit guarantees a done in every row
+    return [roll[n, : e + 1].clone() for n, e in enumerate(first_end)]
+
+
+def _replay_setup(cfg, rt, actor, td_loss, collector):
+    """The replay buffer and collection of the off-policy variants (paper 4.1.2)."""
+    from torchrl.collectors import Collector
+
+    from ..data import EpisodeReplayBuffer, OffPolicyWeights
+
+    algo = cfg.algo
+    w = algo.weights
+    weigher = OffPolicyWeights(actor, mode=str(w.mode), truncation=float(w.truncation), beta=float(w.beta),
+                               trace_clip=None if w.trace_clip is None else float(w.trace_clip))
+    td_loss.set_keys(weight=weigher.out_key)
+    limit = rt.config.max_steps
+    if algo.name == "sail_reuse":
+        collector.shutdown()
+        env = rt.make_env(num_envs=1, seed=int(cfg.seed))
+        collector = Collector(env, actor, frames_per_batch=int(cfg.trainer.steps_per_batch), total_frames=-1)
+        replay = EpisodeReplayBuffer(int(algo.replay_capacity), limit, transform=weigher, seed=int(cfg.seed))
+        return replay, 1, collector
+    collector.shutdown()
+    n = int(algo.sample_episodes)
+    replay = EpisodeReplayBuffer(n, limit, transform=weigher, seed=int(cfg.seed))
+    replay.extend(uniform_episodes(rt, n, seed=int(cfg.seed) + 777))
+    return replay, 0, None
 
 
 def train_sail(cfg: DictConfig, rt, demos, logger=None):
@@ -179,8 +231,21 @@ def train_sail(cfg: DictConfig, rt, demos, logger=None):
     try:
         trainer.train()
     finally:
-        collector.shutdown()
+        if collector is not None:
+            collector.shutdown()
         torch.set_num_threads(1)
     timings = dict(trainer.timings, iterations=trainer.state.iteration, frames=trainer.state.frames,
                    episodes=trainer.state.episodes)
     return policy.probs(), trainer.state.history, timings
+
+
+def run_relent_irl(cfg: DictConfig, rt, demos, supervised_score: float) -> dict:
+    """RelEntIRL (Boularias et al. 2011) from uniform-policy samples, as the paper reports it."""
+    from ..baselines.relent_irl import relent_irl_score
+
+    algo = cfg.algo
+    kwargs = {k: v for k, v in OmegaConf.to_container(algo, resolve=True).items()
+              if k not in ("name", "sample_episodes", "trials")}
+    out = relent_irl_score(rt, demos, int(algo.sample_episodes), trials=int(algo.trials), seed=int(cfg.seed),
+                           supervised_score=supervised_score, **kwargs)
+    return {"relent_irl": out, "sample_episodes": int(algo.sample_episodes)}

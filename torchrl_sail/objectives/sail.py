@@ -130,14 +130,20 @@ class SAILObjective(LossModule):
 
     # ------------------------------------------------------------------ f_w
     @torch.no_grad()
-    def mean_state_dist_grad(self, tensordict: TensorDictBase) -> torch.Tensor:
-        """Mean of ``f_w`` over the states of ``tensordict`` (``[|theta|]``)."""
+    def mean_state_dist_grad(self, tensordict: TensorDictBase, weights: torch.Tensor | None = None) -> torch.Tensor:
+        """(Weighted) mean of ``f_w`` over the states of ``tensordict`` (``[|theta|]``)."""
         owner = type(self).__name__
         if tensordict.batch_size.numel() == 0:
             raise ValueError(f"{owner}: cannot average f_w over zero states")
+        if weights is not None:
+            weights = require_finite(weights.reshape(-1).to(torch.float32), "weights", owner)
+            if weights.numel() != tensordict.batch_size.numel():
+                raise ValueError(f"{owner}: {weights.numel()} weights for {tensordict.batch_size.numel()} states")
+            if (weights < 0).any() or weights.sum() <= 0:
+                raise ValueError(f"{owner}: weights must be non-negative with a positive sum")
         if self._tabular is not None:
             key = self.grad_net.in_keys[0]
-            return self._tabular.weighted_mean(require_key(tensordict, key, owner))
+            return self._tabular.weighted_mean(require_key(tensordict, key, owner), weights)
         flat = tensordict.reshape(-1).select(*self.grad_net.in_keys)
         for k in self.grad_net.in_keys:
             require_finite(require_key(flat, k, owner), k, owner)
@@ -146,12 +152,18 @@ class SAILObjective(LossModule):
             raise ValueError(
                 f"{owner}: grad_net output has {f.shape[-1]} entries, but the policy has |theta| = {self.num_params}"
             )
-        return f.mean(0)
+        if weights is None:
+            return f.mean(0)
+        return (weights[:, None] * f).sum(0) / weights.sum()
 
     @torch.no_grad()
-    def update_mu(self, sampled: TensorDictBase) -> torch.Tensor:
-        """Refresh ``mu`` from the sampled states (batch mean or EMA)."""
-        m = self.mean_state_dist_grad(sampled)
+    def update_mu(self, sampled: TensorDictBase, weights: torch.Tensor | None = None) -> torch.Tensor:
+        """Refresh ``mu`` from the sampled states (batch mean or EMA).
+
+        ``weights`` (e.g. off-policy importance weights) make it a weighted mean,
+        an estimate of ``E_{d^pi}[f_w]`` from behaviour data.
+        """
+        m = self.mean_state_dist_grad(sampled, weights)
         if self.mu_mode == "batch" or not bool(self.mu_initialized):
             self.mu.copy_(m)
         else:

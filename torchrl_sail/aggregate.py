@@ -1,0 +1,177 @@
+"""Aggregate a Hydra multirun: mean +- 95% CI over seeds per configuration.
+
+Usage::
+
+    python -m torchrl_sail.aggregate MULTIRUN_DIR [--metric score_exact] [--fig2 fig2.png]
+
+Reads every ``results.json`` below ``MULTIRUN_DIR``, groups runs whose resolved
+configs differ only in ``seed`` (and output paths), and prints (and writes
+``aggregate.md`` / ``aggregate.json`` into ``MULTIRUN_DIR``) one row per group:
+the metric of each evaluated policy, mean +- the 95% confidence half-width of
+the mean (Student t over seeds; blank with one seed). ``--fig2`` also draws
+the paper's Fig. 2 (score against unsupervised sample episodes) from runs that
+carry ``sample_episodes``.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import sys
+from collections import defaultdict
+
+from .utils.io import atomic_json_dump, atomic_write_bytes
+
+__all__ = ["collect_runs", "aggregate", "main"]
+
+_T95 = {1: 12.706, 2: 4.303, 3: 3.182, 4: 2.776, 5: 2.571, 6: 2.447, 7: 2.365, 8: 2.306, 9: 2.262, 10: 2.228}
+
+
+def _ci(xs: list[float]) -> tuple[float, float]:
+    n = len(xs)
+    mean = sum(xs) / n
+    if n < 2:
+        return mean, float("nan")
+    sd = math.sqrt(sum((x - mean) ** 2 for x in xs) / (n - 1))
+    return mean, _T95.get(n - 1, 1.96) * sd / math.sqrt(n)
+
+
+def collect_runs(root: str) -> list[dict]:
+    """Every parsed ``results.json`` below ``root`` (unreadable files are reported and skipped)."""
+    runs = []
+    for dirpath, _, files in os.walk(root):
+        if "results.json" in files:
+            path = os.path.join(dirpath, "results.json")
+            try:
+                with open(path) as fh:
+                    runs.append(json.load(fh))
+            except (OSError, json.JSONDecodeError) as err:
+                print(f"warning: skipping unreadable {path}: {err}", file=sys.stderr)
+    return runs
+
+
+def _group_key(run: dict) -> str:
+    cfg = dict(run.get("config", {}))
+    cfg.pop("seed", None)
+    cfg.get("demos", {}).pop("path", None) if isinstance(cfg.get("demos"), dict) else None
+    return json.dumps({"domain": cfg.get("domain", {}).get("name"), "algo": cfg.get("algo"),
+                       "trainer": cfg.get("trainer"), "demos": cfg.get("demos")}, sort_keys=True)
+
+
+def _policy_metrics(run: dict, metric: str) -> dict[str, float]:
+    out = {name: pol[metric] for name, pol in run.get("policies", {}).items() if metric in pol}
+    irl = run.get("relent_irl")
+    if irl:
+        out["relent_irl"] = irl.get("bounded_score_mean", irl.get("score_mean"))
+    return out
+
+
+def aggregate(runs: list[dict], metric: str = "score_exact") -> list[dict]:
+    """One row per configuration: ``{"algo", "sample_episodes", "seeds", metric per policy: (mean, ci)}``."""
+    groups: dict[str, list[dict]] = defaultdict(list)
+    for run in runs:
+        groups[_group_key(run)].append(run)
+    rows = []
+    for key, members in groups.items():
+        per_policy: dict[str, list[float]] = defaultdict(list)
+        for run in members:
+            for name, value in _policy_metrics(run, metric).items():
+                per_policy[name].append(float(value))
+        first = members[0]
+        rows.append({
+            "domain": first.get("domain"),
+            "algo": first.get("algo"),
+            "sample_episodes": first.get("sample_episodes"),
+            "seeds": sorted(r.get("config", {}).get("seed") for r in members),
+            "metrics": {name: _ci(vals) for name, vals in per_policy.items()},
+        })
+    rows.sort(key=lambda r: (str(r["algo"]), r["sample_episodes"] or 0))
+    return rows
+
+
+def _fmt(mean: float, ci: float) -> str:
+    return f"{mean:.3f}" if math.isnan(ci) else f"{mean:.3f} +- {ci:.3f}"
+
+
+def to_markdown(rows: list[dict], metric: str) -> str:
+    names = sorted({n for r in rows for n in r["metrics"]}, key=lambda n: ("optimal", "supervised").index(n) if n in ("optimal", "supervised") else 9)
+    head = ["algo", "sample episodes", "seeds"] + [f"{n} {metric}" for n in names]
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for r in rows:
+        cells = [str(r["algo"]), "" if r["sample_episodes"] is None else str(r["sample_episodes"]),
+                 ",".join(map(str, r["seeds"]))]
+        cells += [_fmt(*r["metrics"][n]) if n in r["metrics"] else "" for n in names]
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def plot_fig2(rows: list[dict], path: str) -> None:
+    """Fig. 2: score against the number of unsupervised sample episodes (log x)."""
+    import io
+
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6.4, 4.2))
+    labels = {"sail_reuse": "SAIL, reuse of the last 20 episodes", "sail_uniform": "SAIL, fixed uniform samples",
+              "relent_irl": "RelEntIRL (bounded below by supervised)"}
+    series = defaultdict(list)
+    refs = defaultdict(list)
+    for r in rows:
+        if r["sample_episodes"] is None:
+            continue
+        pol = "relent_irl" if r["algo"] == "relent_irl" else "sail"
+        if pol in r["metrics"]:
+            series[r["algo"]].append((r["sample_episodes"], *r["metrics"][pol]))
+        for ref in ("optimal", "supervised"):
+            if ref in r["metrics"]:
+                refs[ref].append(r["metrics"][ref][0])
+    for i, (algo, pts) in enumerate(sorted(series.items())):
+        pts.sort()
+        xs, ys, cis = zip(*pts)
+        ax.errorbar(xs, ys, yerr=[0 if math.isnan(c) else c for c in cis], marker="o", capsize=3,
+                    label=labels.get(algo, algo), color=f"C{i + 1}")
+    for ref, style in (("optimal", "k--"), ("supervised", "C0:")):
+        if refs[ref]:
+            ax.axhline(sum(refs[ref]) / len(refs[ref]), color=style[:-2] if style[0] == "C" else "k",
+                       ls=style[-2:] if style[0] == "C" else "--", label=ref)
+    ax.set_xscale("log")
+    ax.set_xlabel("unsupervised sample episodes")
+    ax.set_ylabel("exact expected score (500-step limit)")
+    ax.set_title("Racetrack, off-policy (paper Fig. 2)")
+    ax.legend(fontsize=8)
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=110, bbox_inches="tight")
+    plt.close(fig)
+    atomic_write_bytes(path, buf.getvalue())
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m torchrl_sail.aggregate", description=__doc__.split("\n")[1])
+    parser.add_argument("root", help="a Hydra multirun directory (or any folder of runs)")
+    parser.add_argument("--metric", default="score_exact")
+    parser.add_argument("--fig2", default=None, help="also draw Fig. 2 to this PNG")
+    args = parser.parse_args(argv)
+    if not os.path.isdir(args.root):
+        print(f"error: {args.root} is not a directory", file=sys.stderr)
+        return 2
+    runs = collect_runs(args.root)
+    if not runs:
+        print(f"error: no results.json below {args.root}", file=sys.stderr)
+        return 2
+    rows = aggregate(runs, args.metric)
+    md = to_markdown(rows, args.metric)
+    print(md, end="")
+    atomic_write_bytes(os.path.join(args.root, "aggregate.md"), md.encode())
+    atomic_json_dump(rows, os.path.join(args.root, "aggregate.json"))
+    if args.fig2:
+        plot_fig2(rows, args.fig2)
+        print(f"figure: {args.fig2}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
