@@ -1,4 +1,17 @@
 """Baselines SAIL is compared with."""
+from .relent_irl import (
+    relent_irl_policy,
+    relent_irl_reward,
+    relent_irl_score,
+    sample_uniform_episodes,
+)
 from .supervised import tabular_supervised_logits, tabular_supervised_policy
 
-__all__ = ["tabular_supervised_logits", "tabular_supervised_policy"]
+__all__ = [
+    "tabular_supervised_logits",
+    "tabular_supervised_policy",
+    "sample_uniform_episodes",
+    "relent_irl_reward",
+    "relent_irl_policy",
+    "relent_irl_score",
+]

@@ -378,5 +378,5 @@ class StateDistGradLoss(LossModule):
             for si, ni, c, gi in zip(s.tolist(), sn.tolist(), gains.tolist(), g.unbind(0)):
                 for d, (a, b) in zip(bootstrap(si, ni, c), bounds):
                     d.add_(gi[a:b] if n_pieces > 1 else gi, alpha=c)
-        if sn.numel() and not torch.isfinite(table[sn[-1]]).all():
+        if sn.numel() and not all(bool(torch.isfinite(q).all()) for q in pieces_of(int(sn[-1]))):
             raise TDDivergenceError(f"{type(self).__name__}: f_w became non-finite (lower the TD learning rate)")

@@ -1,0 +1,117 @@
+"""Off-policy weights, the episode replay buffer and off-policy verification."""
+import math
+
+import pytest
+import torch
+from tensordict import TensorDict
+from torchrl.data import LazyTensorStorage, SliceSampler, TensorDictReplayBuffer
+
+from torchrl_sail.data import EpisodeAssembler, EpisodeReplayBuffer, OffPolicyWeights, emphatic_trace
+from torchrl_sail.modules import make_tabular_actor
+from torchrl_sail.tabular import grad_log_stationary, random_mdp
+from torchrl_sail.verify import estimate_state_dist_grad
+
+
+def test_emphatic_trace_by_hand():
+    r = torch.tensor([[2.0, 0.5, 3.0, 1.0]])
+    starts = torch.tensor([[True, False, True, False]])
+    F = emphatic_trace(r, starts, beta=0.9, trace_clip=None)
+    f1 = 0.9 * 2.0 * 1.0 + 0.1
+    assert torch.allclose(F, torch.tensor([[1.0, f1, 1.0, 0.9 * 3.0 + 0.1]]))
+    Fc = emphatic_trace(torch.full((1, 6), 5.0), torch.tensor([[True] + [False] * 5]), beta=0.9, trace_clip=3.0)
+    assert Fc.max() == 3.0
+
+
+def transitions(logits_behavior, n=40, seed=0, S=4, A=3):
+    gen = torch.Generator().manual_seed(seed)
+    s = torch.randint(S, (n,), generator=gen)
+    pb = torch.softmax(logits_behavior, -1)
+    a = torch.multinomial(pb[s], 1, generator=gen).squeeze(-1)
+    done = torch.zeros(n, 1, dtype=torch.bool)
+    done[n // 2 - 1] = True
+    return TensorDict({"observation": s, "action": a, "action_log_prob": pb[s, a].log(),
+                       "next": {"observation": torch.roll(s, -1), "done": done}}, [n])
+
+
+def test_weight_modes_and_rule():
+    target = make_tabular_actor(4, 3, torch.randn(4, 3, generator=torch.Generator().manual_seed(1)))
+    beh = torch.randn(4, 3, generator=torch.Generator().manual_seed(2))
+    td = transitions(beh)
+    pt = torch.softmax(target.module[0].module.logits.detach(), -1)
+    rho = pt[td["observation"], td["action"]] / torch.softmax(beh, -1)[td["observation"], td["action"]]
+    w_none = OffPolicyWeights(target, mode="none").weights(td)
+    assert torch.equal(w_none, torch.ones(40))
+    w_rho = OffPolicyWeights(target, mode="rho", truncation=1.5).weights(td)
+    assert torch.allclose(w_rho, rho.clamp_max(1.5), rtol=1e-5)
+    w = OffPolicyWeights(target, beta=0.8, truncation=2.0, trace_clip=None).weights(td)
+    starts = torch.zeros(1, 40, dtype=torch.bool)
+    starts[0, 0] = starts[0, 20] = True  # the episode boundary after step 19
+    F = emphatic_trace(rho.clamp_max(2.0)[None], starts, beta=0.8)
+    assert torch.allclose(w, (F * rho.clamp_max(2.0))[0], rtol=1e-5)
+
+
+def test_carry_matches_one_pass():
+    target = make_tabular_actor(4, 3, torch.randn(4, 3))
+    td = transitions(torch.zeros(4, 3), n=40).reshape(2, 20)
+    td["next", "done"][:] = False
+    whole = OffPolicyWeights(target).weights(td)
+    streamer = OffPolicyWeights(target, carry=True)
+    parts = torch.cat([streamer.weights(td[:, :7]), streamer.weights(td[:, 7:])], 1)
+    assert torch.allclose(whole, parts, rtol=1e-5)
+
+
+def test_transform_in_a_replay_buffer_and_errors():
+    target = make_tabular_actor(4, 3)
+    td = transitions(torch.randn(4, 3), n=40)
+    td["episode"] = (torch.arange(40) >= 20).long()
+    rb = TensorDictReplayBuffer(storage=LazyTensorStorage(100), sampler=SliceSampler(slice_len=10, traj_key="episode"),
+                                batch_size=20)
+    rb.extend(td)
+    weigher = OffPolicyWeights(target, slice_len=10)
+    rb.append_transform(weigher)
+    sample = rb.sample()
+    assert sample["sail_weight"].shape == (20,) and (sample["sail_weight"] > 0).all()
+    # the live policy is not part of the buffer's modules: not put in eval mode, not saved
+    assert target.training
+    assert not any("logits" in k for k in rb.state_dict().get("_transform", {}).keys())
+    with pytest.raises(KeyError, match="action_log_prob"):
+        OffPolicyWeights(target).weights(td.exclude("action_log_prob"))
+    with pytest.raises(ValueError, match="beta"):
+        OffPolicyWeights(target, beta=1.0)
+    with pytest.raises(ValueError, match="mode"):
+        OffPolicyWeights(target, mode="retrace")
+
+
+def test_episode_assembler_and_buffer():
+    asm = EpisodeAssembler()
+    done = torch.tensor([[False, True, False, False], [False, False, False, True]])[..., None]
+    b = TensorDict({"observation": torch.arange(8).reshape(2, 4), "action": torch.zeros(2, 4, dtype=torch.long),
+                    "next": {"observation": torch.arange(8).reshape(2, 4) + 1, "done": done, "terminated": done}}, [2, 4])
+    eps = asm(b)
+    assert [e["observation"].tolist() for e in eps] == [[0, 1], [4, 5, 6, 7]]
+    rb = EpisodeReplayBuffer(capacity=2, max_steps=5)
+    rb.extend(eps + [eps[0]])
+    assert len(rb) == 2  # the oldest episode went first
+    flat = rb.transitions(rb.sample(5))  # both stored episodes: [4, 5, 6, 7] and [0, 1]
+    assert sorted(flat["observation"].tolist()) == [0, 1, 4, 5, 6, 7]
+    # each stored terminating step leads to its own episode's first state
+    for i in range(2):
+        ep = rb.transitions(rb.rb.storage[torch.tensor([i])])
+        assert ep["next", "observation"][-1] == ep["observation"][0]
+    with pytest.raises(ValueError, match="max_steps"):
+        EpisodeReplayBuffer(1, 2).extend([eps[1]])
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_weighted_off_policy_estimate_beats_unweighted(seed):
+    mdp, logits = random_mdp(8, 3, seed=seed)
+    behavior = logits + 1.0 * torch.randn(8, 3, generator=torch.Generator().manual_seed(50 + seed))
+    ref = grad_log_stationary(mdp, logits)
+    errs = {}
+    for name, w in (("none", {"mode": "none"}), ("trace", {})):
+        est = estimate_state_dist_grad(mdp, logits, transitions=200_000, seed=seed, behavior_logits=behavior,
+                                       weighting=w, lr=0.02)
+        errs[name] = float((est.centred.double() - ref).norm() / ref.norm())
+    assert errs["trace"] < 0.5 * errs["none"], errs
+    assert errs["trace"] < 0.2, errs
+    assert math.isfinite(errs["none"])
