@@ -154,9 +154,9 @@ def main(argv=None) -> int:
                    action_spec=make_walker_env(1, noise_std=0.0).action_spec)
     loss.make_value_estimator(gamma=args.gamma)
     updater = SoftUpdate(loss, tau=args.tau)
-    opt_actor = torch.optim.Adam(loss.actor_network_params.flatten_keys().values(), lr=args.lr)
-    opt_q = torch.optim.Adam(loss.qvalue_network_params.flatten_keys().values(), lr=args.lr)
-    opt_alpha = torch.optim.Adam([loss.log_alpha], lr=args.lr)
+    opt_actor = torch.optim.Adam(loss.actor_network_params.flatten_keys().values(), lr=args.lr, fused=True)
+    opt_q = torch.optim.Adam(loss.qvalue_network_params.flatten_keys().values(), lr=args.lr, fused=True)
+    opt_alpha = torch.optim.Adam([loss.log_alpha], lr=args.lr, fused=True)
     rb = TensorDictReplayBuffer(storage=LazyTensorStorage(args.buffer_size), batch_size=args.batch_size)
 
     steps, updates, wall_before = 0, 0, 0.0
@@ -228,7 +228,7 @@ def main(argv=None) -> int:
                 opt_alpha.step()
                 updater.step()
                 updates += 1
-            metrics = {k: float(out[k]) for k in ("loss_actor", "loss_qvalue", "loss_alpha", "alpha")}
+            metrics = {k: float(out[k].detach()) for k in ("loss_actor", "loss_qvalue", "loss_alpha", "alpha")}
             collector.update_policy_weights_()
         now = time.time()
         if now - t_log >= 60:
