@@ -21,10 +21,8 @@ Run again with the same ``--out-dir`` to resume from the last checkpoint (the re
 is restored; the collector and the environments restart with fresh episodes, so a resumed run
 is not bit-identical to an uninterrupted one).
 
-Load the oracle::
-
-    from scripts.train_walker_oracle import make_actor     # or rebuild the same modules
-    actor = make_actor(); actor.module[0].load_state_dict(torch.load(path))  # see load_oracle
+Load the oracle with ``torchrl_sail.envs.bipedal.load_walker_oracle()`` (the network is
+``make_oracle_policy_net()``; its deterministic action is ``tanh(loc)``).
 """
 from __future__ import annotations
 
@@ -42,18 +40,24 @@ if ROOT not in sys.path:
 
 torch.set_num_threads(1)
 
-from tensordict.nn import NormalParamExtractor, TensorDictModule  # noqa: E402
 from torchrl.collectors import Collector  # noqa: E402
 from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer  # noqa: E402
 from torchrl.envs.utils import ExplorationType, set_exploration_type  # noqa: E402
-from torchrl.modules import MLP, ProbabilisticActor, TanhNormal, ValueOperator  # noqa: E402
+from torchrl.modules import MLP, ValueOperator  # noqa: E402
 from torchrl.objectives import SACLoss, SoftUpdate  # noqa: E402
 
-from torchrl_sail.envs.bipedal import make_walker_env, walker_failed  # noqa: E402
+from torchrl_sail.envs.bipedal import (  # noqa: E402
+    WALKER_ORACLE_PATH,
+    load_walker_oracle,
+    make_oracle_actor,
+    make_oracle_policy_net,
+    make_walker_env,
+    walker_failed,
+)
 from torchrl_sail.utils.io import atomic_json_dump, atomic_torch_save  # noqa: E402
 
 OBS_DIM, ACT_DIM = 24, 4
-DEFAULT_ASSET = os.path.join(ROOT, "torchrl_sail", "assets", "walker", "oracle_actor.pt")
+DEFAULT_ASSET = WALKER_ORACLE_PATH
 BUFFER_KEYS = [
     "observation",
     "action",
@@ -65,35 +69,9 @@ BUFFER_KEYS = [
 ]
 
 
-def make_policy_net(hidden: int = 128) -> torch.nn.Module:
-    """The oracle's policy network: obs (24) -> 128 -> 128 -> (loc, scale) of 4 torques."""
-    return torch.nn.Sequential(
-        MLP(in_features=OBS_DIM, out_features=2 * ACT_DIM, num_cells=[hidden, hidden],
-            activation_class=torch.nn.ReLU),
-        NormalParamExtractor(),
-    )
-
-
-def make_actor(policy_net: torch.nn.Module | None = None, hidden: int = 128) -> ProbabilisticActor:
-    """A TanhNormal ``ProbabilisticActor`` around :func:`make_policy_net` (bounds -1, 1)."""
-    policy_net = make_policy_net(hidden) if policy_net is None else policy_net
-    module = TensorDictModule(policy_net, in_keys=["observation"], out_keys=["loc", "scale"])
-    return ProbabilisticActor(
-        module,
-        in_keys=["loc", "scale"],
-        out_keys=["action"],
-        distribution_class=TanhNormal,
-        distribution_kwargs={"low": -1.0, "high": 1.0},
-        return_log_prob=True,
-        default_interaction_type=ExplorationType.RANDOM,
-    )
-
-
-def load_oracle(path: str = DEFAULT_ASSET) -> ProbabilisticActor:
-    """The saved oracle as an actor; call it under ``set_exploration_type(DETERMINISTIC)``."""
-    net = make_policy_net()
-    net.load_state_dict(torch.load(path, map_location="cpu", weights_only=True))
-    return make_actor(net)
+make_policy_net = make_oracle_policy_net
+make_actor = make_oracle_actor
+load_oracle = load_walker_oracle
 
 
 def make_qvalue(hidden: int = 128) -> ValueOperator:
@@ -287,7 +265,7 @@ def main(argv=None) -> int:
         "algorithm": "SAC (torchrl.objectives.SACLoss), TanhNormal actor",
         "policy_net": f"MLP {OBS_DIM}-{args.hidden}-{args.hidden}-{2 * ACT_DIM} ReLU + NormalParamExtractor "
                       "(loc, scale); deterministic action = tanh(loc)",
-        "load": "scripts/train_walker_oracle.py: load_oracle(path)",
+        "load": "torchrl_sail.envs.bipedal.load_walker_oracle(path)",
         "seed": args.seed,
         "train_steps": last["steps"],
         "updates": last["updates"],

@@ -12,7 +12,9 @@ from torchrl_sail.envs.bipedal import (
     REACHED_END,
     RUNNING,
     TIMEOUT,
+    WALKER_ORACLE_PATH,
     HeldTorqueNoise,
+    load_walker_oracle,
     make_walker_env,
     walker_failed,
     walker_fell,
@@ -20,8 +22,7 @@ from torchrl_sail.envs.bipedal import (
     walker_reached_end,
 )
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-ORACLE = os.path.join(ROOT, "torchrl_sail", "assets", "walker", "oracle_actor.pt")
+ORACLE = WALKER_ORACLE_PATH
 
 
 def _record_executed(env):
@@ -257,14 +258,9 @@ def test_fall_detector_real_fall():
 
 @pytest.mark.skipif(not os.path.exists(ORACLE), reason="oracle not trained yet")
 def test_oracle_reaches_end_without_noise():
-    import sys
-
     from torchrl.envs.utils import ExplorationType, set_exploration_type
 
-    sys.path.insert(0, os.path.join(ROOT, "scripts"))
-    from train_walker_oracle import load_oracle
-
-    actor = load_oracle(ORACLE)
+    actor = load_walker_oracle(ORACLE)
     env = make_walker_env(1, noise_std=0.0, seed=123)
     with set_exploration_type(ExplorationType.DETERMINISTIC), torch.no_grad():
         td = env.rollout(1600, actor)

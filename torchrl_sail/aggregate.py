@@ -60,11 +60,7 @@ def _group_key(run: dict) -> str:
 
 
 def _policy_metrics(run: dict, metric: str) -> dict[str, float]:
-    out = {name: pol[metric] for name, pol in run.get("policies", {}).items() if metric in pol}
-    irl = run.get("relent_irl")
-    if irl:
-        out["relent_irl"] = irl.get("bounded_score_mean", irl.get("score_mean"))
-    return out
+    return {name: pol[metric] for name, pol in run.get("policies", {}).items() if metric in pol}
 
 
 def aggregate(runs: list[dict], metric: str = "score_exact") -> list[dict]:

@@ -1,4 +1,12 @@
-"""The paper's domains: the racetrack (an exact tabular MDP)."""
+"""The paper's domains: the racetrack (an exact tabular MDP) and the noisy BipedalWalker."""
+from .bipedal import (
+    HeldTorqueNoise,
+    make_walker_env,
+    walker_failed,
+    walker_fell,
+    walker_outcome,
+    walker_reached_end,
+)
 from .racetrack import (
     ACTION_DELTAS,
     ACTION_NAMES,
@@ -9,6 +17,12 @@ from .racetrack import (
 )
 
 __all__ = [
+    "HeldTorqueNoise",
+    "make_walker_env",
+    "walker_failed",
+    "walker_fell",
+    "walker_outcome",
+    "walker_reached_end",
     "ACTION_DELTAS",
     "ACTION_NAMES",
     "Racetrack",

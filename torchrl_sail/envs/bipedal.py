@@ -44,7 +44,7 @@ in the very step the end is reached, gymnasium gives -100 and we count a fall.)
 """
 from __future__ import annotations
 
-from typing import Sequence
+import os
 
 import torch
 from tensordict import TensorDictBase
@@ -64,6 +64,10 @@ __all__ = [
     "REACHED_END",
     "TIMEOUT",
     "RUNNING",
+    "WALKER_ORACLE_PATH",
+    "make_oracle_policy_net",
+    "make_oracle_actor",
+    "load_walker_oracle",
 ]
 
 WALKER_ENV_ID = "BipedalWalker-v3"
@@ -363,3 +367,57 @@ def walker_outcome(td: TensorDictBase) -> torch.Tensor:
     out = torch.where(any_done & t & ~f, torch.full_like(out, REACHED_END), out)
     out = torch.where(any_done & ~t, torch.full_like(out, TIMEOUT), out)
     return out.squeeze(0) if td.ndim == 0 else out
+
+
+# ------------------------------------------------------------------------ oracle
+#: Where ``scripts/train_walker_oracle.py`` writes the oracle's policy-network weights.
+WALKER_ORACLE_PATH = os.path.join(
+    os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "assets", "walker", "oracle_actor.pt"
+)
+
+
+def make_oracle_policy_net(hidden: int = 128) -> torch.nn.Module:
+    """The oracle's policy network: obs (24) -> hidden -> hidden (ReLU) -> (loc, scale) of 4 torques."""
+    from tensordict.nn import NormalParamExtractor
+    from torchrl.modules import MLP
+
+    return torch.nn.Sequential(
+        MLP(in_features=24, out_features=8, num_cells=[hidden, hidden], activation_class=torch.nn.ReLU),
+        NormalParamExtractor(),
+    )
+
+
+def make_oracle_actor(policy_net: torch.nn.Module | None = None, hidden: int = 128):
+    """A TanhNormal ``ProbabilisticActor`` (bounds -1, 1) around :func:`make_oracle_policy_net`.
+
+    Sampled under ``ExplorationType.RANDOM`` (its default, for SAC's exploration); under
+    ``set_exploration_type(ExplorationType.DETERMINISTIC)`` it returns ``tanh(loc)``, the
+    oracle's action.
+    """
+    from tensordict.nn import TensorDictModule
+    from torchrl.envs.utils import ExplorationType
+    from torchrl.modules import ProbabilisticActor, TanhNormal
+
+    policy_net = make_oracle_policy_net(hidden) if policy_net is None else policy_net
+    module = TensorDictModule(policy_net, in_keys=["observation"], out_keys=["loc", "scale"])
+    return ProbabilisticActor(
+        module,
+        in_keys=["loc", "scale"],
+        out_keys=["action"],
+        distribution_class=TanhNormal,
+        distribution_kwargs={"low": -1.0, "high": 1.0},
+        return_log_prob=True,
+        default_interaction_type=ExplorationType.RANDOM,
+    )
+
+
+def load_walker_oracle(path: str | None = None):
+    """The trained oracle (see ``scripts/train_walker_oracle.py``) as an actor.
+
+    Call it under ``set_exploration_type(ExplorationType.DETERMINISTIC)`` for the oracle's
+    deterministic torques.
+    """
+    path = WALKER_ORACLE_PATH if path is None else path
+    net = make_oracle_policy_net()
+    net.load_state_dict(torch.load(path, map_location="cpu", weights_only=True))
+    return make_oracle_actor(net)

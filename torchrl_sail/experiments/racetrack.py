@@ -133,7 +133,15 @@ def run(cfg: DictConfig, run_dir: str, logger=None) -> dict:
         if "sample_episodes" in cfg.algo:
             results["sample_episodes"] = int(cfg.algo.sample_episodes)
     elif cfg.algo.name == "relent_irl":
-        results.update(run_relent_irl(cfg, rt, demos, results["policies"]["supervised"]["score_exact"]))
+        irl = run_relent_irl(cfg, rt, demos, results["policies"]["supervised"]["score_exact"])
+        results.update(irl)
+        out = irl["relent_irl"]
+        results["policies"]["relent_irl"] = {
+            "score_exact": out["bounded_mean"],  # bounded below by supervised, per trial, as the paper reports
+            "score_exact_unbounded": out["mean"],
+            "score_std_over_trials": out["std"],
+            "trials": out["trials"],
+        }
     elif cfg.algo.name != "supervised":
         raise ValueError(
             f"algo.name={cfg.algo.name!r} is not available on the racetrack "
