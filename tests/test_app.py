@@ -87,3 +87,17 @@ def test_bad_demonstrations_path_is_named(tmp_path):
     proc = run_sail(*QUICK, f"demos.path={bad}", f"hydra.run.dir={tmp_path / 'r'}", check=False)
     assert proc.returncode != 0
     assert "outside the action spec" in proc.stderr
+
+
+def test_unknown_logger_backend_is_named(tmp_path):
+    proc = run_sail(*QUICK, "logger.backend=mlflow", f"hydra.run.dir={tmp_path}", check=False)
+    assert proc.returncode != 0
+    assert "logger.backend='mlflow'" in proc.stderr
+
+
+def test_csv_logger_records_training_curves(sail_run):
+    out, _ = sail_run
+    curve = out / "logs" / "scalars" / "eval" / "score_exact.csv"
+    rows = [line.split(",") for line in curve.read_text().split()]
+    assert [int(r[0]) for r in rows] == [0, 2, 4]
+    assert all(-60 <= float(r[1]) <= 5 for r in rows)

@@ -168,28 +168,29 @@ def test_subgradient_at_zero_is_soft_thresholded(grid):
 def test_ascent_increases_the_dual(grid):
     mdp, demos, samples = grid
     S = mdp.num_states
-    theta, info = relent_irl_reward(demos, samples, S, epsilon=0.01, lr=1.0, iterations=200,
+    theta, info = relent_irl_reward(demos, samples, S, epsilon=0.01, lr=1.0, iterations=200, discount=0.9,
                                     absorbing=mdp.terminal, return_info=True)
     dual = info["dual"]
     assert dual[0] == 0.0 and dual.shape == (201,)
     assert (dual[1:] >= dual[:-1]).all()  # best-so-far record
     assert dual[-1] > 1.0
     # the returned theta attains the recorded best value
-    di, dw = trajectory_features(demos, horizon=4, absorbing=mdp.terminal)
-    si, sw = trajectory_features(samples, horizon=4, absorbing=mdp.terminal)
+    di, dw = trajectory_features(demos, horizon=4, discount=0.9, absorbing=mdp.terminal)
+    si, sw = trajectory_features(samples, horizon=4, discount=0.9, absorbing=mdp.terminal)
     f_demo = torch.zeros(5, S, dtype=torch.float64).scatter_add_(1, di, dw).mean(0)
     assert relent_irl_dual(theta, f_demo, si, sw, 0.01)[0] == pytest.approx(float(dual[-1]))
     # and more steps do not do worse
-    _, info2 = relent_irl_reward(demos, samples, S, epsilon=0.01, lr=1.0, iterations=400,
+    _, info2 = relent_irl_reward(demos, samples, S, epsilon=0.01, lr=1.0, iterations=400, discount=0.9,
                                  absorbing=mdp.terminal, return_info=True)
     assert info2["dual"][-1] >= dual[-1]
 
 
 # ---------------------------------------------------------- reward & policy
-def test_reward_is_highest_on_demonstrated_states_and_policy_reproduces_the_demo(grid):
+@pytest.mark.parametrize("kw", [dict(epsilon=0.01, iterations=300, discount=1.0), {}], ids=["plain", "defaults"])
+def test_reward_is_highest_on_demonstrated_states_and_policy_reproduces_the_demo(grid, kw):
     mdp, demos, samples = grid
     S = mdp.num_states
-    theta = relent_irl_reward(demos, samples, S, epsilon=0.01, lr=1.0, iterations=300, absorbing=mdp.terminal)
+    theta = relent_irl_reward(demos, samples, S, absorbing=mdp.terminal, **kw)
     demo_states = torch.tensor(DEMO_NEXT[:-1])  # entered along the demo (TERM aside)
     others = torch.tensor([s for s in range(N * N) if s not in DEMO_NEXT + [0, GOAL]])  # GOAL is never entered
     # state 1 is entered as often by the uniform samples: RelEntIRL leaves it near 0
@@ -204,7 +205,7 @@ def test_reward_is_highest_on_demonstrated_states_and_policy_reproduces_the_demo
 def test_without_the_absorbing_reward_the_policy_parks(grid):
     """Paying theta[TERM] once instead of forever: a positive state beats ending the episode."""
     mdp, demos, samples = grid
-    theta = relent_irl_reward(demos, samples, mdp.num_states, epsilon=0.01, iterations=300)
+    theta = relent_irl_reward(demos, samples, mdp.num_states, epsilon=0.01, iterations=300, discount=1.0)
     assert theta[5] > 0
     probs = relent_irl_policy(mdp, theta, 0.99, absorbing_steps=0.0)
     assert probs[5, 2] == 0.0  # does not step into the goal

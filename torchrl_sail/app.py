@@ -34,7 +34,11 @@ def _run_dir() -> str:
         return os.getcwd()
 
 
+LOGGER_BACKENDS = ("csv", "tensorboard", "wandb", "none")
+
+
 def _make_logger(cfg: DictConfig, run_dir: str):
+    """TorchRL's CSV logger by default; TensorBoard and W&B (offline) as optional extras."""
     backend = cfg.logger.backend
     if backend in (None, "none"):
         return None
@@ -42,7 +46,24 @@ def _make_logger(cfg: DictConfig, run_dir: str):
         from torchrl.record.loggers.csv import CSVLogger
 
         return CSVLogger(exp_name="logs", log_dir=run_dir)
-    raise ValueError(f"logger.backend={backend!r} is not one of: csv, none")
+    if backend == "tensorboard":
+        try:
+            import tensorboard  # noqa: F401
+        except ImportError:
+            raise ImportError("logger.backend=tensorboard needs: pip install 'torchrl-sail[tensorboard]'") from None
+        from torchrl.record.loggers.tensorboard import TensorboardLogger
+
+        return TensorboardLogger(exp_name="tensorboard", log_dir=run_dir)
+    if backend == "wandb":
+        try:
+            import wandb  # noqa: F401
+        except ImportError:
+            raise ImportError("logger.backend=wandb needs: pip install 'torchrl-sail[wandb]'") from None
+        from torchrl.record.loggers.wandb import WandbLogger
+
+        return WandbLogger(exp_name=str(cfg.logger.get("exp_name") or "sail"), save_dir=run_dir,
+                           project=str(cfg.logger.get("project") or "torchrl-sail"), offline=True)
+    raise ValueError(f"logger.backend={backend!r} is not one of: {', '.join(LOGGER_BACKENDS)}")
 
 
 def run_app(cfg: DictConfig, run_dir: str) -> dict:

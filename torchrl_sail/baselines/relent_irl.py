@@ -245,11 +245,11 @@ def relent_irl_reward(
     samples: TensorDictBase,
     num_states: int,
     *,
-    epsilon: float | torch.Tensor = 0.01,
+    epsilon: float | torch.Tensor = 0.1,
     lr: float = 1.0,
-    iterations: int = 500,
-    horizon: int | None = None,
-    discount: float = 1.0,
+    iterations: int = 1000,
+    horizon: int | str | None = None,
+    discount: float = 0.9,
     absorbing: torch.Tensor | None = None,
     lr_decay: str = "sqrt",
     return_info: bool = False,
@@ -468,9 +468,10 @@ def main(argv=None) -> list[dict]:
     parser.add_argument("--seed", type=int, default=0, help="trial j samples with seed + j")
     parser.add_argument("--demos", type=int, default=100)
     parser.add_argument("--demo-seed", type=int, default=0)
-    parser.add_argument("--epsilon", type=float, default=0.01)
+    parser.add_argument("--epsilon", type=float, default=0.1)
     parser.add_argument("--lr", type=float, default=1.0)
-    parser.add_argument("--iterations", type=int, default=500)
+    parser.add_argument("--iterations", type=int, default=1000)
+    parser.add_argument("--discount", type=float, default=0.9, help="per-step discount of the feature counts")
     parser.add_argument("--no-pad", action="store_true", help="count the terminal state once, pay it once")
     parser.add_argument("--json", default=None, help="also write the results here")
     args = parser.parse_args(argv)
@@ -484,7 +485,7 @@ def main(argv=None) -> list[dict]:
     print("|---|---|---|---|---|---|---|---|")
     for n in args.samples:
         r = relent_irl_score(rt, demos, n, trials=args.trials, seed=args.seed, pad_absorbing=not args.no_pad,
-                             epsilon=args.epsilon, lr=args.lr, iterations=args.iterations)
+                             epsilon=args.epsilon, lr=args.lr, iterations=args.iterations, discount=args.discount)
         rows.append(r)
         fin = sum(r["finish_rates"]) / len(r["finish_rates"])
         print(f"| {n} | {r['trials']} | {r['mean']:.3f} +- {r['std']:.3f} | {r['min']:.2f} / {r['max']:.2f} | "

@@ -27,7 +27,9 @@ trainer:
   progress: true
 
 logger:
-  backend: csv         # csv | none
+  backend: csv         # csv | tensorboard | wandb (offline) | none
+  project: torchrl-sail  # wandb only
+  exp_name: sail         # wandb only
 
 hydra:
   run:
