@@ -266,3 +266,20 @@ def test_oracle_reaches_end_without_noise():
         td = env.rollout(1600, actor)
     assert int(walker_outcome(td)) == REACHED_END
     assert not bool(walker_failed(td)) and bool(walker_reached_end(td))
+
+
+def test_collector_with_partial_resets_keeps_per_env_hold_phase():
+    from torchrl.collectors import Collector
+
+    env = make_walker_env(3, seed=0, noise_key="torque_noise")
+    collector = Collector(env, _const_policy([-1.0, 1.0, -1.0, 1.0]), frames_per_batch=3 * 130,
+                          total_frames=3 * 130)
+    batch = next(iter(collector))
+    collector.shutdown()
+    torch.set_num_threads(1)
+    assert walker_fell(batch).any(-1).all()  # every walker fell and was reset mid-batch
+    assert torch.equal(batch["action"], torch.tensor([-1.0, 1.0, -1.0, 1.0]).expand(3, 130, 4))
+    noise = batch["next", "torque_noise"]
+    step = batch["step_count"].squeeze(-1)  # steps since the env's reset, before this step
+    same = (noise[:, 1:] == noise[:, :-1]).all(-1)
+    assert torch.equal(same, step[:, 1:] % 5 != 0)  # a new sample exactly at steps 0, 5, 10, ...
