@@ -37,17 +37,45 @@ initial state is fixed, and the reward below is paid on entering a state, so
 demonstrations (about 9 steps on the racetrack) and the uniform samples
 (mostly cut at the 500-step limit) are made comparable by a common window:
 
-* ``horizon=None`` (default) uses the demos' longest episode ``H``: every
-  trajectory is described by its first ``H`` steps.
-* with ``absorbing`` (a bool ``[S]`` mask, e.g. ``mdp.terminal``), an episode
-  that ends in such a state before the window closes keeps *occupying* it for
-  the remaining steps (a finished lap is an absorbing state), so every
-  trajectory carries the same total feature mass; the policy step then gives
-  entering a terminal state the reward of staying there for the rest of the
-  window (``absorbing_steps``).
+* ``horizon=None`` (default) uses the demos' longest episode ``H`` (14 with
+  the 100 racetrack demos): every trajectory is described by its first ``H``
+  steps, each step ``t`` weighted ``discount ** t`` (default 0.9).
+* with ``absorbing`` (a bool ``[S]`` mask; :func:`relent_irl_score` passes
+  ``mdp.terminal``), an episode that ends in such a state before the window
+  closes keeps *occupying* it for the remaining steps (a finished lap is an
+  absorbing state). Every trajectory then carries the same total feature
+  mass, so the dual is invariant to adding a constant to ``theta`` (only the
+  L1 term picks the representative); the policy step is made invariant too by
+  paying entering a terminal state the reward of staying there forever
+  (``absorbing_steps=inf``). Without this, a terminal reward paid once loses
+  against parking on any positive-reward state (shown on a grid in the tests).
 
-These choices were measured on the racetrack (see the report in
-``relent_irl_score``'s docstring).
+**Measured on the racetrack** (100 oracle demos, seed 0; exact expected score
+within 500 steps; supervised 2.926, optimal 4.795; 20 trials, sample seeds
+0-19; ``python -m torchrl_sail.baselines.relent_irl --trials 20``)::
+
+    samples  raw mean +- std   near-opt / park / cheat / idle   bounded mean
+    10        -0.00 +-  0.00        0 /  0 / 16 / 4              2.926
+    100      -19.58 +- 24.49        1 /  8 /  5 / 6              3.017
+    1000     -27.82 +- 26.60        8 / 12 /  0 / 0              3.655
+    5000     -30.54 +- 25.89        7 / 13 /  0 / 0              3.563
+
+Each trial's policy is one of four things: near-optimal (4.68-4.76, the
+oracle's route); *parking* (-49.54) on a demonstrated off-track infield state
+such as ``(3, 5)`` at rest, whose reward is unbounded in the dual (no sample
+enters it, so only the L1 bound holds it) and beats the finish; the *cheat*
+(0.00, finishes): cross the finish line the wrong way at the start and back
+(-5 + 5), the fastest way into the terminal state, whose states the uniform
+samples leave almost unpenalised; or idling on the track (0.00). The paper
+reports RelEntIRL below SAIL throughout and prone to shortcuts through the
+off-track area; this matches. Tuning (4 trials on sample seeds 1000-1003,
+``n`` in 100/1000/5000): ``epsilon`` in {0.001, 0.01, 0.1}, ``lr`` in
+{0.1, 1, 10}, ``iterations`` in {100, 1000} changed the bounded mean by at
+most one trial (2.93-3.37); the feature discount mattered more (1.0: 3.37,
+0.8-0.95: 3.37-4.30 at n >= 1000); counting the terminal once instead of
+padding (2.93), windows 8 or 30 instead of 14 (<= 3.38) and discounted full
+500-step windows (2.93, and 60 s a trial) were worse. With ``discount=1`` the
+20-trial table reads 3.018 / 3.018 / 3.013 / 3.101.
 
 **Policy.** :func:`relent_irl_policy` pays ``theta[s']`` on entering ``s'``
 and runs value iteration on a copy of the model with these rewards; the policy
@@ -264,8 +292,12 @@ def relent_irl_reward(
         lr: step size of subgradient ascent; step ``k`` uses ``lr / sqrt(k + 1)``
             (``lr_decay="sqrt"``) or ``lr`` (``"none"``).
         iterations: ascent steps from ``theta = 0``.
-        horizon: feature window in steps; ``None`` = the demos' longest episode.
+        horizon: feature window in steps; ``None`` = the demos' longest
+            episode, ``"all"`` = no window (needs ``discount < 1`` with ``absorbing``).
         discount: per-step discount of the feature counts.
+
+    The defaults (``epsilon=0.1, lr=1, iterations=1000, discount=0.9``) were
+    tuned on the racetrack (module docstring).
         absorbing: bool ``[S]`` states an ended episode keeps occupying
             until the window closes (e.g. ``mdp.terminal``); ``None``: off.
         return_info: also return ``{"dual": [iterations + 1] best-so-far dual values
@@ -274,6 +306,8 @@ def relent_irl_reward(
     The samples must come from the uniform policy: the importance weights
     ``Q(tau) / pi(tau)`` are then all 1 and are left out.
     """
+    if lr_decay not in ("sqrt", "none"):
+        raise ValueError(f"relent_irl_reward: lr_decay must be 'sqrt' or 'none', got {lr_decay!r}")
     if horizon is None:
         horizon = int(torch.unique(demos.get("episode").reshape(-1), return_counts=True)[1].max())
     elif horizon == "all":
