@@ -130,10 +130,9 @@ def plot_fig2(rows: list[dict], path: str) -> None:
         xs, ys, cis = zip(*pts)
         ax.errorbar(xs, ys, yerr=[0 if math.isnan(c) else c for c in cis], marker="o", capsize=3,
                     label=labels.get(algo, algo), color=f"C{i + 1}")
-    for ref, style in (("optimal", "k--"), ("supervised", "C0:")):
+    for ref, color, ls in (("optimal", "k", "--"), ("supervised", "C0", ":")):
         if refs[ref]:
-            ax.axhline(sum(refs[ref]) / len(refs[ref]), color=style[:-2] if style[0] == "C" else "k",
-                       ls=style[-2:] if style[0] == "C" else "--", label=ref)
+            ax.axhline(sum(refs[ref]) / len(refs[ref]), color=color, ls=ls, label=ref)
     ax.set_xscale("log")
     ax.set_xlabel("unsupervised sample episodes")
     ax.set_ylabel("exact expected score (500-step limit)")
