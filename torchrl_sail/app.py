@@ -80,11 +80,12 @@ def run_app(cfg: DictConfig, run_dir: str) -> dict:
         if cfg.mode != "train":
             raise ValueError("mode=eval is for domains with shipped checkpoints; the racetrack trains in minutes")
         results = racetrack.run(cfg, run_dir, logger=logger)
-        fig = os.path.join(run_dir, "fig1.png")
-        from .plots import plot_fig1
+        if results.get("status") != "diverged":
+            fig = os.path.join(run_dir, "fig1.png")
+            from .plots import plot_fig1
 
-        plot_fig1(results, fig)
-        results["figure"] = fig
+            plot_fig1(results, fig)
+            results["figure"] = fig
     else:
         raise ValueError(f"domain.name={name!r} is not one of: racetrack")
     results["config"] = OmegaConf.to_container(cfg, resolve=True)
@@ -97,6 +98,10 @@ def run_app(cfg: DictConfig, run_dir: str) -> dict:
     print(f"results: {out}")
     if "figure" in results:
         print(f"figure:  {results['figure']}")
+    if results.get("status") == "diverged":
+        print(f"error: training stopped: {results['error']}; last good checkpoint: {results['checkpoint']}",
+              file=sys.stderr)
+        raise SystemExit(1)
     return results
 
 

@@ -32,7 +32,11 @@ from .data.episode_buffer import EpisodeAssembler, EpisodeReplayBuffer
 from .data.episodes import RestartLinker
 from .objectives import SAILObjective, StateDistGradLoss
 
-__all__ = ["SAILTrainer", "TrainerConfig"]
+__all__ = ["SAILTrainer", "TrainerConfig", "CheckpointError", "Checkpointer"]
+
+
+class CheckpointError(RuntimeError):
+    """A checkpoint cannot be read or does not match the run resuming from it."""
 
 
 @dataclass
@@ -194,6 +198,111 @@ class SAILTrainer:
             self.collector.update_policy_weights_()
         return {k: float(v.detach()) for k, v in losses.items()}
 
+    # ----------------------------------------------------------- checkpoints
+    def _collector_env(self):
+        env = getattr(self.collector, "env", None)
+        base = getattr(env, "base_env", env)
+        return base if hasattr(base, "snapshot") else None
+
+    def state_dict(self) -> dict:
+        """Everything an exact resume needs, at an iteration boundary.
+
+        Policy, ``f_w`` (a tabular ``f`` stored as its non-zero rows), ``mu``,
+        optimisers, replay buffer, pending stream pieces, RNG states, counters,
+        and the collector with its env's hidden state (exact for envs with
+        ``snapshot()``, such as :class:`~torchrl_sail.tabular.TabularEnv`).
+        """
+        from .modules.grad_nets import find_tabular_grad_net
+
+        td_state = {k: v for k, v in self.td_loss.state_dict().items()}
+        tables = {}
+        tab = find_tabular_grad_net(self.td_loss.grad_net)
+        if tab is not None:
+            for k in [k for k, v in td_state.items() if isinstance(v, torch.Tensor) and v.data_ptr() == tab.table.data_ptr()]:
+                td_state.pop(k)
+            rows = (tab.table.detach() != 0).any(-1).nonzero().squeeze(-1)
+            tables = {"shape": tuple(tab.table.shape), "rows": rows, "values": tab.table.detach()[rows].clone()}
+        sd = {
+            "format": "torchrl_sail.SAILTrainer/1",
+            "state": {"iteration": self.state.iteration, "episodes": self.state.episodes, "frames": self.state.frames,
+                      "history": list(self.state.history)},
+            "timings": dict(self.timings),
+            "td_loss": td_state,
+            "tabular_f": tables,
+            "objective": self.objective.state_dict(),
+            "policy_optimizer": self.policy_optimizer.state_dict(),
+            "td_optimizer": None if self.td_optimizer is None else self.td_optimizer.state_dict(),
+            "generator": self.generator.get_state(),
+            "torch_rng": torch.get_rng_state(),
+            "linker": (self.linker._held, self.linker._held_rows),
+            "assembler": self.assembler._pending,
+            "replay": None,
+            "collector": None,
+        }
+        if self.replay is not None:
+            sd["replay"] = {"storage": self.replay.rb.state_dict(), "generator": self.replay._gen.get_state()}
+        if self.collector is not None and hasattr(self.collector, "state_dict"):
+            coll = {"state_dict": self.collector.state_dict()}
+            carrier = getattr(self.collector, "_carrier", None)
+            if carrier is not None:
+                coll["carrier"] = carrier.clone()
+            env = self._collector_env()
+            coll["env"] = None if env is None else env.snapshot()
+            sd["collector"] = coll
+        return sd
+
+    def load_state_dict(self, sd: dict) -> None:
+        """Restore :meth:`state_dict`; raises :class:`CheckpointError` on a mismatch."""
+        from .modules.grad_nets import find_tabular_grad_net
+
+        if not isinstance(sd, dict) or sd.get("format") != "torchrl_sail.SAILTrainer/1":
+            raise CheckpointError("not a SAILTrainer checkpoint (missing or unknown 'format')")
+        try:
+            tab = find_tabular_grad_net(self.td_loss.grad_net)
+            missing = self.td_loss.load_state_dict(sd["td_loss"], strict=tab is None)
+            if tab is not None:
+                t = sd["tabular_f"]
+                if tuple(t["shape"]) != tuple(tab.table.shape):
+                    raise CheckpointError(f"the checkpoint's f table is {list(t['shape'])}, this run's is {list(tab.table.shape)}")
+                with torch.no_grad():
+                    tab.table.zero_()
+                    tab.table[t["rows"]] = t["values"]
+            del missing
+            self.objective.load_state_dict(sd["objective"])
+            self.policy_optimizer.load_state_dict(sd["policy_optimizer"])
+            if self.td_optimizer is not None and sd["td_optimizer"] is not None:
+                self.td_optimizer.load_state_dict(sd["td_optimizer"])
+        except CheckpointError:
+            raise
+        except (RuntimeError, KeyError, ValueError) as err:
+            raise CheckpointError(f"the checkpoint does not match this run: {str(err).splitlines()[0]}") from None
+        st = sd["state"]
+        self.state = TrainerState(st["iteration"], st["episodes"], st["frames"], list(st["history"]))
+        self.timings.update(sd["timings"])
+        self.generator.set_state(sd["generator"])
+        self.linker._held, self.linker._held_rows = sd["linker"]
+        self.assembler._pending = sd["assembler"]
+        if self.replay is not None and sd["replay"] is not None:
+            self.replay.rb.load_state_dict(sd["replay"]["storage"])
+            self.replay._gen.set_state(sd["replay"]["generator"])
+        coll = sd["collector"]
+        if coll is not None and self.collector is not None:
+            try:
+                self.collector.load_state_dict(coll["state_dict"])
+                carrier = getattr(self.collector, "_carrier", None)
+                if "carrier" in coll and carrier is not None:
+                    if coll["carrier"].batch_size != carrier.batch_size:
+                        raise ValueError(f"the checkpoint's collector ran {list(coll['carrier'].batch_size)} envs, "
+                                         f"this run's runs {list(carrier.batch_size)}")
+                    carrier.update(coll["carrier"])
+                env = self._collector_env()
+                if env is not None and coll["env"] is not None:
+                    env.load_snapshot(coll["env"])
+            except (RuntimeError, KeyError, ValueError) as err:
+                raise CheckpointError(f"the checkpoint does not match this run: {str(err).splitlines()[0]}") from None
+        self._iter = None
+        torch.set_rng_state(sd["torch_rng"])
+
     # ------------------------------------------------------------- main loop
     def step(self) -> dict:
         """One iteration of Algorithm 1; returns its metrics."""
@@ -319,3 +428,36 @@ class SAILTrainer:
         if cfg.eval_interval and (not self.state.history or self.state.history[-1]["iteration"] != self.state.iteration):
             self.evaluate()
         return self.state
+
+
+class Checkpointer:
+    """Trainer hook: write ``trainer.state_dict()`` atomically every ``interval`` iterations.
+
+    A crash mid-write leaves the previous checkpoint intact (write to a
+    temporary file, then ``os.replace``). Use :meth:`load` to resume.
+    """
+
+    def __init__(self, path: str, interval: int):
+        if interval <= 0:
+            raise ValueError(f"checkpoint interval must be positive, got {interval}")
+        self.path, self.interval = path, int(interval)
+
+    def __call__(self, trainer: SAILTrainer) -> None:
+        if trainer.state.iteration % self.interval == 0:
+            self.save(trainer)
+
+    def save(self, trainer: SAILTrainer) -> None:
+        from .utils.io import atomic_torch_save
+
+        atomic_torch_save(trainer.state_dict(), self.path)
+
+    def load(self, trainer: SAILTrainer) -> None:
+        import os
+
+        if not os.path.exists(self.path):
+            raise CheckpointError(f"no checkpoint at {self.path} to resume from")
+        try:
+            sd = torch.load(self.path, map_location="cpu", weights_only=False)
+        except Exception as err:  # noqa: BLE001 - a corrupt file of any kind
+            raise CheckpointError(f"cannot read checkpoint {self.path}: {str(err).splitlines()[0]}") from None
+        trainer.load_state_dict(sd)

@@ -9,6 +9,7 @@ defaults:
 
 seed: 0
 mode: train            # train | eval
+resume: false          # continue from <run dir>/checkpoint.pt (same hydra.run.dir)
 
 demos:
   path: null           # a demonstration dataset to use instead of the generated one
@@ -25,6 +26,7 @@ trainer:
   eval_interval: 100
   log_interval: 10
   progress: true
+  checkpoint_interval: 1000    # iterations between atomic checkpoints (0: none)
 
 logger:
   backend: csv         # csv | tensorboard | wandb (offline) | none

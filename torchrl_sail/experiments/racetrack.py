@@ -16,7 +16,8 @@ from ..envs import RacetrackConfig, make_racetrack, optimal_policy
 from ..modules import make_tabular_actor, make_tabular_grad_net
 from ..objectives import SAILObjective, StateDistGradLoss
 from ..tabular import finite_horizon_return, sample_episodes
-from ..trainer import SAILTrainer, TrainerConfig
+from ..objectives import TDDivergenceError
+from ..trainer import Checkpointer, SAILTrainer, TrainerConfig
 
 log = logging.getLogger(__name__)
 
@@ -126,7 +127,14 @@ def run(cfg: DictConfig, run_dir: str, logger=None) -> dict:
     sup_probs, _ = tabular_supervised_policy(demos, S, A)
     results["policies"]["supervised"] = evaluate_policy(rt, sup_probs, oracle_actions, episodes=n_eval, seed=eval_seed)
     if cfg.algo.name in SAIL_ALGOS:
-        trained, history, timings = train_sail(cfg, rt, demos, logger=logger)
+        try:
+            trained, history, timings = train_sail(cfg, rt, demos, logger=logger, run_dir=run_dir)
+        except TDDivergenceError as err:  # a safe stop: the last good checkpoint stays, results are written
+            results["status"] = "diverged"
+            results["error"] = str(err)
+            results["checkpoint"] = os.path.join(run_dir, "checkpoint.pt")
+            results["wall_seconds"] = time.perf_counter() - t_start
+            return results
         results["policies"]["sail"] = evaluate_policy(rt, trained, oracle_actions, episodes=n_eval, seed=eval_seed)
         results["history"] = history
         results["timings"] = timings
@@ -232,12 +240,29 @@ def _replay_setup(cfg, rt, actor, td_loss, collector):
     return replay, 0, None
 
 
-def train_sail(cfg: DictConfig, rt, demos, logger=None):
-    """Algorithm 1 on the racetrack from the supervised start; returns ``(probs, history, timings)``."""
+def train_sail(cfg: DictConfig, rt, demos, logger=None, run_dir: str | None = None):
+    """Algorithm 1 on the racetrack from the supervised start; returns ``(probs, history, timings)``.
+
+    With ``trainer.checkpoint_interval > 0`` a checkpoint is written atomically
+    to ``run_dir/checkpoint.pt`` at that interval and at the end; with
+    ``resume=true`` the run continues from it and reaches the same result as
+    an uninterrupted run with the same seed.
+    """
     trainer, policy = build_sail_trainer(cfg, rt, demos, logger=logger)
     collector = trainer.collector
+    interval = int(cfg.trainer.get("checkpoint_interval") or 0)
+    checkpointer = None
+    if run_dir is not None and (interval > 0 or cfg.get("resume")):
+        checkpointer = Checkpointer(os.path.join(run_dir, "checkpoint.pt"), max(interval, 1) if interval > 0 else 10**12)
+        if interval > 0:
+            trainer.hooks.append(checkpointer)
+        if cfg.get("resume"):
+            checkpointer.load(trainer)
+            log.info("resumed from %s at iteration %d", checkpointer.path, trainer.state.iteration)
     try:
         trainer.train()
+        if checkpointer is not None and interval > 0:
+            checkpointer.save(trainer)
     finally:
         if collector is not None:
             collector.shutdown()

@@ -93,5 +93,17 @@ class TabularEnv(EnvBase):
             self.batch_size,
         )
 
+    def snapshot(self) -> dict:
+        """The env's hidden state (current states and RNG), for exact checkpoints."""
+        return {"state": self._state.clone(), "generator": self._gen.get_state()}
+
+    def load_snapshot(self, snapshot: dict) -> None:
+        """Restore :meth:`snapshot`; the batch size must match."""
+        state = snapshot["state"]
+        if state.shape != self._state.shape:
+            raise ValueError(f"TabularEnv snapshot is for {list(state.shape)} envs, this env has {list(self._state.shape)}")
+        self._state = state.clone()
+        self._gen.set_state(snapshot["generator"])
+
     def _set_seed(self, seed: int | None) -> None:
         self._gen.manual_seed(int(seed) if seed is not None else torch.seed())
