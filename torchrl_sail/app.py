@@ -86,13 +86,19 @@ def run_app(cfg: DictConfig, run_dir: str) -> dict:
 
             plot_fig1(results, fig)
             results["figure"] = fig
+    elif name == "gym":
+        from .experiments import gym as gym_experiment
+
+        if cfg.mode != "train":
+            raise ValueError("mode=eval is not available on domain=gym yet")
+        results = gym_experiment.run(cfg, run_dir, logger=logger)
     else:
-        raise ValueError(f"domain.name={name!r} is not one of: racetrack")
+        raise ValueError(f"domain.name={name!r} is not one of: racetrack, gym")
     results["config"] = OmegaConf.to_container(cfg, resolve=True)
     out = os.path.join(run_dir, "results.json")
     atomic_json_dump(results, out)
     summary = {k: {m: round(v[m], 3) for m in ("score_mean", "score_std", "optimal_action_mass_all",
-                                               "optimal_action_mass_visited") if m in v}
+                                               "optimal_action_mass_visited", "return_mean", "return_std") if m in v}
                for k, v in results["policies"].items()}
     print(json.dumps(summary))
     print(f"results: {out}")

@@ -1,4 +1,5 @@
 """Baselines SAIL is compared with."""
+from .bc import behaviour_cloning
 from .relent_irl import (
     relent_irl_policy,
     relent_irl_reward,
@@ -8,6 +9,7 @@ from .relent_irl import (
 from .supervised import tabular_supervised_logits, tabular_supervised_policy
 
 __all__ = [
+    "behaviour_cloning",
     "tabular_supervised_logits",
     "tabular_supervised_policy",
     "sample_uniform_episodes",

@@ -107,6 +107,8 @@ def validate_demonstrations(
                 raise DemonstrationError(f"demonstrations key {_name(action_key)} must hold float actions, got {action.dtype}")
             low = getattr(action_spec.space, "low", None)
             high = getattr(action_spec.space, "high", None)
+            if low is not None and want:  # a batched env's spec: bounds of one step
+                low, high = low.reshape(-1, *want)[0], high.reshape(-1, *want)[0]
             if low is not None and ((action < low - 1e-6) | (action > high + 1e-6)).any():
                 raise DemonstrationError(
                     f"demonstrations key {_name(action_key)} has actions outside the action spec bounds [{low.min().item()}, {high.max().item()}]"

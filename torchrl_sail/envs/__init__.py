@@ -7,6 +7,7 @@ from .bipedal import (
     walker_outcome,
     walker_reached_end,
 )
+from .gym import make_gym_env
 from .racetrack import (
     ACTION_DELTAS,
     ACTION_NAMES,
@@ -17,6 +18,7 @@ from .racetrack import (
 )
 
 __all__ = [
+    "make_gym_env",
     "HeldTorqueNoise",
     "make_walker_env",
     "walker_failed",

@@ -16,7 +16,8 @@ from torchrl.data import Categorical as CategoricalSpec
 from torchrl.data import Unbounded
 from torchrl.modules import MLP, IndependentNormal, ProbabilisticActor
 
-__all__ = ["TabularSoftmaxPolicy", "GaussianMLP", "make_tabular_actor", "make_gaussian_actor"]
+__all__ = ["TabularSoftmaxPolicy", "GaussianMLP", "make_tabular_actor", "make_gaussian_actor",
+           "make_categorical_mlp_actor"]
 
 
 class TabularSoftmaxPolicy(nn.Module):
@@ -168,4 +169,34 @@ def make_gaussian_actor(
         distribution_class=IndependentNormal,
         return_log_prob=True,
         spec=Unbounded(shape=(out_features,)),
+    )
+
+
+def make_categorical_mlp_actor(
+    in_features: int,
+    num_actions: int,
+    hidden: Sequence[int] = (64,),
+    *,
+    activation: str = "tanh",
+    observation_key="observation",
+    action_key="action",
+) -> ProbabilisticActor:
+    """A ``ProbabilisticActor``: an MLP's logits, a Categorical over integer actions.
+
+    Examples:
+        >>> import torch
+        >>> from tensordict import TensorDict
+        >>> from torchrl_sail.modules import make_categorical_mlp_actor
+        >>> actor = make_categorical_mlp_actor(8, 4)
+        >>> actor(TensorDict({"observation": torch.randn(3, 8)}, [3]))["action"].shape
+        torch.Size([3])
+    """
+    acts = {"tanh": nn.Tanh, "relu": nn.ReLU}
+    if activation not in acts:
+        raise ValueError(f"activation must be one of {sorted(acts)}, got {activation!r}")
+    net = MLP(in_features=in_features, out_features=num_actions, num_cells=list(hidden), activation_class=acts[activation])
+    module = TensorDictModule(net, in_keys=[observation_key], out_keys=["logits"])
+    return ProbabilisticActor(
+        module, in_keys=["logits"], out_keys=[action_key], distribution_class=torch.distributions.Categorical,
+        return_log_prob=True, spec=CategoricalSpec(num_actions, dtype=torch.int64),
     )

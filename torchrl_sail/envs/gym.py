@@ -1,0 +1,35 @@
+"""Any gymnasium environment as a batched TorchRL env (``domain=gym``)."""
+from __future__ import annotations
+
+__all__ = ["make_gym_env"]
+
+
+def make_gym_env(env_id: str, num_envs: int = 1, seed: int | None = None, *, step_counter: bool = True):
+    """``GymWrapper`` over a gymnasium ``SyncVectorEnv`` (autoreset off; TorchRL resets single envs).
+
+    Discrete action spaces use integer (categorical) actions, as SAIL's demos do.
+
+    Examples:
+        >>> from torchrl_sail.envs import make_gym_env
+        >>> env = make_gym_env("Pendulum-v1", num_envs=2, seed=0)
+        >>> env.rollout(3)["action"].shape
+        torch.Size([2, 3, 1])
+    """
+    import gymnasium
+    from torchrl.envs import GymWrapper, StepCounter, TransformedEnv
+
+    if int(num_envs) < 1:
+        raise ValueError(f"num_envs must be >= 1, got {num_envs}")
+    try:
+        gymnasium.spec(env_id)
+    except gymnasium.error.Error as err:
+        raise ValueError(f"domain.env_id={env_id!r} is not a registered gymnasium env: {err}") from None
+    venv = gymnasium.vector.SyncVectorEnv(
+        [lambda: gymnasium.make(env_id) for _ in range(int(num_envs))],
+        autoreset_mode=gymnasium.vector.AutoresetMode.DISABLED,
+    )
+    env = GymWrapper(venv, categorical_action_encoding=True)
+    env = TransformedEnv(env, StepCounter()) if step_counter else TransformedEnv(env)
+    if seed is not None:
+        env.set_seed(int(seed))
+    return env
