@@ -78,3 +78,14 @@ def test_tabular_supervised_baseline():
     assert torch.allclose(probs[1], torch.full((3,), 1 / 3))
     logits = tabular_supervised_logits(d, 4, 3, logit_scale=7.0)
     assert logits[0].tolist() == [0.0, 7.0, 0.0] and logits[3].tolist() == [0.0, 0.0, 0.0]
+
+
+def test_replay_buffer_dump(tmp_path):
+    from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
+
+    rb = TensorDictReplayBuffer(storage=LazyTensorStorage(10))
+    rb.extend(demos(4))
+    rb.dumps(tmp_path / "rb")
+    out = load_demonstrations(tmp_path / "rb", action_spec=Categorical(3))
+    assert out.batch_size == torch.Size([4])
+    assert torch.equal(out["action"], demos(4)["action"])

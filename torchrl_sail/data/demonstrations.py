@@ -3,8 +3,9 @@
 A demonstration dataset is a flat TensorDict ``[N]`` of transitions with at
 least the observation key(s) and the action; ``("next", ...)`` entries,
 ``("next", "done")`` and ``"episode"`` (episode index) are kept when present.
-It is stored as a TensorDict memory-mapped directory (``TensorDict.memmap``)
-or as a ``torch.save``d TensorDict / dict of tensors (``.pt``).
+It is stored as a TensorDict memory-mapped directory (``TensorDict.memmap``),
+a ``torch.save``d TensorDict / dict of tensors (``.pt``), or a TorchRL replay
+buffer dumped with ``rb.dumps(path)`` (its filled part is read).
 """
 from __future__ import annotations
 
@@ -28,6 +29,22 @@ def _name(key: NestedKey) -> str:
     return repr(key) if isinstance(key, str) else repr(tuple(key))
 
 
+def _read_replay_buffer_dump(path: str, storage: str) -> TensorDictBase:
+    """The filled part of a TorchRL replay buffer written by ``rb.dumps(path)``."""
+    import json
+
+    try:
+        with open(os.path.join(storage, "storage_metadata.json")) as fh:
+            length = int(json.load(fh)["len"])
+        data = TensorDict.load_memmap(storage)
+    except Exception as err:  # noqa: BLE001
+        raise DemonstrationError(f"{path!r} looks like a replay buffer dump but cannot be read: {err}") from None
+    data = data[:length]
+    if "index" in data.keys():
+        data = data.exclude("index")
+    return data
+
+
 def _read(source) -> TensorDictBase:
     if isinstance(source, TensorDictBase):
         return source
@@ -35,6 +52,9 @@ def _read(source) -> TensorDictBase:
     if not os.path.exists(path):
         raise DemonstrationError(f"no demonstrations at {path!r}")
     if os.path.isdir(path):
+        storage = os.path.join(path, "storage")
+        if os.path.exists(os.path.join(path, "buffer_metadata.json")) and os.path.isdir(storage):
+            return _read_replay_buffer_dump(path, storage)
         try:
             return TensorDict.load_memmap(path)
         except Exception as err:  # noqa: BLE001
