@@ -89,3 +89,27 @@ def test_replay_buffer_dump(tmp_path):
     out = load_demonstrations(tmp_path / "rb", action_spec=Categorical(3))
     assert out.batch_size == torch.Size([4])
     assert torch.equal(out["action"], demos(4)["action"])
+
+
+def test_minari_dataset(tmp_path, monkeypatch):
+    minari = pytest.importorskip("minari")
+    import gymnasium
+    import numpy as np
+    from minari.data_collector.episode_buffer import EpisodeBuffer
+    from torchrl.data import Bounded
+
+    monkeypatch.setenv("MINARI_DATASETS_PATH", str(tmp_path))
+    rng = np.random.default_rng(0)
+    episodes = [EpisodeBuffer(id=k, observations=rng.normal(size=(6, 3)).astype(np.float32),
+                              actions=rng.uniform(-2, 2, (5, 1)).astype(np.float32), rewards=rng.normal(size=5),
+                              terminations=np.array([False] * 4 + [True]), truncations=np.zeros(5, bool), infos={})
+                for k in range(3)]
+    minari.create_dataset_from_buffers("test/pendulum-v0", episodes, env=gymnasium.make("Pendulum-v1"),
+                                       algorithm_name="random")
+    out = load_demonstrations("minari:test/pendulum-v0", action_spec=Bounded(-2, 2, (1,)),
+                              observation_shapes={"observation": (3,)})
+    assert out.batch_size == torch.Size([15])
+    assert torch.allclose(out["next", "observation"][:5], torch.as_tensor(episodes[0].observations[1:]))
+    assert out["next", "done"].squeeze(-1).nonzero().squeeze(-1).tolist() == [4, 9, 14]
+    with pytest.raises(DemonstrationError, match="cannot load the Minari dataset"):
+        load_demonstrations("minari:test/nothing-v0")

@@ -4,8 +4,10 @@ A demonstration dataset is a flat TensorDict ``[N]`` of transitions with at
 least the observation key(s) and the action; ``("next", ...)`` entries,
 ``("next", "done")`` and ``"episode"`` (episode index) are kept when present.
 It is stored as a TensorDict memory-mapped directory (``TensorDict.memmap``),
-a ``torch.save``d TensorDict / dict of tensors (``.pt``), or a TorchRL replay
-buffer dumped with ``rb.dumps(path)`` (its filled part is read).
+a ``torch.save``d TensorDict / dict of tensors (``.pt``), a TorchRL replay
+buffer dumped with ``rb.dumps(path)`` (its filled part is read), or a local
+Minari dataset named ``"minari:DATASET_ID"`` (``MINARI_DATASETS_PATH`` says
+where Minari looks).
 """
 from __future__ import annotations
 
@@ -45,9 +47,41 @@ def _read_replay_buffer_dump(path: str, storage: str) -> TensorDictBase:
     return data
 
 
+def _read_minari(dataset_id: str) -> TensorDictBase:
+    """A local Minari dataset as flat transitions (observation, action, next: observation, reward, done...)."""
+    try:
+        import minari
+    except ImportError:
+        raise DemonstrationError("minari demonstrations need: pip install 'torchrl-sail[minari]'") from None
+    try:
+        dataset = minari.load_dataset(dataset_id)
+    except Exception as err:  # noqa: BLE001 - unknown id, missing files, bad format
+        raise DemonstrationError(f"cannot load the Minari dataset {dataset_id!r}: {str(err).splitlines()[0]}") from None
+    parts = []
+    for k, ep in enumerate(dataset.iterate_episodes()):
+        obs = torch.as_tensor(ep.observations)
+        if not isinstance(ep.observations, (list, tuple, dict)) and obs.shape[0] == len(ep.actions) + 1:
+            T = len(ep.actions)
+            term = torch.as_tensor(ep.terminations).bool().reshape(T, 1)
+            trunc = torch.as_tensor(ep.truncations).bool().reshape(T, 1)
+            parts.append(TensorDict({
+                "observation": obs[:-1], "action": torch.as_tensor(ep.actions),
+                "episode": torch.full((T,), k),
+                "next": {"observation": obs[1:], "reward": torch.as_tensor(ep.rewards).reshape(T, 1).float(),
+                         "terminated": term, "truncated": trunc, "done": term | trunc},
+            }, [T]))
+        else:
+            raise DemonstrationError(f"Minari dataset {dataset_id!r}: only flat (Box/Discrete) observations are supported")
+    if not parts:
+        raise DemonstrationError(f"Minari dataset {dataset_id!r} has no episodes")
+    return torch.cat(parts)
+
+
 def _read(source) -> TensorDictBase:
     if isinstance(source, TensorDictBase):
         return source
+    if isinstance(source, str) and source.startswith("minari:"):
+        return _read_minari(source[len("minari:"):])
     path = os.fspath(source)
     if not os.path.exists(path):
         raise DemonstrationError(f"no demonstrations at {path!r}")
