@@ -48,7 +48,17 @@ def _only_params_of(actor: nn.Module, cls: type) -> nn.Module | None:
 
 
 class ScoreFunction:
-    """Base class: ``score(td) -> [*B, num_params]``, no gradient attached."""
+    """Base class: ``score(td) -> [*B, num_params]``, no gradient attached.
+
+    Examples:
+        >>> import torch
+        >>> from tensordict import TensorDict
+        >>> from torchrl_sail.modules import make_tabular_actor
+        >>> from torchrl_sail.scores import make_score_function
+        >>> score = make_score_function(make_tabular_actor(3, 2))  # a ScoreFunction subclass
+        >>> score(TensorDict({"observation": torch.tensor([[0, 2]]), "action": torch.tensor([[1, 1]])}, [1, 2])).shape
+        torch.Size([1, 2, 6])
+    """
 
     num_params: int
 

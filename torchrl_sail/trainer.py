@@ -43,6 +43,15 @@ class CheckpointError(RuntimeError):
 class TrainerConfig:
     """Knobs of :class:`SAILTrainer` (the Hydra ``trainer`` group maps onto these).
 
+    Examples:
+        >>> from torchrl_sail import TrainerConfig
+        >>> TrainerConfig(iterations=10, td_lr=0.05).episodes_per_iteration
+        20
+        >>> TrainerConfig(first_state="anchor")
+        Traceback (most recent call last):
+        ...
+        ValueError: first_state must be 'wrap' or 'none', got 'anchor'
+
     Attributes:
         iterations: number of Algorithm-1 iterations.
         episodes_per_iteration: finished episodes that end an iteration (None:
@@ -84,6 +93,8 @@ class TrainerConfig:
 
 @dataclass
 class TrainerState:
+    """Counters and evaluation history of a :class:`SAILTrainer` run (``trainer.state``)."""
+
     iteration: int = 0
     episodes: int = 0
     frames: int = 0
@@ -115,7 +126,22 @@ class SAILTrainer:
             by the buffer's transform (set the loss's ``weight`` key to match).
 
     Examples:
-        >>> # see examples/racetrack_sail.py and tests/test_trainer.py
+        >>> import torch
+        >>> from tensordict import TensorDict
+        >>> from torchrl.collectors import Collector
+        >>> from torchrl_sail import SAILObjective, SAILTrainer, StateDistGradLoss, TrainerConfig
+        >>> from torchrl_sail.modules import make_tabular_actor, make_tabular_grad_net
+        >>> from torchrl_sail.tabular import TabularEnv, random_mdp
+        >>> mdp, _ = random_mdp(5, 2, seed=0)
+        >>> actor, f = make_tabular_actor(5, 2), make_tabular_grad_net(5, 10)
+        >>> td_loss, objective = StateDistGradLoss(f, actor), SAILObjective(actor, f)
+        >>> collector = Collector(TabularEnv(mdp, num_envs=4, seed=0), actor, frames_per_batch=20, total_frames=-1)
+        >>> demos = TensorDict({"observation": torch.tensor([0, 1]), "action": torch.tensor([1, 0])}, [2])
+        >>> trainer = SAILTrainer(collector, td_loss, objective, torch.optim.RMSprop(objective.parameters(), lr=0.01),
+        ...                       demos, TrainerConfig(iterations=3, episodes_per_iteration=None, progress=False))
+        >>> trainer.train().iteration
+        3
+        >>> collector.shutdown()
     """
 
     def __init__(
@@ -435,6 +461,15 @@ class Checkpointer:
 
     A crash mid-write leaves the previous checkpoint intact (write to a
     temporary file, then ``os.replace``). Use :meth:`load` to resume.
+
+    Examples:
+        >>> import os, tempfile
+        >>> from torchrl_sail.trainer import Checkpointer
+        >>> ck = Checkpointer(os.path.join(tempfile.mkdtemp(), "checkpoint.pt"), interval=500)
+        >>> # trainer.hooks.append(ck); trainer.train()   ...later, in a new process:
+        >>> # ck.load(trainer); trainer.train()           continues exactly where it stopped
+        >>> ck.interval
+        500
     """
 
     def __init__(self, path: str, interval: int):

@@ -85,6 +85,8 @@ def reference(mdp: TabularMDP, logits: torch.Tensor, gamma: float) -> torch.Tens
 
 @dataclass
 class Estimate:
+    """What :func:`estimate_state_dist_grad` returns: the centred estimate, its budget and time."""
+
     centred: torch.Tensor  # [S, P]
     transitions: int
     seconds: float

@@ -103,6 +103,12 @@ _KEEP = 4
 class RacetrackConfig:
     """Parameters of the racetrack; the defaults are the paper's domain.
 
+    Examples:
+        >>> from torchrl_sail.envs import RacetrackConfig, make_racetrack
+        >>> authors_bounds = RacetrackConfig(off_x_max=30, inner_x=(2, 30))
+        >>> make_racetrack(authors_bounds).mdp.num_states
+        7426
+
     Args:
         width, height: grid size; positions are ``0..width-1`` x ``0..height-1``.
         max_speed: velocities lie in ``[-max_speed, max_speed]``.
@@ -184,6 +190,14 @@ class Racetrack:
     both lead to the same state, or for ``keep``, slot 0 holds probability 1
     and slot 1 probability 0), ``num_grid_states``, ``terminal_state``
     (``== num_grid_states``, absorbing) and ``start_state``.
+
+    Examples:
+        >>> from torchrl_sail.envs import make_racetrack
+        >>> track = make_racetrack()
+        >>> track.start_state, track.terminal_state
+        (387, 7425)
+        >>> [int(v) for v in track.decode(track.start_state)]
+        [1, 6, 0, 0]
     """
 
     def __init__(self, config: RacetrackConfig, mdp: TabularMDP):

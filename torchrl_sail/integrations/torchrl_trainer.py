@@ -30,7 +30,27 @@ class SAILOptimizationStepper(OptimizationStepper):
         seed (int): for the demonstration minibatches.
 
     Examples:
-        >>> # see tests/test_torchrl_trainer.py and examples/torchrl_trainer_pendulum.py
+        >>> import torch
+        >>> from tensordict import TensorDict
+        >>> from torchrl.collectors import Collector
+        >>> from torchrl.trainers import Trainer
+        >>> from torchrl_sail import SAILObjective, StateDistGradLoss, make_tabular_actor, make_tabular_grad_net
+        >>> from torchrl_sail.integrations import SAILOptimizationStepper
+        >>> from torchrl_sail.tabular import TabularEnv, random_mdp
+        >>> mdp, _ = random_mdp(5, 2, seed=0)
+        >>> actor, f = make_tabular_actor(5, 2), make_tabular_grad_net(5, 10)
+        >>> td_loss, objective = StateDistGradLoss(f, actor), SAILObjective(actor, f)
+        >>> pi_opt = torch.optim.RMSprop(objective.parameters(), lr=0.01)
+        >>> demos = TensorDict({"observation": torch.tensor([0, 1]), "action": torch.tensor([1, 0])}, [2])
+        >>> stepper = SAILOptimizationStepper(td_loss, objective, torch.optim.SGD(td_loss.parameters(), lr=0.1),
+        ...                                   pi_opt, demos)
+        >>> collector = Collector(TabularEnv(mdp, 4, seed=0), actor, frames_per_batch=40, total_frames=80)
+        >>> trainer = Trainer(collector=collector, total_frames=80, frame_skip=1, optim_steps_per_batch=1,
+        ...                   loss_module=objective, optimizer=pi_opt, optimization_stepper=stepper,
+        ...                   batch_size=40, progress_bar=False)
+        >>> trainer.train()
+        >>> stepper.frames
+        80
     """
 
     def __init__(

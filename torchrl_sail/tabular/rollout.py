@@ -12,6 +12,8 @@ __all__ = ["EpisodeStats", "sample_episodes"]
 
 @dataclass
 class EpisodeStats:
+    """What :func:`sample_episodes` returns: per-episode returns, lengths, endings; visited states."""
+
     returns: torch.Tensor  # [n] undiscounted return of each episode
     lengths: torch.Tensor  # [n] steps of each episode
     terminated: torch.Tensor  # [n] bool: reached a terminal state before the limit
