@@ -101,3 +101,32 @@ def test_csv_logger_records_training_curves(sail_run):
     rows = [line.split(",") for line in curve.read_text().split()]
     assert [int(r[0]) for r in rows] == [0, 2, 4]
     assert all(-60 <= float(r[1]) <= 5 for r in rows)
+
+
+def test_tensorboard_logger_writes_events(tmp_path):
+    pytest.importorskip("tensorboard")
+    run_sail(*QUICK, "logger.backend=tensorboard", f"hydra.run.dir={tmp_path}")
+    events = list((tmp_path / "tensorboard").rglob("events.out.tfevents.*"))
+    assert events and events[0].stat().st_size > 0
+
+
+def test_wandb_logger_offline(tmp_path):
+    pytest.importorskip("wandb")  # an optional extra: pip install 'torchrl-sail[wandb]'
+    run_sail(*QUICK, "logger.backend=wandb", f"hydra.run.dir={tmp_path}")
+    assert list((tmp_path / "wandb").rglob("*.wandb"))
+
+
+def test_relent_irl_and_off_policy_algos_run_through_the_app(tmp_path):
+    run_sail("algo=relent_irl", "algo.sample_episodes=5", "algo.trials=2", "algo.iterations=50", "eval.episodes=20",
+             "demos.episodes=10", "trainer.progress=false", f"hydra.run.dir={tmp_path / 'irl'}")
+    res = json.loads((tmp_path / "irl" / "results.json").read_text())
+    irl = res["policies"]["relent_irl"]
+    assert irl["trials"] == 2 and res["sample_episodes"] == 5
+    assert irl["score_exact"] >= res["policies"]["supervised"]["score_exact"] - 1e-9  # bounded below, as the paper
+    for algo, extra in (("sail_reuse", ["algo.sample_episodes=3"]),
+                        ("sail_uniform", ["algo.sample_episodes=3", "algo.iterations=3", "algo.replay_episodes=2"])):
+        out = tmp_path / algo
+        run_sail(f"algo={algo}", *extra, "eval.episodes=20", "demos.episodes=10", "trainer.progress=false",
+                 "trainer.eval_interval=0", f"hydra.run.dir={out}")
+        res = json.loads((out / "results.json").read_text())
+        assert res["timings"]["iterations"] == 3 and "sail" in res["policies"]

@@ -9,7 +9,7 @@ __all__ = ["behaviour_cloning"]
 
 def behaviour_cloning(
     actor, demonstrations: TensorDictBase, *, epochs: int = 100, batch_size: int = 128, lr: float = 1e-3,
-    seed: int = 0, action_key="action",
+    seed: int = 0, action_key="action", progress: bool = False,
 ) -> list[float]:
     """Maximise ``mean log pi(a|s)`` on the demonstrations with RMSprop; returns the loss per epoch.
 
@@ -36,7 +36,12 @@ def behaviour_cloning(
     gen = torch.Generator().manual_seed(seed)
     opt = torch.optim.RMSprop(actor.parameters(), lr=lr)
     history = []
-    for _ in range(int(epochs)):
+    epochs_iter = range(int(epochs))
+    if progress:
+        from tqdm.auto import tqdm
+
+        epochs_iter = tqdm(epochs_iter, desc="behaviour cloning", dynamic_ncols=True)
+    for _ in epochs_iter:
         perm = torch.randperm(n, generator=gen)
         total = 0.0
         for idx in perm.split(batch_size):
@@ -48,4 +53,6 @@ def behaviour_cloning(
             opt.step()
             total += float(loss.detach()) * idx.numel()
         history.append(total / n)
+        if progress:
+            epochs_iter.set_postfix(nll=round(history[-1], 4))
     return history

@@ -425,6 +425,7 @@ def relent_irl_score(
     pad_absorbing: bool = True,
     absorbing_steps: float | None = None,
     max_steps: int | None = None,
+    progress: bool = False,
     **reward_kwargs,
 ) -> dict:
     """RelEntIRL's exact expected score on ``rt`` (racetrack-like: ``.mdp``, ``.config.max_steps``).
@@ -455,7 +456,12 @@ def relent_irl_score(
     # P(the episode ends in a terminal state within the limit), by the same exact recursion
     reach = replace(mdp, rewards=mdp.terminal[mdp.successors.long()].to(mdp.rewards.dtype))
     scores, finish, seconds = [], [], []
-    for j in range(trials):
+    trial_iter = range(trials)
+    if progress:
+        from tqdm.auto import tqdm
+
+        trial_iter = tqdm(trial_iter, desc=f"RelEntIRL, {n_sample_episodes} sample episodes", dynamic_ncols=True)
+    for j in trial_iter:
         t0 = time.perf_counter()
         samples = sample_uniform_episodes(mdp, n_sample_episodes, limit, seed=seed + j)
         theta, info = relent_irl_reward(demos, samples, mdp.num_states, absorbing=absorbing, return_info=True,

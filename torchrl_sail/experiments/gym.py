@@ -68,7 +68,8 @@ def run(cfg: DictConfig, run_dir: str, logger=None) -> dict:
     demos.set("observation", demos.get("observation").float())
     if demos.get("action").is_floating_point():
         demos.set("action", demos.get("action").float())
-    bc_losses = behaviour_cloning(actor, demos, epochs=int(d.bc_epochs), lr=float(d.bc_lr), seed=int(cfg.seed))
+    bc_losses = behaviour_cloning(actor, demos, epochs=int(d.bc_epochs), lr=float(d.bc_lr), seed=int(cfg.seed),
+                                  progress=bool(cfg.trainer.progress))
     eval_env = make_gym_env(str(d.env_id), 1)
     n_eval, eval_seed = int(cfg.eval.episodes), int(cfg.seed) + 10_000
     results = {"domain": "gym", "env_id": str(d.env_id), "algo": cfg.algo.name, "demonstrations": str(cfg.demos.path),

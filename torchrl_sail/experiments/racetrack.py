@@ -280,5 +280,5 @@ def run_relent_irl(cfg: DictConfig, rt, demos, supervised_score: float) -> dict:
     kwargs = {k: v for k, v in OmegaConf.to_container(algo, resolve=True).items()
               if k not in ("name", "sample_episodes", "trials")}
     out = relent_irl_score(rt, demos, int(algo.sample_episodes), trials=int(algo.trials), seed=int(cfg.seed),
-                           supervised_score=supervised_score, **kwargs)
+                           supervised_score=supervised_score, progress=bool(cfg.trainer.progress), **kwargs)
     return {"relent_irl": out, "sample_episodes": int(algo.sample_episodes)}
