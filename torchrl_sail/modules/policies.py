@@ -20,6 +20,27 @@ __all__ = ["TabularSoftmaxPolicy", "GaussianMLP", "make_tabular_actor", "make_ga
            "make_categorical_mlp_actor"]
 
 
+_ACTIVATIONS = {"tanh": nn.Tanh, "relu": nn.ReLU}
+
+
+def _activation(name: str) -> type[nn.Module]:
+    if name not in _ACTIVATIONS:
+        raise ValueError(f"activation must be one of {sorted(_ACTIVATIONS)}, got {name!r}")
+    return _ACTIVATIONS[name]
+
+
+def _categorical_actor(module: TensorDictModule, num_actions: int, action_key) -> ProbabilisticActor:
+    """Wrap a module writing ``"logits"`` as a Categorical actor over integer actions."""
+    return ProbabilisticActor(
+        module,
+        in_keys=["logits"],
+        out_keys=[action_key],
+        distribution_class=torch.distributions.Categorical,
+        return_log_prob=True,
+        spec=CategoricalSpec(num_actions, dtype=torch.int64),
+    )
+
+
 class TabularSoftmaxPolicy(nn.Module):
     """``pi(a|s) = softmax(logits[s])``; ``theta = logits.flatten()`` (state major).
 
@@ -78,14 +99,11 @@ class GaussianMLP(nn.Module):
         learn_std: bool = False,
     ):
         super().__init__()
-        acts = {"tanh": nn.Tanh, "relu": nn.ReLU}
-        if activation not in acts:
-            raise ValueError(f"activation must be one of {sorted(acts)}, got {activation!r}")
         self.net = MLP(
             in_features=in_features,
             out_features=out_features,
             num_cells=list(hidden),
-            activation_class=acts[activation],
+            activation_class=_activation(activation),
         )
         log_std = torch.full((out_features,), float(torch.log(torch.tensor(std))))
         if learn_std:
@@ -123,14 +141,7 @@ def make_tabular_actor(
         in_keys=[observation_key],
         out_keys=["logits"],
     )
-    return ProbabilisticActor(
-        module,
-        in_keys=["logits"],
-        out_keys=[action_key],
-        distribution_class=torch.distributions.Categorical,
-        return_log_prob=True,
-        spec=CategoricalSpec(num_actions, dtype=torch.int64),
-    )
+    return _categorical_actor(module, num_actions, action_key)
 
 
 def make_gaussian_actor(
@@ -191,12 +202,7 @@ def make_categorical_mlp_actor(
         >>> actor(TensorDict({"observation": torch.randn(3, 8)}, [3]))["action"].shape
         torch.Size([3])
     """
-    acts = {"tanh": nn.Tanh, "relu": nn.ReLU}
-    if activation not in acts:
-        raise ValueError(f"activation must be one of {sorted(acts)}, got {activation!r}")
-    net = MLP(in_features=in_features, out_features=num_actions, num_cells=list(hidden), activation_class=acts[activation])
-    module = TensorDictModule(net, in_keys=[observation_key], out_keys=["logits"])
-    return ProbabilisticActor(
-        module, in_keys=["logits"], out_keys=[action_key], distribution_class=torch.distributions.Categorical,
-        return_log_prob=True, spec=CategoricalSpec(num_actions, dtype=torch.int64),
-    )
+    net = MLP(in_features=in_features, out_features=num_actions, num_cells=list(hidden),
+              activation_class=_activation(activation))
+    return _categorical_actor(TensorDictModule(net, in_keys=[observation_key], out_keys=["logits"]),
+                              num_actions, action_key)
