@@ -5,6 +5,7 @@ Examples::
     sail                                        # short racetrack SAIL run
     sail domain=racetrack algo=sail seed=1      # the paper's setting
     sail domain=racetrack algo=supervised
+    sail domain=bipedal algo=sail mode=eval eval.episodes=1000   # shipped walker checkpoints
     sail trainer.iterations=50 hydra.run.dir=/tmp/run
 """
 from __future__ import annotations
@@ -21,6 +22,11 @@ from omegaconf import DictConfig, OmegaConf
 from .utils.io import atomic_json_dump
 
 log = logging.getLogger("torchrl_sail")
+
+_ASSETS = os.path.join(os.path.dirname(os.path.abspath(__file__)), "assets")
+if not OmegaConf.has_resolver("sail_asset"):
+    # ${sail_asset:walker/bc_policy.pt}: a file shipped inside the package, wherever it is installed
+    OmegaConf.register_new_resolver("sail_asset", lambda name: os.path.join(_ASSETS, name))
 
 __all__ = ["main", "run_app"]
 
@@ -86,6 +92,16 @@ def run_app(cfg: DictConfig, run_dir: str) -> dict:
 
             plot_fig1(results, fig)
             results["figure"] = fig
+    elif name == "bipedal":
+        from .experiments import bipedal
+
+        results = bipedal.run(cfg, run_dir, logger=logger)
+        if cfg.mode == "train":
+            fig = os.path.join(run_dir, "fig3.png")
+            from .plots import plot_fig3
+
+            plot_fig3(results, fig)
+            results["figure"] = fig
     elif name == "gym":
         from .experiments import gym as gym_experiment
 
@@ -93,12 +109,13 @@ def run_app(cfg: DictConfig, run_dir: str) -> dict:
             raise ValueError("mode=eval is not available on domain=gym yet")
         results = gym_experiment.run(cfg, run_dir, logger=logger)
     else:
-        raise ValueError(f"domain.name={name!r} is not one of: racetrack, gym")
+        raise ValueError(f"domain.name={name!r} is not one of: racetrack, bipedal, gym")
     results["config"] = OmegaConf.to_container(cfg, resolve=True)
     out = os.path.join(run_dir, "results.json")
     atomic_json_dump(results, out)
     summary = {k: {m: round(v[m], 3) for m in ("score_mean", "score_std", "optimal_action_mass_all",
-                                               "optimal_action_mass_visited", "return_mean", "return_std") if m in v}
+                                               "optimal_action_mass_visited", "return_mean", "return_std",
+                                               "failure_rate") if m in v}
                for k, v in results["policies"].items()}
     print(json.dumps(summary))
     print(f"results: {out}")

@@ -5,7 +5,7 @@ import io
 
 from .utils.io import atomic_write_bytes
 
-__all__ = ["plot_fig1"]
+__all__ = ["plot_fig1", "plot_fig3"]
 
 
 def _save(fig, path: str) -> None:
@@ -59,5 +59,36 @@ def plot_fig1(results: dict, path: str) -> None:
         ax.set_title("(c) learning curve")
         ax.legend(fontsize=8)
     fig.tight_layout()
+    _save(fig, path)
+    plt.close(fig)
+
+
+def plot_fig3(results: dict, path: str) -> None:
+    """Fig. 3b: failure rate against training episodes, SAIL against the BC baseline."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(5.5, 3.6))
+    bc = results.get("bc")
+    if bc is not None:
+        ax.axhline(bc["failure_rate"], color="C1", ls="--",
+                   label=f"supervised (BC): {bc['failure_rate']:.3f} over {bc['episodes']}")
+    history = [h for h in results.get("history") or [] if "failure_rate" in h]
+    if history:
+        eps = [h["episodes"] for h in history]
+        ax.plot(eps, [h["failure_rate"] for h in history], "o-", color="C0", ms=3,
+                label=f"SAIL during training ({history[-1].get('episodes_evaluated', '?')} traversals a point)")
+    sail = results.get("sail")
+    if sail is not None:
+        x = history[-1]["episodes"] if history else 0
+        ax.plot([x], [sail["failure_rate"]], "*", color="C0", ms=12,
+                label=f"SAIL final: {sail['failure_rate']:.3f} over {sail['episodes']}")
+    ax.set_xlabel("training episodes")
+    ax.set_ylabel("failure rate (falls / traversals)")
+    ax.set_ylim(bottom=0)
+    ax.set_title("Noisy BipedalWalker")
+    ax.legend(fontsize=7)
     _save(fig, path)
     plt.close(fig)

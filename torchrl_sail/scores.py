@@ -194,7 +194,7 @@ class GaussianMLPScore(ScoreFunction):
         self.observation_key = [k for k in actor.in_keys if k != action_key][0]
 
     def _flat(self, td: TensorDictBase) -> torch.Tensor:
-        x = td.get(self.observation_key)
+        x = self.gmlp.standardize(td.get(self.observation_key))
         a = td.get(self.action_key)
         B = x.shape[0]
         layers = list(self.gmlp.net)

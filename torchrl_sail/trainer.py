@@ -26,7 +26,6 @@ from dataclasses import dataclass, field
 
 import torch
 from tensordict import TensorDictBase
-from tensordict.utils import NestedKey
 
 from .data.episode_buffer import EpisodeAssembler, EpisodeReplayBuffer
 from .data.episodes import RestartLinker
@@ -184,7 +183,10 @@ class SAILTrainer:
     def _next_batch(self) -> TensorDictBase:
         if self._iter is None:
             self._iter = iter(self.collector)
-        return next(self._iter)
+        batch = next(self._iter)
+        if batch.ndim > 2:  # a multi-process collector stacks its workers: [W, N, T] -> [W * N, T]
+            batch = batch.reshape(-1, batch.shape[-1])
+        return batch
 
     def td_update(self, batch: TensorDictBase) -> float:
         """Step ``f_w`` on one ``[N, T]`` batch; returns the mean TD-error norm (or NaN)."""
@@ -230,8 +232,16 @@ class SAILTrainer:
         base = getattr(env, "base_env", env)
         return base if hasattr(base, "snapshot") else None
 
+    def _multiprocess(self) -> bool:
+        from torchrl.collectors import MultiCollector
+
+        return isinstance(self.collector, MultiCollector)
+
     def state_dict(self) -> dict:
         """Everything an exact resume needs, at an iteration boundary.
+
+        A multi-process collector's state is not saved (asking its busy workers for it can
+        block); such a run resumes with fresh episodes instead of exactly.
 
         Policy, ``f_w`` (a tabular ``f`` stored as its non-zero rows), ``mu``,
         optimisers, replay buffer, pending stream pieces, RNG states, counters,
@@ -267,7 +277,7 @@ class SAILTrainer:
         }
         if self.replay is not None:
             sd["replay"] = {"storage": self.replay.rb.state_dict(), "generator": self.replay._gen.get_state()}
-        if self.collector is not None and hasattr(self.collector, "state_dict"):
+        if self.collector is not None and hasattr(self.collector, "state_dict") and not self._multiprocess():
             coll = {"state_dict": self.collector.state_dict()}
             carrier = getattr(self.collector, "_carrier", None)
             if carrier is not None:
@@ -476,6 +486,20 @@ class Checkpointer:
         if interval <= 0:
             raise ValueError(f"checkpoint interval must be positive, got {interval}")
         self.path, self.interval = path, int(interval)
+
+    @classmethod
+    def attach(cls, trainer: SAILTrainer, path: str, interval: int, resume: bool = False) -> Checkpointer | None:
+        """Hook a checkpointer to ``trainer`` (every ``interval`` iterations; 0: never) and,
+        with ``resume``, restore ``path`` first. Returns it, or None when neither is asked."""
+        interval = int(interval)
+        if interval <= 0 and not resume:
+            return None
+        ck = cls(path, interval if interval > 0 else 10**12)
+        if interval > 0:
+            trainer.hooks.append(ck)
+        if resume:
+            ck.load(trainer)
+        return ck
 
     def __call__(self, trainer: SAILTrainer) -> None:
         if trainer.state.iteration % self.interval == 0:

@@ -20,7 +20,7 @@ from ..baselines import behaviour_cloning
 from ..data import DemonstrationError, load_demonstrations
 from ..envs import make_gym_env
 from ..modules import make_categorical_mlp_actor, make_gaussian_actor, make_mlp_grad_net
-from ..objectives import SAILObjective, StateDistGradLoss
+from ._losses import sail_losses
 from ..scores import num_parameters
 from ..trainer import SAILTrainer, TrainerConfig
 
@@ -77,10 +77,7 @@ def run(cfg: DictConfig, run_dir: str, logger=None) -> dict:
     results["policies"]["supervised"] = evaluate_return(eval_env, actor, n_eval, eval_seed)
     if cfg.algo.name == "sail":
         f = make_mlp_grad_net(obs_dim, num_parameters(actor), tuple(d.f_hidden))
-        td_loss = StateDistGradLoss(f, actor, gamma=float(cfg.algo.gamma))
-        objective = SAILObjective(actor, f, state_coef=float(cfg.algo.state_coef),
-                                  prior_weight=float(cfg.algo.prior_weight), mu_mode=str(cfg.algo.mu_mode),
-                                  mu_decay=float(cfg.algo.mu_decay))
+        td_loss, objective = sail_losses(actor, f, cfg.algo)
         td_opt = torch.optim.RMSprop(td_loss.parameters(), lr=float(d.f_lr))
         pi_opt = torch.optim.RMSprop(objective.parameters(), lr=float(d.sail_policy_lr))
         n_env = int(cfg.trainer.episodes_per_iteration)

@@ -14,7 +14,7 @@ from ..baselines import tabular_supervised_logits, tabular_supervised_policy
 from ..data import load_demonstrations, save_demonstrations
 from ..envs import RacetrackConfig, make_racetrack, optimal_policy
 from ..modules import make_tabular_actor, make_tabular_grad_net
-from ..objectives import SAILObjective, StateDistGradLoss
+from ._losses import sail_losses
 from ..tabular import finite_horizon_return, sample_episodes
 from ..objectives import TDDivergenceError
 from ..trainer import Checkpointer, SAILTrainer, TrainerConfig
@@ -172,11 +172,7 @@ def build_sail_trainer(cfg: DictConfig, rt, demos, logger=None):
     logits0 = tabular_supervised_logits(demos, S, A, logit_scale=float(algo.init_logit_scale))
     actor = make_tabular_actor(S, A, logits0)
     f = make_tabular_grad_net(S, S * A)
-    td_loss = StateDistGradLoss(f, actor, gamma=float(algo.gamma))
-    objective = SAILObjective(
-        actor, f, state_coef=float(algo.state_coef), prior_weight=float(algo.prior_weight),
-        mu_mode=str(algo.mu_mode), mu_decay=float(algo.mu_decay),
-    )
+    td_loss, objective = sail_losses(actor, f, algo)
     opt = torch.optim.RMSprop(objective.parameters(), lr=float(algo.policy_lr))
     n_eps = int(tr.episodes_per_iteration)
     env = rt.make_env(num_envs=n_eps, seed=int(cfg.seed))
@@ -252,12 +248,10 @@ def train_sail(cfg: DictConfig, rt, demos, logger=None, run_dir: str | None = No
     collector = trainer.collector
     interval = int(cfg.trainer.get("checkpoint_interval") or 0)
     checkpointer = None
-    if run_dir is not None and (interval > 0 or cfg.get("resume")):
-        checkpointer = Checkpointer(os.path.join(run_dir, "checkpoint.pt"), max(interval, 1) if interval > 0 else 10**12)
-        if interval > 0:
-            trainer.hooks.append(checkpointer)
+    if run_dir is not None:
+        checkpointer = Checkpointer.attach(trainer, os.path.join(run_dir, "checkpoint.pt"), interval,
+                                           bool(cfg.get("resume")))
         if cfg.get("resume"):
-            checkpointer.load(trainer)
             log.info("resumed from %s at iteration %d", checkpointer.path, trainer.state.iteration)
     try:
         trainer.train()

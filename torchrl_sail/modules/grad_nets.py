@@ -9,6 +9,8 @@ from tensordict.nn import TensorDictModule
 from torch import nn
 from torchrl.modules import MLP
 
+from .standardize import Standardize
+
 __all__ = ["TabularGradNet", "make_tabular_grad_net", "make_mlp_grad_net", "find_tabular_grad_net"]
 
 
@@ -76,11 +78,14 @@ def make_mlp_grad_net(
     in_key="observation",
     out_key="state_dist_grad",
     zero_last: bool = True,
+    input_norm: bool = False,
 ) -> TensorDictModule:
     """The paper's walker gradient network: ``in -> 80 -> 80 -> |theta|`` (ReLU).
 
     With ``zero_last`` the output layer starts at zero, so ``f`` starts as the
-    zero gradient rather than as noise of size ``|theta|``.
+    zero gradient rather than as noise of size ``|theta|``. With ``input_norm``
+    a :class:`~torchrl_sail.modules.Standardize` comes first (the module's
+    ``[0]``; set its statistics with ``f.module[0].set_(loc, scale)``).
 
     Examples:
         >>> import torch
@@ -94,6 +99,8 @@ def make_mlp_grad_net(
     if zero_last:
         nn.init.zeros_(net[-1].weight)
         nn.init.zeros_(net[-1].bias)
+    if input_norm:
+        net = nn.Sequential(Standardize(in_features), net)
     net.out_features = num_params
     return TensorDictModule(net, in_keys=[in_key], out_keys=[out_key])
 

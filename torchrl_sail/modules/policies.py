@@ -16,6 +16,8 @@ from torchrl.data import Categorical as CategoricalSpec
 from torchrl.data import Unbounded
 from torchrl.modules import MLP, IndependentNormal, ProbabilisticActor
 
+from .standardize import Standardize
+
 __all__ = ["TabularSoftmaxPolicy", "GaussianMLP", "make_tabular_actor", "make_gaussian_actor",
            "make_categorical_mlp_actor"]
 
@@ -79,6 +81,10 @@ class GaussianMLP(nn.Module):
     a fixed scale is a buffer and not part of ``theta`` (the paper's walker
     policy: the network's output is the torque, the noise is exploration).
 
+    ``input_norm`` (a :class:`Standardize`, buffers only, not part of ``theta``)
+    standardises the observation before the first layer. The walker sets it to
+    the demonstrated states' mean and std; it starts as the identity.
+
     Examples:
         >>> import torch
         >>> from torchrl_sail.modules import GaussianMLP
@@ -99,6 +105,7 @@ class GaussianMLP(nn.Module):
         learn_std: bool = False,
     ):
         super().__init__()
+        self.input_norm = Standardize(in_features)
         self.net = MLP(
             in_features=in_features,
             out_features=out_features,
@@ -112,8 +119,11 @@ class GaussianMLP(nn.Module):
             self.register_buffer("log_std", log_std)
         self.learn_std = learn_std
 
+    def standardize(self, observation: torch.Tensor) -> torch.Tensor:
+        return self.input_norm(observation)
+
     def forward(self, observation: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        loc = self.net(observation)
+        loc = self.net(self.standardize(observation))
         return loc, self.log_std.exp().expand_as(loc)
 
 

@@ -1,0 +1,104 @@
+"""Exploration noise held for several frames (the paper's walker exploration)."""
+from __future__ import annotations
+
+import torch
+from tensordict import TensorDictBase
+from tensordict.nn import TensorDictModuleBase
+from tensordict.utils import NestedKey
+from torchrl.envs.utils import ExplorationType, exploration_type
+
+__all__ = ["HeldGaussianExploration"]
+
+
+class HeldGaussianExploration(TensorDictModuleBase):
+    """``action = loc + scale * z`` with ``z ~ N(0, I)`` redrawn every ``hold`` frames.
+
+    The paper's walker policy outputs torques; for SAIL it is made stochastic by
+    Gaussian noise "kept constant for 8 consecutive frames at a time". This
+    module follows a module writing ``loc`` and ``scale`` (e.g. the
+    :class:`~torchrl_sail.modules.GaussianMLP` inside
+    :func:`~torchrl_sail.modules.make_gaussian_actor`, ``actor.module[0]``) and
+    writes ``action``. Each env of a batch holds its own ``z``; a fresh one is
+    drawn whenever the env's ``step_count`` (a TorchRL ``StepCounter``) is a
+    multiple of ``hold``, so at every reset and then every ``hold`` frames.
+
+    Which action is scored: the stored ``action`` is the sampled one, and SAIL
+    scores it under the policy's Gaussian ``N(loc(s), scale^2)``, the marginal
+    law of ``action`` given ``s``. Holding makes successive actions correlated
+    (the policy is not Markov in ``s`` alone); the score ignores that
+    correlation, as the paper does.
+
+    Like TorchRL's exploration modules it adds noise only under
+    ``ExplorationType.RANDOM`` (a collector's default); under
+    ``DETERMINISTIC`` the action is ``loc``, the network's torque.
+
+    Args:
+        hold: frames each draw is held (paper: 8).
+        seed: seed of the module's own generator (``None``: drawn from torch's global one).
+        loc_key, scale_key, action_key, step_count_key: the entries read and written.
+
+    Examples:
+        >>> import torch
+        >>> from tensordict import TensorDict
+        >>> from tensordict.nn import TensorDictSequential
+        >>> from torchrl_sail.modules import HeldGaussianExploration, make_gaussian_actor
+        >>> actor = make_gaussian_actor(3, 2, hidden=(8,), std=0.5)
+        >>> policy = TensorDictSequential(actor.module[0], HeldGaussianExploration(hold=2, seed=0))
+        >>> obs = torch.randn(4, 3)
+        >>> a = [policy(TensorDict({"observation": obs, "step_count": torch.full((4, 1), t)}, [4]))["action"]
+        ...      for t in range(3)]
+        >>> torch.equal(a[0], a[1]), torch.equal(a[1], a[2])  # held for 2 frames, redrawn at t=2
+        (True, False)
+    """
+
+    def __init__(
+        self,
+        hold: int = 8,
+        *,
+        seed: int | None = None,
+        loc_key: NestedKey = "loc",
+        scale_key: NestedKey = "scale",
+        action_key: NestedKey = "action",
+        step_count_key: NestedKey = "step_count",
+    ) -> None:
+        super().__init__()
+        if int(hold) < 1:
+            raise ValueError(f"hold must be >= 1, got {hold}")
+        self.hold = int(hold)
+        self.loc_key, self.scale_key, self.action_key = loc_key, scale_key, action_key
+        self.step_count_key = step_count_key
+        self.in_keys = [loc_key, scale_key, step_count_key]
+        self.out_keys = [action_key]
+        self.generator = torch.Generator()
+        if seed is None:
+            seed = int(torch.randint(0, 2**62, (), dtype=torch.int64))
+        self.generator.manual_seed(int(seed))
+        self._z: torch.Tensor | None = None
+
+    @property
+    def held_noise(self) -> torch.Tensor | None:
+        """The standard-normal draws currently held, one row per env."""
+        return self._z
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        loc = tensordict.get(self.loc_key, None)
+        scale = tensordict.get(self.scale_key, None)
+        if loc is None or scale is None:
+            raise KeyError(f"HeldGaussianExploration needs {self.loc_key!r} and {self.scale_key!r} in the input "
+                           f"(put a module writing them first); found {sorted(map(str, tensordict.keys(True)))}")
+        if exploration_type() not in (ExplorationType.RANDOM, None):
+            tensordict.set(self.action_key, loc)
+            return tensordict
+        count = tensordict.get(self.step_count_key, None)
+        if count is None:
+            raise KeyError(f"HeldGaussianExploration needs {self.step_count_key!r} (add a torchrl StepCounter "
+                           "transform to the env) to know when to redraw its noise")
+        draw = (count.reshape(loc.shape[:-1]) % self.hold) == 0
+        if self._z is None or self._z.shape != loc.shape:
+            self._z = torch.zeros(loc.shape, dtype=loc.dtype)
+            draw = torch.ones_like(draw)
+        if draw.any():
+            fresh = torch.randn(loc.shape, generator=self.generator, dtype=loc.dtype)
+            self._z = torch.where(draw.unsqueeze(-1), fresh, self._z)
+        tensordict.set(self.action_key, loc + scale * self._z.to(loc.device))
+        return tensordict
