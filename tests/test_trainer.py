@@ -122,3 +122,35 @@ def test_empty_demonstrations_rejected():
         SAILTrainer(trainer.collector, trainer.td_loss, trainer.objective, trainer.policy_optimizer,
                     TensorDict({"observation": torch.zeros(0, dtype=torch.long), "action": torch.zeros(0, dtype=torch.long)}, [0]))
     trainer.collector.shutdown()
+
+
+class _StackedWorkers:
+    """A collector that hands out its batches as two stacked workers, ``[2, N/2, T]``,
+    like TorchRL's MultiSyncCollector."""
+
+    def __init__(self, collector):
+        self.collector = collector
+
+    def __iter__(self):
+        for batch in self.collector:
+            yield batch.reshape(2, batch.shape[0] // 2, batch.shape[1])
+
+    def update_policy_weights_(self):
+        pass
+
+    def shutdown(self):
+        self.collector.shutdown()
+
+
+def test_stacked_worker_batches_train_like_one_batch():
+    """[W, N/W, T] batches are flattened to [N, T] in order: the same run as one collector."""
+    plain, actor_a, f_a = make_trainer(5, iterations=4)
+    plain.train()
+    plain.collector.shutdown()
+    stacked, actor_b, f_b = make_trainer(5, iterations=4)
+    stacked.collector = _StackedWorkers(stacked.collector)
+    stacked.train()
+    stacked.collector.shutdown()
+    assert torch.equal(f_a.module.table, f_b.module.table)
+    assert torch.equal(actor_a.module[0].module.logits, actor_b.module[0].module.logits)
+    assert plain.state.frames == stacked.state.frames > 0

@@ -158,7 +158,7 @@ def _falling_policy(td):
 
 def test_failure_rate_counts_a_fixed_number_of_episodes_per_env():
     res = evaluate_failure_rate(_falling_policy, 6, seed=0, num_envs=4, steps_per_batch=20)
-    assert res["episodes"] == 6 and res["falls"] == 6 and res["failure_rate"] == 1.0
+    assert res["episodes"] == 6 and res["falls"] == 6 and res["failure_rate"] == 1.0 and res["success_rate"] == 0.0
     assert res["reached_end"] == 0 and res["timeouts"] == 0
     assert res["length_mean"] < 200 and res["return_mean"] < -90
     again = evaluate_failure_rate(_falling_policy, 6, seed=0, num_envs=4, steps_per_batch=20)
@@ -183,6 +183,7 @@ def test_failure_rate_is_not_biased_toward_short_episodes():
     res = evaluate_failure_rate(policy, 4, seed=0, num_envs=2, noise_std=0.0, steps_per_batch=100)
     # Counting the first 4 episodes to finish would give 4 falls; the quotas give 2 of 4.
     assert res["episodes"] == 4 and res["falls"] == 2 and res["reached_end"] == 2
+    assert res["failure_rate"] == 0.5 and res["success_rate"] == 0.5
 
 
 # ------------------------------------------------------------ shipped files
@@ -250,6 +251,10 @@ def test_app_eval_mode_bad_checkpoint_is_a_named_error(tmp_path):
         _run_app(tmp_path, "mode=eval", "domain.eval_policies=[bc,teacher]")
 
 
+def h_files(run_dir):
+    return sorted(os.listdir(run_dir / "policies"))
+
+
 def test_app_trains_bc_and_sail_and_writes_fig3(tmp_path):
     res = _run_app(tmp_path, "algo=sail", "trainer.iterations=3", "trainer.eval_interval=2",
                    "trainer.checkpoint_interval=0", "domain.bc_epochs=2", "domain.policy_start_episodes=0",
@@ -258,7 +263,8 @@ def test_app_trains_bc_and_sail_and_writes_fig3(tmp_path):
     on_disk = json.load(open(tmp_path / "results.json"))
     assert on_disk["bc"]["episodes"] == 2 and on_disk["sail"]["episodes"] == 2
     assert [h["iteration"] for h in on_disk["history"]] == [0, 2, 3]
-    assert all(0.0 <= h["failure_rate"] <= 1.0 for h in on_disk["history"])
+    assert all(0.0 <= h["failure_rate"] <= 1.0 and 0.0 <= h["success_rate"] <= 1.0 for h in on_disk["history"])
+    assert h_files(tmp_path) == ["sail_policy_000000.pt", "sail_policy_000002.pt", "sail_policy_000003.pt"]
     assert os.path.getsize(tmp_path / "fig3.png") > 1000
     assert res["timings"]["iterations"] == 3 and res["timings"]["episodes"] >= 3
     bc, _ = load_walker_policy(str(tmp_path / "bc_policy.pt"))

@@ -64,7 +64,7 @@ def plot_fig1(results: dict, path: str) -> None:
 
 
 def plot_fig3(results: dict, path: str) -> None:
-    """Fig. 3b: failure rate against training episodes, SAIL against the BC baseline."""
+    """Fig. 3b: failure rate against SAIL iterations, SAIL against the BC baseline."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -75,20 +75,31 @@ def plot_fig3(results: dict, path: str) -> None:
     if bc is not None:
         ax.axhline(bc["failure_rate"], color="C1", ls="--",
                    label=f"supervised (BC): {bc['failure_rate']:.3f} over {bc['episodes']}")
+        if "success_rate" in bc:
+            ax.axhline(1 - bc["success_rate"], color="C1", ls=":",
+                       label=f"BC, not reaching the end: {1 - bc['success_rate']:.3f}")
     history = [h for h in results.get("history") or [] if "failure_rate" in h]
     if history:
-        eps = [h["episodes"] for h in history]
-        ax.plot(eps, [h["failure_rate"] for h in history], "o-", color="C0", ms=3,
+        its = [h["iteration"] for h in history]
+        ax.plot(its, [h["failure_rate"] for h in history], "o-", color="C0", ms=3,
                 label=f"SAIL during training ({history[-1].get('episodes_evaluated', '?')} traversals a point)")
+        if all("success_rate" in h for h in history):
+            ax.plot(its, [1 - h["success_rate"] for h in history], "o:", color="C0", ms=3, alpha=0.7,
+                    label="SAIL during training, not reaching the end")
     sail = results.get("sail")
     if sail is not None:
-        x = history[-1]["episodes"] if history else 0
+        x = history[-1]["iteration"] if history else 0
         ax.plot([x], [sail["failure_rate"]], "*", color="C0", ms=12,
                 label=f"SAIL final: {sail['failure_rate']:.3f} over {sail['episodes']}")
-    ax.set_xlabel("training episodes")
-    ax.set_ylabel("failure rate (falls / traversals)")
+        if "success_rate" in sail:
+            ax.plot([x], [1 - sail["success_rate"]], "*", color="C0", ms=12, mfc="none",
+                    label=f"SAIL final, not reaching the end: {1 - sail['success_rate']:.3f}")
+    episodes = (results.get("timings") or {}).get("episodes")
+    its = (results.get("timings") or {}).get("iterations")
+    ax.set_xlabel("SAIL iterations" + (f" ({episodes} episodes in {its})" if episodes and its else ""))
+    ax.set_ylabel("fraction of noisy traversals")
     ax.set_ylim(bottom=0)
-    ax.set_title("Noisy BipedalWalker")
+    ax.set_title("Noisy BipedalWalker: falls (solid/dashed), no traversal (dotted)", fontsize=9)
     ax.legend(fontsize=7)
     _save(fig, path)
     plt.close(fig)

@@ -189,9 +189,11 @@ def evaluate_failure_rate(
     episodes early. The result is a function of ``(policy, episodes, seed, num_envs,
     workers)``; ``workers=2`` steps the walkers in two processes (both cores).
 
-    Returns ``failure_rate`` (falls / episodes), ``episodes``, ``falls``, ``reached_end``,
-    ``timeouts`` (1600 steps without falling or finishing), ``return_mean``,
-    ``length_mean`` and ``seconds``.
+    Returns ``failure_rate`` (falls / episodes), ``success_rate`` (traversals that reached
+    the far end / episodes), ``episodes``, ``falls``, ``reached_end``, ``timeouts`` (1600
+    steps without falling or finishing: no fall, but no traversal either), ``return_mean``,
+    ``length_mean`` and ``seconds``. A policy that stops walking has ``failure_rate`` 0 and
+    ``success_rate`` 0: read the two together.
     """
     episodes, num_envs = int(episodes), int(num_envs)
     if episodes < 1:
@@ -235,6 +237,7 @@ def evaluate_failure_rate(
     falls = int((out == FELL).sum())
     return {
         "failure_rate": falls / len(outcomes),
+        "success_rate": int((out == REACHED_END).sum()) / len(outcomes),
         "episodes": len(outcomes),
         "falls": falls,
         "reached_end": int((out == REACHED_END).sum()),
@@ -385,9 +388,12 @@ def run(cfg, run_dir: str, logger=None) -> dict:
 
         def eval_fn(iteration):
             out = evaluate_failure_rate(actor, n_train_eval, **_eval_kwargs(cfg, seed_offset=1))
-            save_walker_policy(actor, os.path.join(run_dir, "sail_policy.pt"), seed=seed, iteration=iteration)
-            return {"failure_rate": out["failure_rate"], "episodes_evaluated": out["episodes"], "falls": out["falls"],
-                    "return_mean": out["return_mean"]}
+            meta = {"seed": seed, "iteration": iteration, "failure_rate_train_eval": out["failure_rate"],
+                    "success_rate_train_eval": out["success_rate"]}
+            save_walker_policy(actor, os.path.join(run_dir, "sail_policy.pt"), **meta)
+            save_walker_policy(actor, os.path.join(run_dir, "policies", f"sail_policy_{iteration:06d}.pt"), **meta)
+            return {k: out[k] for k in ("failure_rate", "success_rate", "falls", "reached_end", "timeouts",
+                                        "return_mean")} | {"episodes_evaluated": out["episodes"]}
 
         config = TrainerConfig(iterations=int(cfg.trainer.iterations),
                                episodes_per_iteration=cfg.trainer.episodes_per_iteration,
