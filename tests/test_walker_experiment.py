@@ -280,3 +280,11 @@ def test_app_rejects_unknown_collector_and_algo(tmp_path):
                  "domain.eval_workers=1", "domain.eval_num_envs=1")
     with pytest.raises(ValueError, match="not available on domain=bipedal"):
         _run_app(tmp_path, "algo=relent_irl")
+
+
+def test_app_supervised_only(tmp_path):
+    _run_app(tmp_path, "algo=supervised", "domain.bc_epochs=1", "eval.episodes=2", "domain.eval_num_envs=2",
+             "domain.eval_workers=1")
+    res = json.load(open(tmp_path / "results.json"))
+    assert set(res["policies"]) == {"bc"} and res["bc"]["episodes"] == 2 and "sail" not in res
+    assert os.path.getsize(tmp_path / "fig3.png") > 1000
