@@ -19,7 +19,7 @@ domain:
   demo_batch_size: null     # demonstrated pairs per policy step (null: the whole demonstration)
   bc_epochs: 3000           # behaviour cloning: RMSprop, batch 128 (paper) ...
   bc_batch_size: 128
-  bc_lr: 1.0e-3             # ... lr 1e-3 on standardised inputs (the paper's 1e-5 underfits here)
+  bc_lr: 1.0e-3             # ... lr 1e-3 on standardised inputs (the paper's 1e-5 underfit in a trial: 99-100% falls)
   num_envs: 16              # walkers per collector batch
   collector: async          # async: collect in a second process while learning (both cores) | local
   eval_num_envs: 16
