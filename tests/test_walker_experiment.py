@@ -288,3 +288,10 @@ def test_app_supervised_only(tmp_path):
     res = json.load(open(tmp_path / "results.json"))
     assert set(res["policies"]) == {"bc"} and res["bc"]["episodes"] == 2 and "sail" not in res
     assert os.path.getsize(tmp_path / "fig3.png") > 1000
+
+
+def test_walker_action_spec_matches_the_env():
+    from torchrl_sail.envs.bipedal import make_walker_env
+    from torchrl_sail.experiments.bipedal import WALKER_ACTION_SPEC
+
+    assert WALKER_ACTION_SPEC == make_walker_env(1, noise_std=0.0, step_counter=False).action_spec

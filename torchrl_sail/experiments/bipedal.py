@@ -25,6 +25,7 @@ import torch
 from tensordict import TensorDictBase
 from tensordict.nn import TensorDictSequential
 from torchrl.collectors import Collector
+from torchrl.data import Bounded
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from ..data import DemonstrationError, load_demonstrations
@@ -51,6 +52,7 @@ __all__ = [
     "evaluate_failure_rate",
     "make_walker_collector",
     "make_walker_demonstration",
+    "load_walker_demonstration",
     "save_walker_policy",
     "load_walker_policy",
     "WalkerCheckpointError",
@@ -62,6 +64,8 @@ WALKER_ASSETS = os.path.dirname(WALKER_ORACLE_PATH)
 #: The single demonstration shipped with the package (``scripts/make_walker_demo.py``).
 WALKER_DEMO_PATH = os.path.join(WALKER_ASSETS, "demo")
 POLICY_FORMAT = "torchrl_sail.walker_policy/1"
+#: BipedalWalker-v3's action space (4 torques in [-1, 1]), without building a Box2D env.
+WALKER_ACTION_SPEC = Bounded(-1.0, 1.0, shape=(ACT_DIM,), dtype=torch.float32)
 
 
 class WalkerCheckpointError(RuntimeError):
@@ -285,8 +289,7 @@ def load_walker_demonstration(path: str | None = None) -> TensorDictBase:
     path = WALKER_DEMO_PATH if path is None else path
     if not os.path.exists(path):
         raise DemonstrationError(f"no walker demonstration at {path} (make one with scripts/make_walker_demo.py)")
-    demos = load_demonstrations(path, observation_shapes={"observation": (OBS_DIM,)},
-                                action_spec=make_walker_env(1, noise_std=0.0, step_counter=False).action_spec)
+    demos = load_demonstrations(path, observation_shapes={"observation": (OBS_DIM,)}, action_spec=WALKER_ACTION_SPEC)
     demos = demos.select("observation", "action").reshape(-1)
     if not demos.get("action").is_floating_point():
         raise DemonstrationError("walker demonstrations need float 'action' torques")
