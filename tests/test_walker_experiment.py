@@ -207,7 +207,7 @@ def test_missing_demonstration_is_a_named_error(tmp_path):
         load_walker_demonstration(str(tmp_path / "nothing"))
 
 
-@pytest.mark.parametrize("name", ["bc_policy.pt", "sail_policy.pt"])
+@pytest.mark.parametrize("name", ["bc_policy.pt", "sail_policy.pt", "seed0/bc_policy.pt", "seed0/sail_policy.pt"])
 def test_shipped_policies_load(name):
     path = os.path.join(WALKER_ASSETS, name)
     if not os.path.exists(path):
@@ -215,6 +215,14 @@ def test_shipped_policies_load(name):
     actor, meta = load_walker_policy(path)
     assert sum(p.numel() for p in actor.parameters()) == 2904
     assert os.path.getsize(path) < 100_000
+
+
+def test_default_sail_checkpoint_is_the_full_length_run():
+    # mode=eval's default is the paper-length run (15000 iterations) from the seed-1 BC start; the README's
+    # table and the command `mode=eval seed=1` depend on it
+    _, sail = load_walker_policy(os.path.join(WALKER_ASSETS, "sail_policy.pt"))
+    _, bc = load_walker_policy(os.path.join(WALKER_ASSETS, "bc_policy.pt"))
+    assert sail["iteration"] == 15000 and sail["seed"] == bc["seed"] == 1
 
 
 def test_oracle_is_small():

@@ -2,7 +2,8 @@
 # The noisy BipedalWalker of the paper's section 4.2 (Fig. 3):
 #   sail domain=bipedal algo=supervised              behaviour cloning only
 #   sail domain=bipedal algo=sail                    BC, then SAIL
-#   sail domain=bipedal algo=sail mode=eval eval.episodes=1000   the shipped checkpoints, no training
+#   sail domain=bipedal algo=sail mode=eval seed=1 eval.episodes=1000   the shipped checkpoints, no training
+#     (they come from training seed 1; seed=1 evaluates on that run's traversals, evaluation seed 10001)
 domain:
   name: bipedal
   noise_std: 0.1            # torque noise N(0, 0.1^2) ...
@@ -26,7 +27,8 @@ domain:
   eval_workers: 2           # processes stepping the evaluation walkers
   train_eval_episodes: 100  # traversals per evaluation during training (fig3.png)
   eval_policies: [bc, sail, oracle]   # mode=eval: which checkpoints, e.g. domain.eval_policies=[bc]
-  checkpoints:              # mode=eval reads these (defaults: the shipped files)
+  checkpoints:              # mode=eval reads these (defaults: the shipped seed-1 files, 15000 SAIL iterations;
+                            # the seed-0 pair, 4000 iterations: ${sail_asset:walker/seed0/bc_policy.pt} etc.)
     bc: ${sail_asset:walker/bc_policy.pt}
     sail: ${sail_asset:walker/sail_policy.pt}
     oracle: ${sail_asset:walker/oracle_actor.pt}
