@@ -9,6 +9,7 @@ from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from torchrl_sail.modules import make_gaussian_actor, make_mlp_grad_net, make_tabular_actor, make_tabular_grad_net
 from torchrl_sail.objectives import SAILObjective
+from torchrl_sail.updaters import StateDistMean
 from torchrl_sail.scores import make_score_function
 
 
@@ -119,15 +120,20 @@ def test_update_mu_batch_and_ema():
     other = TensorDict({"observation": torch.tensor([1, 1, 2])}, [3])
     m1 = table[sampled["observation"]].mean(0)
     m2 = table[other["observation"]].mean(0)
-    assert not bool(batch_obj.mu_initialized)
+    assert not batch_obj.state_dist_mean.is_set
     for obj in (batch_obj, ema_obj):
         torch.testing.assert_close(obj.update_mu(sampled), m1)  # the first call copies
-        assert bool(obj.mu_initialized)
+        assert obj.state_dist_mean.is_set
     torch.testing.assert_close(batch_obj.update_mu(other), m2)
     torch.testing.assert_close(ema_obj.update_mu(other), 0.9 * m1 + 0.1 * m2)
     torch.testing.assert_close(ema_obj.update_mu(other), 0.81 * m1 + 0.19 * m2)
-    # mu lives in the state dict (checkpointing)
-    assert "mu" in ema_obj.state_dict() and "mu_initialized" in ema_obj.state_dict()
+    # mu lives in its estimator's state dict (checkpointing), and a restored estimator is set
+    state = ema_obj.state_dist_mean.state_dict()
+    assert sorted(state) == ["initialized", "mu"]
+    _, _, fresh, _, _, _ = tabular_setup(mu_mode="ema", mu_decay=0.9)
+    fresh.state_dist_mean.load_state_dict(state)
+    assert fresh.state_dist_mean.is_set
+    torch.testing.assert_close(fresh.mu, ema_obj.mu)
 
 
 def test_forward_before_mu_raises():
@@ -160,9 +166,6 @@ def test_bad_arguments_and_inputs():
     obj = SAILObjective(g_actor, make_mlp_grad_net(3, P, (4,)))
     obj.update_mu(TensorDict({"observation": torch.randn(4, 3)}, [4]))
     demos = TensorDict({"observation": torch.randn(4, 3), "action": torch.randn(4, 2)}, [4])
-    demos["action"][1, 0] = float("nan")
-    with pytest.raises(ValueError, match="'action'"):
-        obj(demos)
     with pytest.raises(KeyError) as excinfo:
         obj(demos.exclude("action"))
     assert "'action'" in excinfo.value.args[0]
@@ -184,25 +187,36 @@ def test_parameters_are_only_the_policy(kind):
     assert objective.num_params == sum(p.numel() for p in actor.parameters())
 
 
-# ------------------------------------------------------------ nested input
-def test_nested_demonstrations_and_sampled_input():
-    c, pw = 0.7, 0.05
-    actor, f, objective, demos, sampled, _ = tabular_setup(state_coef=c, prior_weight=pw)
-    _, _, reference, _, _, _ = tabular_setup(state_coef=c, prior_weight=pw)
-    nested = TensorDict({"demonstrations": demos, "sampled": sampled}, batch_size=[])
-    assert not bool(objective.mu_initialized)
-    grad, losses = total_grad(objective, nested)
-    assert bool(objective.mu_initialized)  # mu was refreshed from "sampled"
-    reference.update_mu(sampled)
-    torch.testing.assert_close(objective.mu, reference.mu)
-    ref_grad, ref_losses = total_grad(reference, demos)
-    torch.testing.assert_close(grad, ref_grad)
-    for k in ref_losses.keys():
-        torch.testing.assert_close(losses[k], ref_losses[k])
-    # "sampled" without "demonstrations" is an error naming the missing key
-    with pytest.raises(KeyError) as excinfo:
-        objective(TensorDict({"sampled": sampled, "observation": torch.tensor(0)}, []))
-    assert "'demonstrations'" in excinfo.value.args[0]
+# ------------------------------------------------------------ purity
+def test_forward_is_pure():
+    """forward reads mu and the parameters and writes nothing: same inputs, same outputs, same state."""
+    actor, f, objective, demos, sampled, _ = tabular_setup(state_coef=0.7, prior_weight=0.05)
+    objective.update_mu(sampled)
+    before = {k: v.clone() for k, v in objective.state_dict().items()}
+    mu_before = objective.state_dist_mean.state_dict()["mu"].clone()
+    table_before = f.module.table.detach().clone()
+    first = objective(demos)
+    second = objective(demos)
+    for k in first.keys():
+        torch.testing.assert_close(first[k], second[k], rtol=0, atol=0)
+    after = objective.state_dict()
+    assert sorted(after) == sorted(before)
+    for k, v in before.items():
+        torch.testing.assert_close(after[k], v, rtol=0, atol=0)
+    torch.testing.assert_close(objective.mu, mu_before, rtol=0, atol=0)
+    torch.testing.assert_close(f.module.table.detach(), table_before, rtol=0, atol=0)
+
+
+def test_shared_state_dist_mean_is_read_not_copied():
+    actor, f, _, demos, sampled, _ = tabular_setup()
+    mu = StateDistMean(f)
+    objective = SAILObjective(actor, f, state_dist_mean=mu)
+    mu.update(sampled)
+    torch.testing.assert_close(objective.mu, mu.mu)
+    mu.update(sampled[:3])  # a later refresh is seen by the next forward
+    torch.testing.assert_close(objective.mu, f.module.table.detach()[sampled["observation"][:3]].mean(0))
+    with pytest.raises(ValueError, match="entries"):
+        SAILObjective(actor, f, state_dist_mean=StateDistMean(f, num_params=3))
 
 
 def test_batched_demonstrations_are_flattened():

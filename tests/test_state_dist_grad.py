@@ -1,4 +1,4 @@
-"""StateDistGradLoss: the TD loss, its in-place tabular update and its convergence."""
+"""StateDistGradLoss (the pure TD loss), the TD updaters that apply it, and their convergence."""
 from __future__ import annotations
 
 import copy
@@ -11,7 +11,8 @@ from torch import nn
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from torchrl_sail.modules import make_gaussian_actor, make_mlp_grad_net, make_tabular_actor, make_tabular_grad_net
-from torchrl_sail.objectives import StateDistGradLoss, TDDivergenceError
+from torchrl_sail.objectives import StateDistGradLoss
+from torchrl_sail.updaters import MinibatchTD, SequentialTabularTD, TDDivergenceError
 from torchrl_sail.scores import make_score_function
 from torchrl_sail.tabular import grad_log_stationary, random_mdp, td_fixed_point
 from torchrl_sail.verify import estimate_state_dist_grad
@@ -152,7 +153,7 @@ def test_online_update_equals_per_transition_sgd(gamma, precomputed_score):
     f_fast = copy.deepcopy(f_ref)
     start = f_ref.module.table.detach().clone()
     ref = sgd_reference(f_ref, actor, td, lr, gamma)
-    StateDistGradLoss(f_fast, actor, gamma=gamma).online_update_(td, lr=lr)
+    SequentialTabularTD(StateDistGradLoss(f_fast, actor, gamma=gamma), lr=lr)(td)
     got = f_fast.module.table.detach()
     assert (got - start).abs().max() > 0.1
     torch.testing.assert_close(got, ref, atol=1e-5, rtol=1e-5)
@@ -165,7 +166,7 @@ def test_online_update_self_loop_by_hand():
     before = f.module.table.detach().clone()
     td = TensorDict({"observation": torch.tensor([1]), "action": torch.tensor([0]), "next": {"observation": torch.tensor([1])}}, [1])
     g = make_score_function(actor)(td)[0]
-    StateDistGradLoss(f, actor, gamma=gamma).online_update_(td, lr=lr)
+    SequentialTabularTD(StateDistGradLoss(f, actor, gamma=gamma), lr=lr)(td)
     want = before.clone()
     want[1] = before[1] + lr * (gamma * before[1] + g - before[1])
     torch.testing.assert_close(f.module.table.detach(), want)
@@ -179,7 +180,7 @@ def test_online_update_with_weights_and_gain_cap():
     f_ref = random_table_(make_tabular_grad_net(S, S * A), seed=7)
     f_fast = copy.deepcopy(f_ref)
     ref = sgd_reference(f_ref, actor, td, lr, 1.0, weight_key="w")
-    weighted(StateDistGradLoss(f_fast, actor), "w").online_update_(td, lr=lr)
+    SequentialTabularTD(weighted(StateDistGradLoss(f_fast, actor), "w"), lr=lr)(td)
     torch.testing.assert_close(f_fast.module.table.detach(), ref, atol=1e-5, rtol=1e-5)
     # a huge weight is capped at max_gain = 1: f(s') becomes the target exactly
     f = random_table_(make_tabular_grad_net(S, S * A), seed=8)
@@ -187,7 +188,7 @@ def test_online_update_with_weights_and_gain_cap():
                       "next": {"observation": torch.tensor([2])}, "w": torch.tensor([1e6])}, [1])
     before = f.module.table.detach().clone()
     g = make_score_function(actor)(one)[0]
-    weighted(StateDistGradLoss(f, actor, gamma=0.5), "w").online_update_(one, lr=lr)
+    SequentialTabularTD(weighted(StateDistGradLoss(f, actor, gamma=0.5), "w"), lr=lr)(one)
     torch.testing.assert_close(f.module.table.detach()[2], 0.5 * before[0] + g)
 
 
@@ -198,12 +199,49 @@ def test_online_update_divergence_and_range_errors():
     loss = StateDistGradLoss(f, actor)
     bad = TensorDict({"observation": torch.tensor([0]), "action": torch.tensor([0]), "next": {"observation": torch.tensor([3])}}, [1])
     with pytest.raises(IndexError, match="next state"):
-        loss.online_update_(bad, lr=0.1)
+        SequentialTabularTD(loss, lr=0.1)(bad)
     with torch.no_grad():
         f.module.table[0, 0] = float("inf")
     td = TensorDict({"observation": torch.tensor([0]), "action": torch.tensor([0]), "next": {"observation": torch.tensor([1])}}, [1])
     with pytest.raises(TDDivergenceError):
-        loss.online_update_(td, lr=0.1)
+        SequentialTabularTD(loss, lr=0.1)(td)
+
+
+def test_a_non_finite_row_anywhere_is_caught():
+    """Regression: the check looked only at the last row written, so a non-finite row spread silently."""
+    S, A = 5, 2
+    actor = make_tabular_actor(S, A)
+    f = make_tabular_grad_net(S, S * A)
+    with torch.no_grad():
+        f.module.table[0, 3] = float("inf")
+    # 0 -> 1 spreads the inf into row 1; the last row written (4) stays finite
+    td = TensorDict({"observation": torch.tensor([0, 2]), "action": torch.tensor([0, 1]),
+                     "next": {"observation": torch.tensor([1, 4])}}, [2])
+    with pytest.raises(TDDivergenceError, match="non-finite"):
+        SequentialTabularTD(StateDistGradLoss(f, actor), lr=0.1)(td)
+    assert torch.isfinite(f.module.table[4]).all() and not torch.isfinite(f.module.table[1]).all()
+
+
+def test_td_lr_decay_per_iteration():
+    S, A = 3, 2
+    actor = make_tabular_actor(S, A)
+    updater = SequentialTabularTD(StateDistGradLoss(make_tabular_grad_net(S, S * A), actor), lr=0.1, lr_decay=0.5)
+    rates = []
+    for _ in range(3):
+        rates.append(updater.lr)
+        updater.end_iteration()
+    assert rates == pytest.approx([0.1, 0.05, 0.025])
+    restored = SequentialTabularTD(StateDistGradLoss(make_tabular_grad_net(S, S * A), actor), lr=0.1, lr_decay=0.5)
+    restored.load_state_dict(updater.state_dict())
+    assert restored.lr == pytest.approx(0.0125)
+    # the neural updater decays its optimiser's learning rate the same way
+    P = sum(p.numel() for p in make_gaussian_actor(3, 2, (4,)).parameters())
+    loss = StateDistGradLoss(make_mlp_grad_net(3, P, (8,)), make_gaussian_actor(3, 2, (4,)))
+    opt = torch.optim.SGD(loss.parameters(), lr=1.0)
+    mb = MinibatchTD(loss, opt, lr_decay=0.9)
+    mb.end_iteration()
+    mb.end_iteration()
+    assert opt.param_groups[0]["lr"] == pytest.approx(0.81)
 
 
 def test_online_update_rejects_non_tabular_f():
@@ -212,7 +250,7 @@ def test_online_update_rejects_non_tabular_f():
     loss = StateDistGradLoss(make_mlp_grad_net(3, P, (8,)), actor)
     td = TensorDict({"observation": torch.randn(2, 3), "action": torch.randn(2, 2), "next": {"observation": torch.randn(2, 3)}}, [2])
     with pytest.raises(TypeError, match="TabularGradNet"):
-        loss.online_update_(td, lr=0.1)
+        SequentialTabularTD(loss, lr=0.1)(td)
 
 
 # ------------------------------------------------------------ neural f
@@ -291,13 +329,14 @@ def test_missing_keys_are_named():
         weighted(StateDistGradLoss(make_tabular_grad_net(S, S * A), actor), "my_weight")(td)
     key_error_names(excinfo, 'my_weight')
     with pytest.raises(KeyError) as excinfo:
-        loss.online_update_(td.exclude("action"), lr=0.1)
+        SequentialTabularTD(loss, lr=0.1)(td.exclude("action"))
     key_error_names(excinfo, 'action')
 
 
-@pytest.mark.parametrize("where", ["observation", "next", "score", "weight"])
+@pytest.mark.parametrize("where", ["observation", "next", "score", "weight", "negative weight"])
 @pytest.mark.parametrize("bad", [float("nan"), float("inf")])
-def test_non_finite_inputs_raise_value_error(where, bad):
+def test_non_finite_inputs_are_named_once_per_iteration(where, bad):
+    """The loss is pure (no host sync); MinibatchTD checks once per iteration and names the bad key."""
     obs_dim = 3
     actor = make_gaussian_actor(obs_dim, 2, (4,))
     P = sum(p.numel() for p in actor.parameters())
@@ -305,7 +344,9 @@ def test_non_finite_inputs_raise_value_error(where, bad):
     td = gaussian_transitions(actor, 6, obs_dim)
     td["w"] = torch.ones(6)
     td["score"] = make_score_function(actor)(td)
-    loss(td)  # clean input works
+    updater = MinibatchTD(loss, torch.optim.SGD(loss.parameters(), lr=1e-3), minibatch=3)
+    updater(td.clone())
+    assert "td_error" in updater.end_iteration()  # clean input works
     if where == "observation":
         td["observation"][2, 1] = bad
         match = "'observation'"
@@ -315,11 +356,15 @@ def test_non_finite_inputs_raise_value_error(where, bad):
     elif where == "score":
         td["score"][1, 3] = bad
         match = "'score'"
-    else:
+    elif where == "weight":
         td["w"][4] = bad
         match = "'w'"
+    else:
+        td["w"][4] = -1.0
+        match = "'w' holds negative"
+    updater(td)  # no error inside the loop: no host synchronisation per minibatch
     with pytest.raises(ValueError, match=match):
-        loss(td)
+        updater.end_iteration()
 
 
 def test_non_finite_tabular_score_and_weight_in_online_update():
@@ -330,14 +375,14 @@ def test_non_finite_tabular_score_and_weight_in_online_update():
     td["score"][3, 1] = float("nan")
     loss = StateDistGradLoss(make_tabular_grad_net(S, S * A), actor)
     with pytest.raises(ValueError, match="'score'"):
-        loss.online_update_(td, lr=0.1)
+        SequentialTabularTD(loss, lr=0.1)(td)
     td = tabular_batch(S, A, 5)
     td["w"] = torch.tensor([1.0, float("nan"), 1.0, 1.0, 1.0])
     with pytest.raises(ValueError, match="'w'"):
-        weighted(loss, "w").online_update_(td, lr=0.1)
+        SequentialTabularTD(weighted(loss, "w"), lr=0.1)(td)
     td["w"] = torch.tensor([1.0, -1.0, 1.0, 1.0, 1.0])
     with pytest.raises(ValueError, match="negative"):
-        loss(td)
+        SequentialTabularTD(weighted(loss, "w"), lr=0.1)(td)
 
 
 def test_constructor_argument_errors():
@@ -391,7 +436,7 @@ def test_without_centring_the_constant_drifts():
     collector = Collector(env, actor, frames_per_batch=64 * 250, total_frames=64 * 250 * 5)
     try:
         for batch in collector:
-            loss.online_update_(batch, lr=0.05)
+            SequentialTabularTD(loss, lr=0.05)(batch)
             visits += torch.bincount(batch["next", "observation"].reshape(-1), minlength=S).double()
     finally:
         collector.shutdown()

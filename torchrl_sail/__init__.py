@@ -7,7 +7,9 @@ The public API:
 * networks: :func:`make_tabular_actor`, :func:`make_gaussian_actor`,
   :func:`make_tabular_grad_net`, :func:`make_mlp_grad_net`;
 * per-sample scores: :func:`make_score_function`;
-* the trainer: :class:`SAILTrainer`, :class:`TrainerConfig`;
+* updaters: :class:`SequentialTabularTD`, :class:`MinibatchTD`, :class:`StateDistMean`;
+* the trainer: :class:`SAILTrainer`, :class:`SAILStep`, :class:`OnPolicySource`,
+  :class:`EpisodeReplaySource` and the hooks in :mod:`torchrl_sail.trainer`;
 * tabular tools: :class:`TabularMDP`, :class:`TabularEnv` and the exact references
   in :mod:`torchrl_sail.tabular`.
 """
@@ -24,12 +26,19 @@ from .modules import (
 from .objectives import SAILObjective, StateDistGradLoss, TDDivergenceError
 from .scores import FuncScore, GaussianMLPScore, TabularSoftmaxScore, make_score_function
 from .tabular import TabularEnv, TabularMDP
-from .trainer import SAILTrainer, TrainerConfig
+from .trainer import EpisodeReplaySource, OnPolicySource, SAILStep, SAILTrainer
+from .updaters import MinibatchTD, SequentialTabularTD, StateDistMean
 
 __version__ = "0.1.0"
 
 __all__ = [
     "DemonstrationError",
+    "EpisodeReplaySource",
+    "MinibatchTD",
+    "OnPolicySource",
+    "SAILStep",
+    "SequentialTabularTD",
+    "StateDistMean",
     "FuncScore",
     "GaussianMLP",
     "GaussianMLPScore",
@@ -42,7 +51,6 @@ __all__ = [
     "TabularMDP",
     "TabularSoftmaxPolicy",
     "TabularSoftmaxScore",
-    "TrainerConfig",
     "link_episode_restarts",
     "load_demonstrations",
     "make_gaussian_actor",

@@ -9,7 +9,12 @@ import torch
 from tensordict import TensorDictBase
 from tensordict.utils import NestedKey
 
-__all__ = ["require_key", "require_finite", "key_name"]
+__all__ = ["require_key", "require_finite", "key_name", "next_key"]
+
+
+def next_key(key: NestedKey) -> tuple:
+    """``("next", *key)``: where a transition keeps its successor's entry."""
+    return ("next", key) if isinstance(key, str) else ("next", *key)
 
 
 def key_name(key: NestedKey) -> str:

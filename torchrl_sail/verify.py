@@ -10,7 +10,8 @@ row sums to 1), ``initial [S]`` and ``logits [S, A]`` (the policy); other keys
 are ignored. Transitions are collected on-policy by a TorchRL ``Collector``
 over :class:`~torchrl_sail.tabular.TabularEnv` with the package's tabular
 actor, and fed to :class:`~torchrl_sail.objectives.StateDistGradLoss`
-(per-transition SGD, then Polyak averaging of ``f`` over the second half).
+(per-transition SGD through the trainer's source and updater, then Polyak
+averaging of ``f`` over the second half, centred by the trainer's ``mu`` estimator).
 The centred estimate (``f`` minus its mean over the sampled states) is written
 to ``OUT`` as a float tensor ``[S, S*A]`` (``theta = logits.flatten()``), and
 one JSON line is printed with ``relative_error`` (``||est - ref||_F /
@@ -100,29 +101,45 @@ def estimate_state_dist_grad(
     transitions: int = 1_000_000,
     seed: int = 0,
     num_envs: int = 64,
-    steps_per_batch: int = 250,
     lr: float = 0.05,
     average_from: float = 0.5,
     average_every: int = 4,
     behavior_logits: torch.Tensor | None = None,
     weighting: dict | None = None,
 ) -> Estimate:
-    """Learn ``f`` on-policy with :class:`StateDistGradLoss` and return it centred.
+    """Learn ``f`` on-policy with the trainer's pieces and return it centred.
 
-    Polyak-averages the table every ``average_every`` steps of each env after
-    the ``average_from`` fraction of the budget (snapshots must be closer than
-    the ``1 / lr`` visits a constant-step TD iterate remembers, or averaging
-    removes little noise), and centres with the mean of ``f`` over the states
+    The transitions come from a TorchRL ``Collector`` over
+    :class:`~torchrl_sail.tabular.TabularEnv` through the trainer's
+    :class:`~torchrl_sail.trainer.OnPolicySource` (restart-linked, so MDPs
+    with terminal states are handled as the restart chain), in batches of
+    ``average_every`` steps of each of the ``num_envs`` envs; each batch is one
+    :class:`~torchrl_sail.updaters.SequentialTabularTD` call. After the
+    ``average_from`` fraction of the budget the table is Polyak-averaged after
+    every batch (snapshots must be closer than the ``1 / lr`` visits a
+    constant-step TD iterate remembers, or averaging removes little noise), and
+    centred by :class:`~torchrl_sail.updaters.StateDistMean` over the states
     sampled in that phase.
 
     With ``behavior_logits`` the transitions come from that policy and are
     weighted by :class:`~torchrl_sail.data.OffPolicyWeights` (keyword
-    arguments from ``weighting``; ``{"mode": "none"}`` turns them off); the
-    centring then uses the same weights.
+    arguments from ``weighting``; ``{"mode": "none"}`` turns them off), applied
+    to each collector batch before linking; the centring then weights each
+    transition's current state by the same weight.
     """
+    with torch.random.fork_rng(devices=[]):  # seeded sampling without touching the caller's RNG
+        torch.manual_seed(seed)
+        return _estimate(mdp, logits, gamma, transitions, seed, num_envs, lr, average_from, average_every,
+                         behavior_logits, weighting)
+
+
+def _estimate(mdp, logits, gamma, transitions, seed, num_envs, lr, average_from, average_every, behavior_logits,
+              weighting) -> Estimate:
     from torchrl.collectors import Collector
 
-    torch.manual_seed(seed)
+    from .trainer import OnPolicySource
+    from .updaters import SequentialTabularTD, StateDistMean
+
     S, A = mdp.num_states, mdp.num_actions
     env = TabularEnv(mdp, num_envs=num_envs, seed=seed)
     actor = make_tabular_actor(S, A, logits)
@@ -135,34 +152,33 @@ def estimate_state_dist_grad(
 
         weigher = OffPolicyWeights(actor, carry=True, **(weighting or {}))
         loss.set_keys(weight=weigher.out_key)
-    frames_per_batch = num_envs * steps_per_batch
+    updater = SequentialTabularTD(loss, lr=lr)
+    frames_per_batch = num_envs * average_every
     n_batches = max(1, -(-transitions // frames_per_batch))
     start_avg = int(n_batches * average_from)
     table = f.module.table.data
     avg = torch.zeros_like(table, dtype=torch.float64)
-    visits = torch.zeros(S, dtype=torch.float64)
-    n_avg = 0
+    states, weights = [], []
     t0 = time.perf_counter()
-    collector = Collector(env, behavior, frames_per_batch=frames_per_batch, total_frames=n_batches * frames_per_batch)
+    collector = Collector(env, behavior, frames_per_batch=frames_per_batch, total_frames=n_batches * frames_per_batch,
+                          postproc=weigher)
+    source = OnPolicySource(collector, episodes_per_iteration=None, first_state="restart")
     try:
-        for i, batch in enumerate(collector):
-            if weigher is not None:
-                batch = weigher(batch)
-            if i < start_avg:
-                loss.online_update_(batch, lr=lr)
-                continue
-            for chunk in batch.split(average_every, dim=-1):
-                loss.online_update_(chunk, lr=lr)
-                n_avg += 1
-                avg += (table.double() - avg) / n_avg
-            w = None if weigher is None else batch.get(weigher.out_key).reshape(-1).double()
-            visits += torch.bincount(batch.get(("next", "observation")).reshape(-1), weights=w, minlength=S).double()
+        for i in range(n_batches):
+            for part in source.iteration():
+                updater(part.transitions)
+                if i >= start_avg:
+                    avg += (table.double() - avg) / (i - start_avg + 1)
+                    states.append(part.transitions.select("observation"))
+                    if weigher is not None:
+                        weights.append(part.transitions.get(weigher.out_key))
     finally:
         collector.shutdown()
-        torch.set_num_threads(1)
     seconds = time.perf_counter() - t0
-    weights = visits / visits.sum()
-    centred = avg - weights @ avg
+    averaged = make_tabular_grad_net(S, S * A)
+    averaged.module.table.data.copy_(avg)
+    mean = StateDistMean(averaged).mean(torch.cat(states), torch.cat(weights) if weights else None)
+    centred = avg - mean.double()
     return Estimate(centred=centred.float(), transitions=n_batches * frames_per_batch, seconds=seconds)
 
 
@@ -224,6 +240,7 @@ def verify(
 
 
 def main(argv: list[str] | None = None) -> int:
+    """The command line; process-wide settings (one torch thread) are made by ``__main__`` only."""
     parser = argparse.ArgumentParser(prog="python -m torchrl_sail.verify", description=__doc__.split("\n")[1])
     parser.add_argument("--mdp", required=True, help="torch.save'd dict with transition, initial, logits")
     parser.add_argument("--gamma", type=float, default=1.0)
@@ -238,7 +255,6 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--beta", type=float, default=None, help="emphatic trace decay")
     parser.add_argument("--trace-clip", type=float, default=None, help="upper clip of the trace F")
     args = parser.parse_args(argv)
-    torch.set_num_threads(1)
     weighting = {"mode": "none" if args.no_weights else args.weight_mode}
     for name in ("truncation", "beta", "trace_clip"):
         if getattr(args, name) is not None:
@@ -257,4 +273,5 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
+    torch.set_num_threads(1)  # tiny tabular ops: one thread is much faster on a shared machine
     sys.exit(main())

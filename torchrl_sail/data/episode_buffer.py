@@ -5,6 +5,7 @@ import torch
 from tensordict import TensorDict, TensorDictBase
 from torchrl.data import LazyTensorStorage, RandomSampler, TensorDictReplayBuffer
 
+from ..utils.state import tensordict_from_state, tensordict_state
 from .episodes import link_episode_restarts
 
 __all__ = ["EpisodeAssembler", "EpisodeReplayBuffer"]
@@ -33,6 +34,13 @@ class EpisodeAssembler:
 
     def __init__(self):
         self._pending: dict[int, list[TensorDictBase]] = {}
+
+    def state_dict(self) -> dict:
+        """The unfinished episodes' steps, per env (plain tensors)."""
+        return {"pending": {int(n): [tensordict_state(p) for p in parts] for n, parts in self._pending.items()}}
+
+    def load_state_dict(self, state: dict) -> None:
+        self._pending = {int(n): [tensordict_from_state(p) for p in parts] for n, parts in state["pending"].items()}
 
     def __call__(self, batch: TensorDictBase) -> list[TensorDictBase]:
         if batch.batch_dims == 1:
@@ -87,6 +95,14 @@ class EpisodeReplayBuffer:
     def __len__(self) -> int:
         return len(self.rb)
 
+    def state_dict(self) -> dict:
+        """The stored episodes and the sampling generator."""
+        return {"storage": self.rb.state_dict(), "generator": self._gen.get_state()}
+
+    def load_state_dict(self, state: dict) -> None:
+        self.rb.load_state_dict(state["storage"])
+        self._gen.set_state(state["generator"])
+
     def _pad(self, episode: TensorDictBase) -> TensorDictBase:
         L = episode.shape[0]
         if L > self.max_steps:
@@ -96,7 +112,7 @@ class EpisodeReplayBuffer:
             episode.get("next").del_("restart")
         padded = episode[:1].expand(self.max_steps).clone()
         padded[:L] = episode
-        padded.set("valid", torch.arange(self.max_steps) < L)
+        padded.set("valid", torch.arange(self.max_steps, device=padded.device) < L)
         return padded
 
     def extend(self, episodes: list[TensorDictBase]) -> None:

@@ -5,11 +5,10 @@ import torch
 from tensordict import TensorDictBase
 from tensordict.utils import NestedKey
 
-__all__ = ["link_episode_restarts", "episode_starts"]
+from .._validation import next_key as _next
+from ..utils.state import tensordict_from_state, tensordict_state
 
-
-def _next(key: NestedKey) -> tuple:
-    return ("next", key) if isinstance(key, str) else ("next", *key)
+__all__ = ["link_episode_restarts", "episode_starts", "RestartLinker"]
 
 
 def episode_starts(trajectories: TensorDictBase, done_key: NestedKey = "done") -> torch.Tensor:
@@ -71,7 +70,7 @@ def link_episode_restarts(
     T = shape[-1]
     term = trajectories.get(_next(terminated_key)).reshape(shape)
     start = episode_starts(trajectories, done_key)
-    pos = torch.arange(T).expand(shape)
+    pos = torch.arange(T, device=trajectories.device).expand(shape)
     first_t = torch.where(start, pos, torch.zeros_like(pos)).cummax(-1).values
     for key in observation_keys:
         obs = trajectories.get(key)
@@ -125,6 +124,13 @@ class RestartLinker:
         """Forget transitions held back from the last batch."""
         self._held, self._held_rows = None, None
 
+    def state_dict(self) -> dict:
+        """The transitions held back from the last batch (plain tensors)."""
+        return {"held": tensordict_state(self._held), "held_rows": self._held_rows}
+
+    def load_state_dict(self, state: dict) -> None:
+        self._held, self._held_rows = tensordict_from_state(state["held"]), state["held_rows"]
+
     def __call__(self, batch: TensorDictBase) -> TensorDictBase:
         if batch.batch_dims != 2:
             batch = batch.reshape(-1, batch.shape[-1]) if batch.batch_dims > 2 else batch.unsqueeze(0)
@@ -149,7 +155,7 @@ class RestartLinker:
             hn = held.get("next").copy()
             for key in self.observation_keys:
                 hn.set(key, batch.get(key)[self._held_rows, 0])
-            hn.set("restart", torch.ones(held.shape[0], 1, dtype=torch.bool))
+            hn.set("restart", torch.ones(held.shape[0], 1, dtype=torch.bool, device=held.device))
             held.set("next", hn)
             parts.append(held)
         last_term = term[:, -1]

@@ -8,9 +8,10 @@ from tensordict import TensorDict, TensorDictBase, TensorDictParams
 from tensordict.nn import TensorDictModule, dispatch
 from tensordict.utils import NestedKey
 from torchrl.objectives.common import LossModule
+from torchrl.objectives.utils import _reduce
 
-from .._validation import require_finite, require_key
-from ..modules.grad_nets import find_tabular_grad_net
+from .._validation import require_key
+from ..updaters.state_dist_mean import MU_MODES, StateDistMean
 
 __all__ = ["SAILObjective"]
 
@@ -30,38 +31,39 @@ class SAILObjective(LossModule):
     * ``loss_prior = 0.5 * prior_weight * ||theta||^2`` (``-log`` of an
       isotropic Gaussian prior with variance ``1 / prior_weight``).
 
-    ``mu`` estimates ``E_{d^pi}[f_w]``: the mean of ``f_w`` over the latest
-    sampled (unsupervised) states (``mu_mode="batch"``) or an exponential moving
-    average of those means (``mu_mode="ema"``, decay ``mu_decay``). Refresh it
-    with :meth:`update_mu` on each new batch of sampled states; the input may
-    also carry them as a sub-tensordict ``"sampled"`` when the input's batch
-    size is ``[]`` and the demonstrations sit under ``"demonstrations"``.
-
-    ``f_w`` is read, never trained, here: it is held outside this module's
-    parameters, so an optimiser over ``objective.parameters()`` updates only
-    the policy.
+    ``mu`` estimates ``E_{d^pi}[f_w]``. It is READ here from a
+    :class:`~torchrl_sail.updaters.StateDistMean` (``state_dist_mean``; one
+    is made from ``mu_mode`` / ``mu_decay`` when none is given) and never
+    written by ``forward``: refresh it with ``state_dist_mean.update(states)``
+    (or the shortcut :meth:`update_mu`) on each new batch of sampled states.
+    ``f_w`` and ``mu`` are held outside this module's parameters, so an
+    optimiser over ``objective.parameters()`` updates only the policy. The
+    forward pass is pure and does not synchronise with the host.
 
     Args:
         actor_network (TensorDictModule): the probabilistic policy ``pi_theta``.
         grad_net (TensorDictModule): ``f_w``, writing ``state_dist_grad``.
 
     Keyword Args:
+        state_dist_mean (StateDistMean, optional): where ``mu`` is read.
         state_coef (float): weight of the state term (1.0 in the paper).
         prior_weight (float): precision of the Gaussian prior (0 disables it).
-        mu_mode (str): ``"batch"`` or ``"ema"``.
-        mu_decay (float): EMA decay for ``mu_mode="ema"``.
+        mu_mode (str): ``"batch"`` or ``"ema"``, for the estimator made when none is given.
+        mu_decay (float): EMA decay, likewise.
+        reduction (str): ``"mean"`` (the paper's average over pairs) or ``"sum"``.
 
     Examples:
         >>> import torch
         >>> from tensordict import TensorDict
         >>> from torchrl_sail.modules import make_tabular_actor, make_tabular_grad_net
         >>> from torchrl_sail.objectives import SAILObjective
+        >>> from torchrl_sail.updaters import StateDistMean
         >>> actor = make_tabular_actor(4, 2)
         >>> f = make_tabular_grad_net(4, 8)
-        >>> objective = SAILObjective(actor, f, prior_weight=1e-3)
+        >>> mu = StateDistMean(f)
+        >>> objective = SAILObjective(actor, f, state_dist_mean=mu, prior_weight=1e-3)
+        >>> _ = mu.update(TensorDict({"observation": torch.tensor([0, 2, 3])}, [3]))  # sampled states
         >>> demos = TensorDict({"observation": torch.tensor([0, 1]), "action": torch.tensor([1, 1])}, [2])
-        >>> sampled = TensorDict({"observation": torch.tensor([0, 2, 3])}, [3])
-        >>> mu = objective.update_mu(sampled)
         >>> losses = objective(demos)
         >>> sorted(losses.keys())
         ['loss_likelihood', 'loss_prior', 'loss_state']
@@ -75,15 +77,10 @@ class SAILObjective(LossModule):
         Attributes:
             action (NestedKey): demonstrated action. Default ``"action"``.
             state_dist_grad (NestedKey): output key of ``grad_net``. Default ``"state_dist_grad"``.
-            sampled (NestedKey): sub-tensordict of sampled states used to refresh ``mu``. Default ``"sampled"``.
-            demonstrations (NestedKey): sub-tensordict of demonstrations when the input
-                also carries ``sampled``. Default ``"demonstrations"``.
         """
 
         action: NestedKey = "action"
         state_dist_grad: NestedKey = "state_dist_grad"
-        sampled: NestedKey = "sampled"
-        demonstrations: NestedKey = "demonstrations"
 
     tensor_keys: _AcceptedKeys
     default_keys = _AcceptedKeys
@@ -98,28 +95,34 @@ class SAILObjective(LossModule):
         actor_network: TensorDictModule,
         grad_net: TensorDictModule,
         *,
+        state_dist_mean: StateDistMean | None = None,
         state_coef: float = 1.0,
         prior_weight: float = 0.0,
         mu_mode: str = "batch",
         mu_decay: float = 0.99,
+        reduction: str = "mean",
     ) -> None:
         super().__init__()
-        if mu_mode not in ("batch", "ema"):
-            raise ValueError(f"mu_mode must be 'batch' or 'ema', got {mu_mode!r}")
-        if not 0.0 <= mu_decay < 1.0:
-            raise ValueError(f"mu_decay must lie in [0, 1), got {mu_decay}")
+        if reduction not in ("mean", "sum"):
+            raise ValueError(f"reduction must be 'mean' or 'sum', got {reduction!r}")
         # parameter order of parameters_to_vector(actor.parameters())
         self._param_names = [n for n, p in actor_network.named_parameters() if p.requires_grad]
         self.num_params = sum(p.numel() for p in actor_network.parameters() if p.requires_grad)
         self.convert_to_functional(actor_network, "actor_network")
-        self.__dict__["grad_net"] = grad_net  # read-only here, not a submodule
-        self.__dict__["_tabular"] = find_tabular_grad_net(grad_net)  # a view, not a submodule
+        if state_dist_mean is None:
+            if mu_mode not in MU_MODES:
+                raise ValueError(f"mu_mode must be one of {MU_MODES}, got {mu_mode!r}")
+            if not 0.0 <= mu_decay < 1.0:
+                raise ValueError(f"mu_decay must lie in [0, 1), got {mu_decay}")
+            state_dist_mean = StateDistMean(grad_net, mode=mu_mode, decay=mu_decay, num_params=self.num_params)
+        if state_dist_mean.num_params != self.num_params:
+            raise ValueError(f"state_dist_mean has {state_dist_mean.num_params} entries, the policy |theta| = {self.num_params}")
+        # read-only here, not submodules: f_w is trained by the TD updater, mu by its own update
+        self.__dict__["grad_net"] = grad_net
+        self.__dict__["state_dist_mean"] = state_dist_mean
         self.state_coef = float(state_coef)
         self.prior_weight = float(prior_weight)
-        self.mu_mode = mu_mode
-        self.mu_decay = float(mu_decay)
-        self.register_buffer("mu", torch.zeros(self.num_params))
-        self.register_buffer("mu_initialized", torch.zeros((), dtype=torch.bool))
+        self.reduction = reduction
 
     def _forward_value_estimator_keys(self, **kwargs) -> None:
         pass
@@ -128,48 +131,19 @@ class SAILObjective(LossModule):
     def in_keys(self):
         return [*self.actor_network.in_keys, self.tensor_keys.action]
 
-    # ------------------------------------------------------------------ f_w
-    @torch.no_grad()
+    @property
+    def mu(self) -> torch.Tensor:
+        """The current ``mu`` (the buffer of ``state_dist_mean``)."""
+        return self.state_dist_mean.mu
+
+    # ------------------------------------------------------------ shortcuts
     def mean_state_dist_grad(self, tensordict: TensorDictBase, weights: torch.Tensor | None = None) -> torch.Tensor:
         """(Weighted) mean of ``f_w`` over the states of ``tensordict`` (``[|theta|]``)."""
-        owner = type(self).__name__
-        if tensordict.batch_size.numel() == 0:
-            raise ValueError(f"{owner}: cannot average f_w over zero states")
-        if weights is not None:
-            weights = require_finite(weights.reshape(-1).to(torch.float32), "weights", owner)
-            if weights.numel() != tensordict.batch_size.numel():
-                raise ValueError(f"{owner}: {weights.numel()} weights for {tensordict.batch_size.numel()} states")
-            if (weights < 0).any() or weights.sum() <= 0:
-                raise ValueError(f"{owner}: weights must be non-negative with a positive sum")
-        if self._tabular is not None:
-            key = self.grad_net.in_keys[0]
-            return self._tabular.weighted_mean(require_key(tensordict, key, owner), weights)
-        flat = tensordict.reshape(-1).select(*self.grad_net.in_keys)
-        for k in self.grad_net.in_keys:
-            require_finite(require_key(flat, k, owner), k, owner)
-        f = self.grad_net(flat.copy()).get(self.tensor_keys.state_dist_grad)
-        if f.shape[-1] != self.num_params:
-            raise ValueError(
-                f"{owner}: grad_net output has {f.shape[-1]} entries, but the policy has |theta| = {self.num_params}"
-            )
-        if weights is None:
-            return f.mean(0)
-        return (weights[:, None] * f).sum(0) / weights.sum()
+        return self.state_dist_mean.mean(tensordict, weights)
 
-    @torch.no_grad()
     def update_mu(self, sampled: TensorDictBase, weights: torch.Tensor | None = None) -> torch.Tensor:
-        """Refresh ``mu`` from the sampled states (batch mean or EMA).
-
-        ``weights`` (e.g. off-policy importance weights) make it a weighted mean,
-        an estimate of ``E_{d^pi}[f_w]`` from behaviour data.
-        """
-        m = self.mean_state_dist_grad(sampled, weights)
-        if self.mu_mode == "batch" or not bool(self.mu_initialized):
-            self.mu.copy_(m)
-        else:
-            self.mu.mul_(self.mu_decay).add_(m, alpha=1 - self.mu_decay)
-        self.mu_initialized.fill_(True)
-        return self.mu
+        """Shortcut for ``state_dist_mean.update(sampled, weights)`` (not called by ``forward``)."""
+        return self.state_dist_mean.update(sampled, weights)
 
     # -------------------------------------------------------------- forward
     def _theta(self) -> list[torch.Tensor]:
@@ -178,31 +152,26 @@ class SAILObjective(LossModule):
     @dispatch
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         owner = type(self).__name__
-        sampled = tensordict.get(self.tensor_keys.sampled, default=None)
-        demos = tensordict
-        if sampled is not None:
-            demos = require_key(tensordict, self.tensor_keys.demonstrations, owner,
-                                "with 'sampled' the demonstrations go in a sub-tensordict")
-        if demos.batch_size.numel() == 0:
+        if tensordict.batch_size.numel() == 0:
             raise ValueError(f"{owner}: the demonstration batch is empty")
-        if sampled is not None:
-            self.update_mu(sampled)
-        elif not bool(self.mu_initialized):
-            raise RuntimeError(
-                f"{owner}: mu is not set: pass sampled states as {self.tensor_keys.sampled!r} or call update_mu()"
-            )
-        demos = demos.reshape(-1)
+        if not self.state_dist_mean.is_set:
+            raise RuntimeError(f"{owner}: mu is not set: call state_dist_mean.update(sampled_states) first")
+        demos = tensordict.reshape(-1)
         action = require_key(demos, self.tensor_keys.action, owner)
-        require_finite(action, self.tensor_keys.action, owner)
         for k in self.actor_network.in_keys:
-            require_finite(require_key(demos, k, owner), k, owner)
+            require_key(demos, k, owner)
         with self.actor_network_params.to_module(self.actor_network, preserve_module_state=False):
             dist = self.actor_network.get_dist(demos.copy())
             log_prob = dist.log_prob(action)
         if log_prob.shape != demos.batch_size:
             log_prob = log_prob.reshape(*demos.batch_size, -1).sum(-1)
-        loss_likelihood = -log_prob.mean()
-        direction = self.mean_state_dist_grad(demos) - self.mu
+        loss_likelihood = _reduce(-log_prob, self.reduction)
+        f_demo = self.state_dist_mean.mean(demos)
+        if self.reduction == "sum":
+            f_demo = f_demo * demos.batch_size.numel()
+            direction = f_demo - demos.batch_size.numel() * self.mu
+        else:
+            direction = f_demo - self.mu
         theta = self._theta()
         chunks = direction.split([p.numel() for p in theta])
         loss_state = -self.state_coef * sum((c.view_as(p) * p).sum() for c, p in zip(chunks, theta))

@@ -1,0 +1,30 @@
+"""The collector-driven SAIL trainer (paper Algorithm 1), in pieces.
+
+* :mod:`~torchrl_sail.trainer.sources`: where an iteration's transitions come from
+  (:class:`OnPolicySource`, :class:`EpisodeReplaySource`);
+* :mod:`~torchrl_sail.trainer.step`: :class:`SAILStep`, the TD / ``mu`` / policy updates;
+* :mod:`~torchrl_sail.trainer.loop`: :class:`SAILTrainer`, source -> step -> hooks;
+* :mod:`~torchrl_sail.trainer.hooks`: evaluation, logging, progress, checkpoints;
+* :mod:`~torchrl_sail.trainer.collector`: :class:`ResumableCollector`.
+"""
+from .collector import ResumableCollector
+from .hooks import CheckpointError, CheckpointHook, EvaluationHook, LoggingHook, ProgressHook
+from .loop import SAILTrainer, TrainerState
+from .sources import FIRST_STATE_RULES, EpisodeReplaySource, OnPolicySource, Transitions
+from .step import SAILStep
+
+__all__ = [
+    "CheckpointError",
+    "CheckpointHook",
+    "EpisodeReplaySource",
+    "EvaluationHook",
+    "FIRST_STATE_RULES",
+    "LoggingHook",
+    "OnPolicySource",
+    "ProgressHook",
+    "ResumableCollector",
+    "SAILStep",
+    "SAILTrainer",
+    "TrainerState",
+    "Transitions",
+]

@@ -1,0 +1,184 @@
+"""Trainer hooks, one job each: evaluate, log, show progress, checkpoint.
+
+A hook has ``after_iteration(trainer, metrics)`` and may have
+``on_train_start(trainer)``, ``on_train_end(trainer)``, ``close()`` and
+``state_dict()`` / ``load_state_dict()``. Hooks run in list order after each
+iteration and share the iteration's ``metrics`` dict: :class:`EvaluationHook`
+adds its results under ``"eval/<name>"``, which :class:`LoggingHook` and
+:class:`ProgressHook` then show. Put the evaluation first.
+"""
+from __future__ import annotations
+
+import math
+import os
+import time
+from collections.abc import Callable
+
+import torch
+
+from ..utils.io import atomic_torch_save
+from .loop import CHECKPOINT_FORMAT
+
+__all__ = ["EvaluationHook", "LoggingHook", "ProgressHook", "CheckpointHook", "CheckpointError"]
+
+
+class CheckpointError(RuntimeError):
+    """A checkpoint cannot be read or does not match the run resuming from it."""
+
+
+def _scalar(value):
+    if isinstance(value, torch.Tensor) and value.numel() == 1:
+        value = value.item()
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        return None
+    return None if isinstance(value, float) and math.isnan(value) else float(value)
+
+
+class EvaluationHook:
+    """Call ``fn(iteration) -> dict`` at the start, every ``interval`` iterations and at the end.
+
+    Results go into ``history`` (``{"iteration", "episodes", **fn(...)}`` per call) and
+    into the iteration's metrics as ``"eval/<key>"``. ``seconds`` is the time spent in ``fn``.
+
+    Examples:
+        >>> from torchrl_sail.trainer import EvaluationHook
+        >>> hook = EvaluationHook(lambda it: {"score": 1.0}, interval=100)
+        >>> hook.history, hook.interval
+        ([], 100)
+    """
+
+    def __init__(self, fn: Callable[[int], dict], interval: int) -> None:
+        if interval < 1:
+            raise ValueError(f"evaluation interval must be >= 1, got {interval}")
+        self.fn, self.interval = fn, int(interval)
+        self.history: list[dict] = []
+        self.seconds = 0.0
+
+    def evaluate(self, trainer) -> dict:
+        t0 = time.perf_counter()
+        out = self.fn(trainer.state.iteration)
+        self.seconds += time.perf_counter() - t0
+        self.history.append({"iteration": trainer.state.iteration, "episodes": trainer.state.episodes, **out})
+        return out
+
+    def on_train_start(self, trainer) -> None:
+        if trainer.state.iteration == 0 and not self.history:
+            self.evaluate(trainer)
+
+    def after_iteration(self, trainer, metrics: dict) -> None:
+        if trainer.state.iteration % self.interval == 0:
+            metrics.update({f"eval/{k}": v for k, v in self.evaluate(trainer).items()})
+
+    def on_train_end(self, trainer) -> None:
+        if not self.history or self.history[-1]["iteration"] != trainer.state.iteration:
+            self.evaluate(trainer)
+
+    def state_dict(self) -> dict:
+        return {"history": list(self.history), "seconds": self.seconds}
+
+    def load_state_dict(self, state: dict) -> None:
+        self.history, self.seconds = list(state["history"]), float(state["seconds"])
+
+
+class LoggingHook:
+    """Log numbers to a TorchRL logger: ``train/<key>`` every ``interval`` iterations, ``eval/<key>``
+    whenever an evaluation ran, and the trainer's cumulative ``time/<phase>`` seconds."""
+
+    def __init__(self, logger, interval: int = 10) -> None:
+        if interval < 1:
+            raise ValueError(f"log interval must be >= 1, got {interval}")
+        self.logger, self.interval = logger, int(interval)
+
+    def after_iteration(self, trainer, metrics: dict) -> None:
+        it = trainer.state.iteration
+        regular = it % self.interval == 0
+        for k, v in metrics.items():
+            is_eval = k.startswith("eval/")
+            if not (regular or is_eval):
+                continue
+            x = _scalar(v)
+            if x is not None:
+                self.logger.log_scalar(k if is_eval else f"train/{k}", x, step=it)
+        if regular:
+            for phase, seconds in trainer.timings.items():
+                self.logger.log_scalar(f"time/{phase}", float(seconds), step=it)
+
+
+class ProgressHook:
+    """A tqdm progress bar over the iterations, showing the latest evaluation."""
+
+    def __init__(self, desc: str = "SAIL", interval: int = 10) -> None:
+        self.desc, self.interval = desc, max(1, int(interval))
+        self._bar = None
+        self._shown: dict = {}
+
+    def on_train_start(self, trainer) -> None:
+        from tqdm.auto import tqdm
+
+        self._bar = tqdm(total=trainer.iterations, initial=trainer.state.iteration, desc=self.desc,
+                         dynamic_ncols=True)
+
+    def after_iteration(self, trainer, metrics: dict) -> None:
+        if self._bar is None:
+            return
+        self._bar.update(1)
+        self._shown.update({k[5:]: x for k, v in metrics.items() if k.startswith("eval/")
+                            and (x := _scalar(v)) is not None})
+        if trainer.state.iteration % self.interval == 0:
+            self._bar.set_postfix({**{k: round(v, 3) for k, v in self._shown.items()}, "eps": trainer.state.episodes})
+
+    def close(self) -> None:
+        if self._bar is not None:
+            self._bar.close()
+            self._bar = None
+
+
+class CheckpointHook:
+    """Write ``trainer.state_dict()`` atomically every ``interval`` iterations and at the end.
+
+    A crash mid-write leaves the previous checkpoint intact (a temporary file,
+    then ``os.replace``). :meth:`load` restores a trainer from the file, read
+    with ``torch.load(weights_only=True)``: a checkpoint holds tensors and
+    plain containers only, so loading one never runs code.
+
+    Examples:
+        >>> import os, tempfile
+        >>> from torchrl_sail.trainer import CheckpointHook
+        >>> hook = CheckpointHook(os.path.join(tempfile.mkdtemp(), "checkpoint.pt"), interval=500)
+        >>> # trainer.hooks.append(hook); trainer.train()   ...later, in a new process:
+        >>> # hook.load(trainer); trainer.train()           continues exactly where it stopped
+        >>> hook.interval
+        500
+    """
+
+    def __init__(self, path: str, interval: int) -> None:
+        if interval < 1:
+            raise ValueError(f"checkpoint interval must be >= 1, got {interval}")
+        self.path, self.interval = os.fspath(path), int(interval)
+
+    def after_iteration(self, trainer, metrics: dict) -> None:
+        if trainer.state.iteration % self.interval == 0:
+            self.save(trainer)
+
+    def on_train_end(self, trainer) -> None:
+        self.save(trainer)
+
+    def save(self, trainer) -> None:
+        atomic_torch_save(trainer.state_dict(), self.path)
+
+    def load(self, trainer) -> None:
+        """Restore ``trainer`` from :attr:`path`; raises :class:`CheckpointError` naming the problem."""
+        if not os.path.exists(self.path):
+            raise CheckpointError(f"no checkpoint at {self.path} to resume from")
+        try:
+            state = torch.load(self.path, map_location="cpu", weights_only=True)
+        except Exception as err:  # noqa: BLE001 - a corrupt or unsafe file of any kind
+            first = next((line.strip() for line in str(err).splitlines() if line.strip()), type(err).__name__)
+            raise CheckpointError(f"cannot read checkpoint {self.path}: {first}") from None
+        if not isinstance(state, dict) or state.get("format") != CHECKPOINT_FORMAT:
+            raise CheckpointError(f"{self.path} is not a {CHECKPOINT_FORMAT} checkpoint (missing or other 'format')")
+        try:
+            trainer.load_state_dict(state)
+        except (RuntimeError, KeyError, ValueError, TypeError) as err:
+            first = next((line.strip() for line in str(err).splitlines() if line.strip()), type(err).__name__)
+            raise CheckpointError(f"the checkpoint {self.path} does not match this run: {first}") from None

@@ -1,0 +1,218 @@
+"""Where an iteration's transitions come from: the on-policy collector stream, or episode replay.
+
+A source yields, for one iteration of Algorithm 1, one or more :class:`Transitions`
+parts (so the TD update of a part can run while the collector prepares the
+next); the trainer applies the TD update to each and refreshes ``mu`` from
+their states. Sources hold the stream's state (held-back transitions,
+unfinished episodes, the replay buffer) and expose it through ``state_dict``.
+"""
+from __future__ import annotations
+
+from collections.abc import Iterator
+from dataclasses import dataclass
+
+import torch
+from tensordict import TensorDictBase
+from tensordict.utils import NestedKey
+
+from ..data.episode_buffer import EpisodeAssembler, EpisodeReplayBuffer
+from ..data.episodes import RestartLinker
+
+__all__ = ["Transitions", "OnPolicySource", "EpisodeReplaySource", "FIRST_STATE_RULES"]
+
+#: How an episode's first state gets a predecessor: "restart" links each terminating
+#: transition to the reset state that follows it (the restart chain d^pi is defined on);
+#: "none" leaves first states without one (degenerate on the racetrack; for comparison).
+FIRST_STATE_RULES = ("restart", "none")
+
+
+def check_first_state(rule: str) -> str:
+    if rule == "wrap":  # the old name of "restart"
+        import warnings
+
+        warnings.warn("first_state='wrap' is now called 'restart'", DeprecationWarning, stacklevel=3)
+        return "restart"
+    if rule not in FIRST_STATE_RULES:
+        raise ValueError(f"first_state must be one of {FIRST_STATE_RULES}, got {rule!r}")
+    return rule
+
+
+@dataclass
+class Transitions:
+    """One part of an iteration's data.
+
+    Attributes:
+        transitions: flat ``[M]`` transitions in collection order for the TD update.
+        states: flat states whose (weighted) mean of ``f_w`` estimates ``mu``.
+        weights: importance weights of ``states`` (None: on-policy).
+        episodes: episodes that finished in this part (new data only).
+        frames: environment frames collected for this part.
+    """
+
+    transitions: TensorDictBase
+    states: TensorDictBase
+    weights: torch.Tensor | None
+    episodes: int
+    frames: int
+
+
+def _flatten_workers(batch: TensorDictBase) -> TensorDictBase:
+    # a multi-process collector stacks its workers: [W, N, T] -> [W * N, T]
+    return batch.reshape(-1, batch.shape[-1]) if batch.ndim > 2 else batch
+
+
+def _is_multiprocess(collector) -> bool:
+    from torchrl.collectors import MultiCollector
+
+    return isinstance(collector, MultiCollector)
+
+
+class OnPolicySource:
+    """Batches of the current policy from a TorchRL collector, restart-linked.
+
+    Each iteration pulls ``[N, T]`` batches until ``episodes_per_iteration``
+    episodes have finished (None: one batch per iteration). Episodes run on
+    across iterations, so the stream of transitions is the policy's own, with
+    no bias toward short episodes. With ``first_state="restart"`` each
+    terminating transition is linked to the reset state that follows it
+    (:class:`~torchrl_sail.data.RestartLinker`). ``mu`` is estimated from the
+    batches' root observations.
+
+    Args:
+        collector: any TorchRL collector in frames mode (``[N, T]`` batches, or
+            ``[W, N, T]`` from a multi-process collector). Its state is
+            checkpointed when it has ``state_dict`` and runs in this process;
+            :class:`~torchrl_sail.trainer.ResumableCollector` makes that exact.
+
+    Keyword Args:
+        episodes_per_iteration (int, optional): finished episodes that end an iteration.
+        first_state (str): ``"restart"`` or ``"none"``.
+        observation_keys: the keys ``f_w`` reads.
+    """
+
+    def __init__(self, collector, *, episodes_per_iteration: int | None = None, first_state: str = "restart",
+                 observation_keys: tuple[NestedKey, ...] = ("observation",)) -> None:
+        if episodes_per_iteration is not None and episodes_per_iteration < 1:
+            raise ValueError(f"episodes_per_iteration must be >= 1 or None, got {episodes_per_iteration}")
+        self.collector = collector
+        self.episodes_per_iteration = episodes_per_iteration
+        self.first_state = check_first_state(first_state)
+        self.observation_keys = tuple(observation_keys)
+        self.linker = RestartLinker(self.observation_keys)
+        self._stream = None
+
+    def _next_batch(self) -> TensorDictBase:
+        if self._stream is None:
+            self._stream = iter(self.collector)
+        return _flatten_workers(next(self._stream))
+
+    def iteration(self) -> Iterator[Transitions]:
+        """The parts of one iteration: one per collector batch."""
+        episodes = 0
+        while True:
+            batch = self._next_batch()
+            n = int(batch.get(("next", "done")).sum())
+            episodes += n
+            linked = self.linker(batch) if self.first_state == "restart" else batch.reshape(-1)
+            yield Transitions(linked, batch.select(*self.observation_keys).reshape(-1), None, n,
+                              batch.batch_size.numel())
+            if self.episodes_per_iteration is None or episodes >= self.episodes_per_iteration:
+                return
+
+    def policy_updated(self) -> None:
+        """Send the new policy weights to the collector (a no-op when it shares them)."""
+        self.collector.update_policy_weights_()
+
+    def shutdown(self) -> None:
+        self.collector.shutdown()
+
+    def state_dict(self) -> dict:
+        coll = None
+        if hasattr(self.collector, "state_dict") and not _is_multiprocess(self.collector):
+            coll = self.collector.state_dict()  # a busy multi-process collector can block: not saved
+        return {"linker": self.linker.state_dict(), "collector": coll}
+
+    def load_state_dict(self, state: dict) -> None:
+        self.linker.load_state_dict(state["linker"])
+        if state["collector"] is not None and not _is_multiprocess(self.collector):
+            self.collector.load_state_dict(state["collector"])
+        self._stream = None
+
+
+class EpisodeReplaySource:
+    """Off-policy SAIL (paper 4.1.2): TD on whole episodes sampled from a replay buffer.
+
+    Each iteration first adds ``new_episodes`` finished episodes of the current
+    policy from ``collector`` (cut from its stream by
+    :class:`~torchrl_sail.data.EpisodeAssembler`; ``new_episodes=0`` or no
+    collector: a fixed set), then samples ``sample_episodes`` stored episodes;
+    the buffer's transform (e.g. :class:`~torchrl_sail.data.OffPolicyWeights`)
+    writes their importance weights under ``weight_key``, which weigh both the
+    TD update (set the loss's weight key to match) and the estimate of ``mu``
+    (each transition's weight on its current state).
+
+    Args:
+        replay: an :class:`~torchrl_sail.data.EpisodeReplayBuffer` (episodes are
+            restart-linked when stored).
+
+    Keyword Args:
+        collector: a TorchRL collector of the current policy, or None.
+        new_episodes (int): finished episodes to add per iteration.
+        sample_episodes (int): episodes sampled per TD update.
+        weight_key (NestedKey, optional): where the transform writes the weights
+            (default: the transform's ``out_key``; None: unweighted).
+        observation_keys: the keys ``f_w`` reads.
+    """
+
+    def __init__(self, replay: EpisodeReplayBuffer, *, collector=None, new_episodes: int = 1,
+                 sample_episodes: int = 20, weight_key: NestedKey | None = "auto",
+                 observation_keys: tuple[NestedKey, ...] = ("observation",)) -> None:
+        if new_episodes < 0 or sample_episodes < 1:
+            raise ValueError(f"new_episodes must be >= 0 and sample_episodes >= 1, got {new_episodes}, {sample_episodes}")
+        if new_episodes and collector is None:
+            raise ValueError("EpisodeReplaySource: new_episodes > 0 needs a collector")
+        self.replay, self.collector = replay, collector
+        self.new_episodes, self.sample_episodes = int(new_episodes), int(sample_episodes)
+        if weight_key == "auto":
+            weight_key = getattr(replay.transform, "out_key", None)
+        self.weight_key = weight_key
+        self.observation_keys = tuple(observation_keys)
+        self.assembler = EpisodeAssembler()
+        self._stream = None
+
+    def _next_batch(self) -> TensorDictBase:
+        if self._stream is None:
+            self._stream = iter(self.collector)
+        return _flatten_workers(next(self._stream))
+
+    def iteration(self) -> Iterator[Transitions]:
+        new, frames = [], 0
+        while len(new) < self.new_episodes:
+            batch = self._next_batch()
+            frames += batch.batch_size.numel()
+            new.extend(self.assembler(batch))
+        self.replay.extend(new)
+        sample = self.replay.transitions(self.replay.sample(self.sample_episodes))
+        weights = None if self.weight_key is None else sample.get(self.weight_key)
+        yield Transitions(sample, sample.select(*self.observation_keys), weights, len(new), frames)
+
+    def policy_updated(self) -> None:
+        if self.collector is not None:
+            self.collector.update_policy_weights_()
+
+    def shutdown(self) -> None:
+        if self.collector is not None:
+            self.collector.shutdown()
+
+    def state_dict(self) -> dict:
+        coll = None
+        if self.collector is not None and hasattr(self.collector, "state_dict") and not _is_multiprocess(self.collector):
+            coll = self.collector.state_dict()
+        return {"replay": self.replay.state_dict(), "assembler": self.assembler.state_dict(), "collector": coll}
+
+    def load_state_dict(self, state: dict) -> None:
+        self.replay.load_state_dict(state["replay"])
+        self.assembler.load_state_dict(state["assembler"])
+        if self.collector is not None and state["collector"] is not None:
+            self.collector.load_state_dict(state["collector"])
+        self._stream = None

@@ -1,0 +1,105 @@
+"""The SAIL step of one iteration: TD update of ``f_w``, refresh of ``mu``, policy step. No I/O."""
+from __future__ import annotations
+
+import torch
+from tensordict import TensorDictBase
+
+from ..objectives import SAILObjective
+
+__all__ = ["SAILStep"]
+
+
+class SAILStep:
+    """Algorithm 1, lines 5-7, as three calls the loop makes in order.
+
+    * :meth:`td_step` on each part of the iteration's transitions (line 5),
+      then :meth:`end_td` once (divergence check, learning-rate schedule);
+    * :meth:`refresh_mu` on the iteration's sampled states (line 6);
+    * :meth:`policy_step` on the demonstrations (line 7): one optimiser step on
+      the sum of the :class:`~torchrl_sail.objectives.SAILObjective` losses.
+
+    Args:
+        td_updater: a :class:`~torchrl_sail.updaters.SequentialTabularTD` or
+            :class:`~torchrl_sail.updaters.MinibatchTD`.
+        objective: the policy's :class:`~torchrl_sail.objectives.SAILObjective`;
+            ``mu`` is its ``state_dist_mean``.
+        policy_optimizer: optimiser over ``objective.parameters()``.
+        demonstrations: flat TensorDict ``[N]`` of demonstrated pairs.
+
+    Keyword Args:
+        grad_net: ``f_w`` itself, so its state is checkpointed (a tabular ``f``
+            saves only its non-zero rows).
+        demo_batch_size (int, optional): demonstration pairs per policy step,
+            drawn with replacement (None: all of them).
+        generator (torch.Generator, optional): draws the demonstration batches.
+    """
+
+    def __init__(self, td_updater, objective: SAILObjective, policy_optimizer: torch.optim.Optimizer,
+                 demonstrations: TensorDictBase, *, grad_net=None, demo_batch_size: int | None = None,
+                 generator: torch.Generator | None = None) -> None:
+        if demonstrations.batch_size.numel() == 0:
+            raise ValueError("SAILStep: the demonstrations are empty")
+        from .._validation import require_finite, require_key
+
+        flat = demonstrations.reshape(-1)
+        for key in (*objective.actor_network.in_keys, objective.tensor_keys.action):
+            require_finite(require_key(flat, key, "SAILStep demonstrations"), key, "SAILStep demonstrations")
+        if demo_batch_size is not None and demo_batch_size < 1:
+            raise ValueError(f"demo_batch_size must be >= 1 or None, got {demo_batch_size}")
+        self.td_updater = td_updater
+        self.objective = objective
+        self.state_dist_mean = objective.state_dist_mean
+        self.policy_optimizer = policy_optimizer
+        self.demonstrations = demonstrations.reshape(-1)
+        self.grad_net = grad_net
+        self.demo_batch_size = demo_batch_size
+        self.generator = generator if generator is not None else torch.Generator().manual_seed(0)
+
+    # ------------------------------------------------------------- line 5
+    def td_step(self, transitions: TensorDictBase) -> dict:
+        if transitions.batch_size.numel() == 0:
+            return {}
+        return self.td_updater(transitions)
+
+    def end_td(self) -> dict:
+        return self.td_updater.end_iteration()
+
+    # ------------------------------------------------------------- line 6
+    def refresh_mu(self, states: TensorDictBase, weights: torch.Tensor | None = None) -> torch.Tensor:
+        return self.state_dist_mean.update(states, weights)
+
+    # ------------------------------------------------------------- line 7
+    def demo_batch(self) -> TensorDictBase:
+        n, total = self.demo_batch_size, self.demonstrations.batch_size.numel()
+        if n is None or n >= total:
+            return self.demonstrations
+        idx = torch.randint(total, (n,), generator=self.generator)
+        return self.demonstrations[idx.to(self.demonstrations.device)]
+
+    def policy_step(self) -> dict:
+        losses = self.objective(self.demo_batch())
+        total = sum(v for k, v in losses.items() if k.startswith("loss_"))
+        self.policy_optimizer.zero_grad(set_to_none=True)
+        total.backward()
+        self.policy_optimizer.step()
+        return {k: v.detach() for k, v in losses.items()}
+
+    # --------------------------------------------------------------- state
+    def state_dict(self) -> dict:
+        return {
+            "objective": self.objective.state_dict(),
+            "grad_net": None if self.grad_net is None else self.grad_net.state_dict(),
+            "mu": self.state_dist_mean.state_dict(),
+            "td_updater": self.td_updater.state_dict(),
+            "policy_optimizer": self.policy_optimizer.state_dict(),
+            "generator": self.generator.get_state(),
+        }
+
+    def load_state_dict(self, state: dict) -> None:
+        self.objective.load_state_dict(state["objective"])
+        if self.grad_net is not None and state["grad_net"] is not None:
+            self.grad_net.load_state_dict(state["grad_net"])
+        self.state_dist_mean.load_state_dict(state["mu"])
+        self.td_updater.load_state_dict(state["td_updater"])
+        self.policy_optimizer.load_state_dict(state["policy_optimizer"])
+        self.generator.set_state(state["generator"])

@@ -1,0 +1,13 @@
+"""What changes state in SAIL: the TD update rules of ``f_w`` and the estimate of ``mu``.
+
+The losses in :mod:`torchrl_sail.objectives` are pure; these objects apply them
+(or an equivalent in-place rule) and hold the state that changes: optimiser
+state, learning-rate schedules, the running mean ``mu``. Each has
+``state_dict`` / ``load_state_dict``.
+"""
+from .divergence import TDDivergenceError
+from .minibatch_td import MinibatchTD
+from .state_dist_mean import StateDistMean
+from .tabular_td import SequentialTabularTD
+
+__all__ = ["MinibatchTD", "SequentialTabularTD", "StateDistMean", "TDDivergenceError"]

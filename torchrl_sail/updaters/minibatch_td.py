@@ -1,0 +1,98 @@
+"""Optimiser steps of the TD loss on sequential minibatches (a neural ``f_w``)."""
+from __future__ import annotations
+
+import torch
+from tensordict import TensorDictBase
+
+from .divergence import TDDivergenceError, raise_nonfinite
+
+__all__ = ["MinibatchTD"]
+
+
+class MinibatchTD:
+    """Step an optimiser on :class:`~torchrl_sail.objectives.StateDistGradLoss` over minibatches.
+
+    The transitions of each call are split, in the order given (collection
+    order), into minibatches of ``minibatch`` transitions (None: one step on the
+    whole call), and the optimiser steps once per minibatch. Nothing in the
+    loop synchronises with the host: the TD errors are kept as tensors and
+    :meth:`end_iteration` checks them once, raising
+    :class:`~torchrl_sail.updaters.TDDivergenceError` (or a ``ValueError``
+    naming a non-finite input) when the loss stopped being finite, and returns
+    the iteration's mean TD-error norm. ``lr_decay`` multiplies the
+    optimiser's learning rates after every iteration.
+
+    Examples:
+        >>> import torch
+        >>> from tensordict import TensorDict
+        >>> from torchrl_sail.modules import make_gaussian_actor, make_mlp_grad_net
+        >>> from torchrl_sail.objectives import StateDistGradLoss
+        >>> from torchrl_sail.updaters import MinibatchTD
+        >>> actor = make_gaussian_actor(3, 2, hidden=(8,))
+        >>> loss = StateDistGradLoss(make_mlp_grad_net(3, 50, (16,)), actor)
+        >>> td = MinibatchTD(loss, torch.optim.RMSprop(loss.parameters(), lr=1e-3), minibatch=4)
+        >>> batch = TensorDict({"observation": torch.randn(10, 3), "action": torch.randn(10, 2),
+        ...                     "next": {"observation": torch.randn(10, 3)}}, [10])
+        >>> td(batch)["td_steps"]  # 4 + 4 + 2
+        3
+        >>> sorted(td.end_iteration())
+        ['td_error']
+    """
+
+    def __init__(self, td_loss, optimizer: torch.optim.Optimizer, *, minibatch: int | None = None,
+                 lr_decay: float = 1.0) -> None:
+        if minibatch is not None and minibatch < 1:
+            raise ValueError(f"minibatch must be >= 1 or None, got {minibatch}")
+        if lr_decay <= 0:
+            raise ValueError(f"lr_decay must be positive, got {lr_decay}")
+        self.td_loss, self.optimizer = td_loss, optimizer
+        self.minibatch, self.lr_decay = minibatch, float(lr_decay)
+        self._errors: list[torch.Tensor] = []
+        self._inputs: list[TensorDictBase] = []  # this iteration's transitions, to name a bad input
+
+    def __call__(self, transitions: TensorDictBase) -> dict:
+        flat = transitions.reshape(-1)
+        n = flat.batch_size.numel()
+        if n == 0:
+            return {"td_steps": 0}
+        steps = 0
+        for mb in flat.split(self.minibatch or n):
+            out = self.td_loss(mb)
+            self.optimizer.zero_grad(set_to_none=True)
+            out["loss_state_dist_grad"].backward()
+            self.optimizer.step()
+            self._errors.append(out["td_error"])
+            steps += 1
+        self._inputs.append(flat)
+        return {"td_steps": steps}
+
+    def end_iteration(self) -> dict:
+        """One host sync: check the iteration's TD errors, decay the learning rate."""
+        metrics = {}
+        if self._errors:
+            errs = torch.stack(self._errors)
+            inputs, self._errors, self._inputs = self._inputs, [], []
+            weight_key = self.td_loss.tensor_keys.weight
+            if weight_key is not None:
+                w = torch.cat([t.get(weight_key).reshape(-1) for t in inputs])
+                bad_weights = bool(((w < 0) | ~torch.isfinite(w)).any())
+            else:
+                bad_weights = False
+            if bad_weights or not bool(torch.isfinite(errs).all()):
+                for flat in inputs[:-1]:
+                    try:
+                        raise_nonfinite(type(self).__name__, self.td_loss, flat)
+                    except TDDivergenceError:
+                        continue  # this part's inputs are fine
+                raise_nonfinite(type(self).__name__, self.td_loss, inputs[-1])
+            metrics["td_error"] = float(errs.mean())
+        if self.lr_decay != 1.0:
+            for group in self.optimizer.param_groups:
+                group["lr"] *= self.lr_decay
+        return metrics
+
+    def state_dict(self) -> dict:
+        return {"optimizer": self.optimizer.state_dict()}
+
+    def load_state_dict(self, state: dict) -> None:
+        self.optimizer.load_state_dict(state["optimizer"])
