@@ -4,7 +4,7 @@
 The paper's demonstration comes from "an oracle that has been trained on the bipedal walker
 domain without additional noise". This script trains one with TorchRL's ``SACLoss``, a
 ``Collector`` and a replay buffer, with the settings that reached a mean return of 290+ in
-about 26-31 single-core minutes (``/work/shared/notes/performance.md``): 128-128 networks,
+about 26-31 minutes with one torch thread (measured on a 2-core machine): 128-128 networks,
 batch 128, one gradient update per environment step, gamma 0.98, lr 7.3e-4, tau 0.02,
 automatic entropy tuning, 10k uniformly random steps first.
 
@@ -12,9 +12,11 @@ Every ``--eval-every`` environment steps it evaluates ``--eval-episodes`` determ
 episodes (the actor's mode, ``tanh(loc)``) and atomically writes ``<out-dir>/checkpoint.pt``
 (networks, optimizers, counters, RNG states), ``<out-dir>/buffer.pt`` (the replay buffer's
 content), ``<out-dir>/actor_<steps>.pt`` (the actor's weights at that evaluation) and
-``<out-dir>/history.json``. When the mean evaluation return reaches ``--target`` (290), it
-confirms on ``--confirm-episodes`` more episodes; if the mean over all of them still reaches
-the target, it writes the actor's policy-network ``state_dict`` to ``--asset``
+``<out-dir>/history.json``; a resume reads them back with ``torch.load(weights_only=True)``
+(the buffer, a TensorDict, with :func:`torchrl_sail.data.demonstrations.safe_torch_load`).
+When the mean evaluation return reaches ``--target`` (290), it confirms on
+``--confirm-episodes`` more episodes; if the mean over all of them still reaches the
+target, it writes the actor's policy-network ``state_dict`` to ``--asset``
 (``torchrl_sail/assets/walker/oracle_actor.pt``) and a json beside it, and stops.
 
 Run again with the same ``--out-dir`` to resume from the last checkpoint (the replay buffer
@@ -54,6 +56,7 @@ from torchrl_sail.envs.bipedal import (  # noqa: E402
     make_walker_env,
     walker_failed,
 )
+from torchrl_sail.data.demonstrations import safe_torch_load  # noqa: E402
 from torchrl_sail.utils.io import atomic_json_dump, atomic_torch_save  # noqa: E402
 
 OBS_DIM, ACT_DIM = 24, 4
@@ -140,7 +143,8 @@ def main(argv=None) -> int:
     steps, updates, wall_before = 0, 0, 0.0
     history: list[dict] = []
     if os.path.exists(ckpt_path) and not args.no_resume:
-        ck = torch.load(ckpt_path, map_location="cpu", weights_only=False)
+        # tensors, dicts, lists and numbers only: nothing in the file can run code
+        ck = torch.load(ckpt_path, map_location="cpu", weights_only=True)
         loss.load_state_dict(ck["loss"])
         opt_actor.load_state_dict(ck["opt_actor"])
         opt_q.load_state_dict(ck["opt_q"])
@@ -149,7 +153,7 @@ def main(argv=None) -> int:
         history = ck["history"]
         torch.set_rng_state(ck["torch_rng"])
         if os.path.exists(buf_path):
-            data = torch.load(buf_path, map_location="cpu", weights_only=False)
+            data = safe_torch_load(buf_path)  # weights_only=True, allowing the TensorDict it holds
             rb.extend(data)
         print(f"resumed from {ckpt_path}: steps={steps} updates={updates} buffer={len(rb)} "
               f"wall={wall_before:.0f}s", flush=True)

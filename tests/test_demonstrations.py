@@ -1,5 +1,6 @@
 """The validating demonstration loader names every problem it finds."""
 import os
+import re
 
 import pytest
 import torch
@@ -25,6 +26,66 @@ def test_roundtrip_memmap_and_torch_save(tmp_path):
     torch.save(d.to_dict(), tmp_path / "dict.pt")
     assert load_demonstrations(tmp_path / "dict.pt").batch_size == torch.Size([5])
     assert not [p for p in os.listdir(tmp_path) if p.startswith(".tmp")]
+
+
+def _globals_granted():
+    return {repr(g) for g in torch.serialization.get_safe_globals()}
+
+
+@pytest.mark.parametrize("lock", [False, True])
+def test_tensordict_pt_loads_with_weights_only(tmp_path, lock):
+    d = demos()
+    torch.save(d.clone().lock_() if lock else d, tmp_path / "td.pt")
+    granted = _globals_granted()
+    with pytest.raises(Exception, match="Weights only load failed"):  # torch alone refuses it
+        torch.load(tmp_path / "td.pt", weights_only=True)
+    out = load_demonstrations(tmp_path / "td.pt", action_spec=Categorical(3))
+    assert out.batch_size == torch.Size([5])
+    assert (out == d).all()
+    assert torch.equal(out["next", "observation"], d["next", "observation"])
+    assert _globals_granted() == granted  # the tensordict globals were granted only during the load
+
+
+def test_dict_pt_loads(tmp_path):
+    d = demos()
+    torch.save(d.to_dict(), tmp_path / "dict.pt")
+    out = load_demonstrations(tmp_path / "dict.pt")
+    assert out.batch_size == torch.Size([5])
+    assert torch.equal(out["action"], d["action"]) and torch.equal(out["next", "observation"], d["next", "observation"])
+
+
+class _Payload:
+    """Pickles as a call that creates ``marker``: what a hostile .pt file would do."""
+
+    def __init__(self, marker):
+        self.marker = str(marker)
+
+    def __reduce__(self):
+        return (open, (self.marker, "w"))
+
+
+def test_pickled_callable_is_refused_and_not_run(tmp_path):
+    marker = tmp_path / "ran"
+    torch.save({"observation": torch.arange(3), "action": torch.arange(3), "x": _Payload(marker)}, tmp_path / "evil.pt")
+    with pytest.raises(DemonstrationError) as info:
+        load_demonstrations(tmp_path / "evil.pt")
+    message = str(info.value)
+    assert "\n" not in message
+    assert re.search(r"holds objects other than tensors \(\w+\.open\)", message)  # names what it refused
+    assert "not loaded for safety" in message and "weights_only" in message
+    assert not marker.exists()
+    torch.load(tmp_path / "evil.pt", weights_only=False)  # control: the payload is live when trusted
+    assert marker.exists()
+
+
+def test_pickled_function_is_refused(tmp_path):
+    torch.save({"observation": torch.arange(3), "action": os.system}, tmp_path / "fn.pt")
+    with pytest.raises(DemonstrationError, match=r"holds objects other than tensors \(\w+\.system\).*weights_only"):
+        load_demonstrations(tmp_path / "fn.pt")
+    # a memory-mapped TensorDict pickles builtins.getattr: refused as well (save it with save_demonstrations)
+    torch.save(demos().memmap_(tmp_path / "mm"), tmp_path / "mm.pt")
+    with pytest.raises(DemonstrationError, match="getattr"):
+        load_demonstrations(tmp_path / "mm.pt")
 
 
 def test_trajectory_shaped_demos_are_flattened():

@@ -149,18 +149,19 @@ class TabularSoftmaxScore(ScoreFunction):
         for key in (self.observation_key, self.action_key):
             if td.get(key, default=None) is None:
                 raise KeyError(f"score function: input is missing the key {key!r}")
-        s = td.get(self.observation_key).reshape(-1).long()
-        a = td.get(self.action_key).reshape(-1).long()
+        logits = self.policy.logits
+        s = td.get(self.observation_key).reshape(-1).long().to(logits.device)
+        a = td.get(self.action_key).reshape(-1).long().to(logits.device)
         with torch.no_grad():
-            vals = -torch.softmax(self.policy.logits[s], -1)
-            vals[torch.arange(s.numel()), a] += 1.0
+            vals = -torch.softmax(logits[s], -1)
+            vals[torch.arange(s.numel(), device=vals.device), a] += 1.0
         return s, vals
 
     def _flat(self, td: TensorDictBase) -> torch.Tensor:
         s, vals = self.blocks(td)
         A = self.policy.num_actions
-        out = torch.zeros(s.numel(), self.num_params, dtype=vals.dtype)
-        cols = s[:, None] * A + torch.arange(A)
+        out = torch.zeros(s.numel(), self.num_params, dtype=vals.dtype, device=vals.device)
+        cols = s[:, None] * A + torch.arange(A, device=s.device)
         out.scatter_(1, cols, vals)
         return out
 
@@ -207,7 +208,7 @@ class GaussianMLPScore(ScoreFunction):
         loc = h
         inv_var = torch.exp(-2 * self.gmlp.log_std)
         z = a - loc
-        out = torch.empty(B, self.num_params, dtype=loc.dtype)
+        out = torch.empty(B, self.num_params, dtype=loc.dtype, device=loc.device)
         # column offset of every parameter, in parameters() order
         col, off = {}, 0
         for p in self.actor.parameters():

@@ -4,7 +4,9 @@ A demonstration dataset is a flat TensorDict ``[N]`` of transitions with at
 least the observation key(s) and the action; ``("next", ...)`` entries,
 ``("next", "done")`` and ``"episode"`` (episode index) are kept when present.
 It is stored as a TensorDict memory-mapped directory (``TensorDict.memmap``),
-a ``torch.save``d TensorDict / dict of tensors (``.pt``), a TorchRL replay
+a ``torch.save``d TensorDict / dict of tensors (``.pt``, read with
+``torch.load(weights_only=True)``: a file that holds anything else, e.g. a pickled
+callable, is refused and nothing in it runs), a TorchRL replay
 buffer dumped with ``rb.dumps(path)`` (its filled part is read), or a local
 Minari dataset named ``"minari:DATASET_ID"`` (``MINARI_DATASETS_PATH`` says
 where Minari looks).
@@ -12,6 +14,8 @@ where Minari looks).
 from __future__ import annotations
 
 import os
+import pickle
+import re
 import shutil
 import tempfile
 
@@ -20,11 +24,105 @@ from tensordict import TensorDict, TensorDictBase
 from tensordict.utils import NestedKey
 from torchrl.data import Categorical, TensorSpec
 
-__all__ = ["DemonstrationError", "load_demonstrations", "validate_demonstrations", "save_demonstrations"]
+__all__ = [
+    "DemonstrationError",
+    "UnsafeFileError",
+    "load_demonstrations",
+    "safe_torch_load",
+    "validate_demonstrations",
+    "save_demonstrations",
+]
 
 
 class DemonstrationError(ValueError):
     """Demonstrations are unusable; the message names the key and the problem."""
+
+
+class UnsafeFileError(pickle.UnpicklingError):
+    """A ``torch.save`` file holds objects other than tensors and plain containers.
+
+    ``names`` lists the pickled globals (``module.name``) that were refused.
+    """
+
+    def __init__(self, message: str, names=()):
+        super().__init__(message)
+        self.names = list(names)
+
+
+def _tensordict_safe_globals() -> list:
+    """The tensordict objects a ``torch.save``d TensorDict pickles, and nothing else.
+
+    ``torch.save(td)`` pickles ``_make_td(TensorDict, state)`` (a lazy stack: the same with
+    ``LazyStackedTensorDict``; a locked TensorDict adds ``_LockedSchema``, a named tuple of its
+    keys). ``_make_td`` only builds ``cls.__new__(cls)`` and calls ``__setstate__`` on it: with
+    ``cls`` itself restricted to allowed globals that is what the weights-only unpickler's own
+    BUILD does, so no other code can run. Memory-mapped tensors (they pickle ``getattr``) and
+    non-tensor leaves are not allowed.
+    """
+    import tensordict
+
+    found = []
+    for module, name in (("tensordict._reductions", "_make_td"), ("tensordict.utils", "_LockedSchema")):
+        try:
+            found.append(getattr(__import__(module, fromlist=[name]), name))
+        except (ImportError, AttributeError):  # another tensordict version: such files are refused
+            pass
+    return [*found, tensordict.TensorDict, tensordict.LazyStackedTensorDict]
+
+
+def _one_line(err: BaseException) -> str:
+    """The informative line of an error (torch's weights-only errors span many lines)."""
+    boilerplate = ("Weights only load failed", "Please file an issue", "Check the documentation", "WeightsUnpickler error")
+    lines = [line.strip() for line in str(err).splitlines() if line.strip()]
+    useful = [line for line in lines if not line.startswith(boilerplate)]
+    line = (useful or lines or [type(err).__name__])[0]
+    if line.startswith("Unsupported operand"):
+        line += " (not a torch.save file with its default pickle protocol, the only one torch.load(weights_only=True) reads)"
+    return line
+
+
+def safe_torch_load(path, map_location="cpu"):
+    """``torch.load(path, weights_only=True)`` that also accepts a ``torch.save``d TensorDict.
+
+    Tensors, plain containers (dict, list, tuple, numbers, strings) and TensorDicts load; a
+    file that holds anything else (a pickled function or class, e.g. ``os.system`` or an object
+    with ``__reduce__``) raises :class:`UnsafeFileError` before any of it runs. Other unreadable
+    files raise what ``torch.load`` raises. The allowed tensordict globals are granted only
+    inside this call (``torch.serialization.safe_globals``).
+
+    Examples:
+        >>> import os, tempfile, torch
+        >>> from tensordict import TensorDict
+        >>> path = os.path.join(tempfile.mkdtemp(), "td.pt")
+        >>> torch.save(TensorDict({"a": torch.arange(3)}, [3]), path)
+        >>> safe_torch_load(path)["a"]
+        tensor([0, 1, 2])
+        >>> torch.save({"f": os.system}, path)
+        >>> try:
+        ...     safe_torch_load(path)
+        ... except UnsafeFileError as err:
+        ...     print(err.names)
+        ['posix.system']
+    """
+    path = os.fspath(path) if not hasattr(path, "read") else path
+    # grant only what is not granted already: leaving the context removes what it added
+    granted = torch.serialization.get_safe_globals()
+    with torch.serialization.safe_globals([g for g in _tensordict_safe_globals() if g not in granted]):
+        try:
+            return torch.load(path, map_location=map_location, weights_only=True)
+        except pickle.UnpicklingError as err:
+            if "GLOBAL" not in str(err):
+                raise
+            try:  # a static scan of the pickle (nothing runs): every refused global, not just the first
+                names = sorted(torch.serialization.get_unsafe_globals_in_checkpoint(path))
+            except Exception:  # noqa: BLE001 - legacy (non-zip) format or a file object
+                names = []
+            names = names or sorted(set(re.findall(r"GLOBAL ([\w.]+)", str(err))))
+            raise UnsafeFileError(
+                f"{path!r} holds objects other than tensors ({', '.join(names) or 'unknown globals'}); "
+                "it is not loaded for safety: torch.load(weights_only=True) refuses pickled code",
+                names,
+            ) from None
 
 
 def _name(key: NestedKey) -> str:
@@ -94,9 +192,15 @@ def _read(source) -> TensorDictBase:
         except Exception as err:  # noqa: BLE001
             raise DemonstrationError(f"{path!r} is not a TensorDict memmap directory: {err}") from None
     try:
-        obj = torch.load(path, map_location="cpu", weights_only=False)
+        obj = safe_torch_load(path)
+    except UnsafeFileError as err:
+        raise DemonstrationError(
+            f"{path!r} holds objects other than tensors ({', '.join(err.names) or 'unknown globals'}); "
+            "it is not loaded for safety (torch.load with weights_only=True refuses pickled code): "
+            "save the demonstrations as a TensorDict or a dict of tensors"
+        ) from None
     except Exception as err:  # noqa: BLE001
-        raise DemonstrationError(f"cannot read demonstrations from {path!r}: {err}") from None
+        raise DemonstrationError(f"cannot read demonstrations from {path!r}: {_one_line(err)}") from None
     if isinstance(obj, TensorDictBase):
         return obj
     if isinstance(obj, dict):

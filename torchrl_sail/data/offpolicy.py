@@ -43,6 +43,7 @@ def emphatic_trace(
     ``F`` restarts at 1 where ``starts`` is set. Row ``n`` continues from
     ``initial_trace[n]`` / ``initial_ratio[n]`` (the previous batch's last
     ``F`` and truncated ratio) when given and ``starts[n, 0]`` is not set.
+    ``F`` has ``ratio``'s device and dtype.
 
     Examples:
         >>> import torch
@@ -53,11 +54,13 @@ def emphatic_trace(
     """
     N, T = ratio.shape
     F = torch.empty_like(ratio)
-    one = torch.ones(N, dtype=ratio.dtype)
+    one = torch.ones(N, dtype=ratio.dtype, device=ratio.device)
+    starts = starts.to(device=ratio.device, dtype=torch.bool)
     if initial_trace is None:
         prev_F, prev_r = one, one
     else:
-        prev_F, prev_r = initial_trace.to(ratio.dtype), initial_ratio.to(ratio.dtype)
+        prev_F = initial_trace.to(device=ratio.device, dtype=ratio.dtype)
+        prev_r = initial_ratio.to(device=ratio.device, dtype=ratio.dtype)
     for t in range(T):
         f = beta * prev_r * prev_F + (1.0 - beta)
         if trace_clip is not None:
@@ -164,26 +167,30 @@ class OffPolicyWeights(Transform):
         dist = self.policy.get_dist(flat.copy())
         log_pi = dist.log_prob(action.reshape(flat.shape[0], *action.shape[td.batch_dims:]))
         log_pi = log_pi.reshape(td.batch_size) if log_pi.numel() == td.batch_size.numel() else log_pi.reshape(*td.batch_size, -1).sum(-1)
-        return (log_pi - log_mu.reshape(td.batch_size)).clamp_max(50.0).exp()
+        return (log_pi - log_mu.reshape(td.batch_size).to(log_pi.device)).clamp_max(50.0).exp()
 
-    def _starts(self, td2: TensorDictBase) -> torch.Tensor:
+    def _starts(self, td2: TensorDictBase, device: torch.device) -> torch.Tensor:
         N, T = td2.shape
-        starts = torch.zeros(N, T, dtype=torch.bool)
+        starts = torch.zeros(N, T, dtype=torch.bool, device=device)
         starts[:, 0] = True
-        end = torch.zeros(N, T, dtype=torch.bool)
+        end = torch.zeros(N, T, dtype=torch.bool, device=device)
         for key in (("next", "done"), ("next", "truncated")):
             v = td2.get(key, default=None)
             if v is not None:
-                end |= v.reshape(N, T).bool()
+                end |= v.reshape(N, T).bool().to(device)
         starts[:, 1:] |= end[:, :-1]
         return starts
 
     @torch.no_grad()
     def weights(self, td: TensorDictBase) -> torch.Tensor:
-        """Weights ``w [*batch]`` of ``td`` (flat, ``[N, T]`` or slices)."""
+        """Weights ``w [*batch]`` of ``td`` (flat, ``[N, T]`` or slices).
+
+        They lie on the device of the policy's log-probabilities (mode ``"none"``: on
+        ``td``'s device, or that of its stored behaviour log-probabilities).
+        """
         shape = td.batch_size
         if self.mode == "none":
-            return torch.ones(shape)
+            return torch.ones(shape, device=self._data_device(td))
         rho = self.ratios(td)
         r = rho.clamp_max(self.truncation)
         if self.mode == "rho":
@@ -194,27 +201,34 @@ class OffPolicyWeights(Transform):
             td2, r2 = td.reshape(-1, self.slice_len), r.reshape(-1, self.slice_len)
         else:
             td2, r2 = td.reshape(1, -1), r.reshape(1, -1)
-        starts = self._starts(td2)
+        starts = self._starts(td2, r2.device)
         init_F = init_r = None
         if self.carry and self._last_F is not None and self._last_F.shape[0] == r2.shape[0]:
             init_F, init_r = self._last_F, self._last_r
             starts = starts.clone()
             starts[:, 0] = False
-            first_after_end = torch.zeros(r2.shape[0], dtype=torch.bool) if self._last_end is None else self._last_end
+            first_after_end = (torch.zeros(r2.shape[0], dtype=torch.bool, device=r2.device)
+                               if self._last_end is None else self._last_end.to(r2.device))
             starts[:, 0] = first_after_end
         F = emphatic_trace(r2, starts, beta=self.beta, trace_clip=self.trace_clip,
                            initial_trace=init_F, initial_ratio=init_r)
         if self.carry:
             self._last_F, self._last_r = F[:, -1].clone(), r2[:, -1].clone()
-            end = torch.zeros(r2.shape[0], dtype=torch.bool)
+            end = torch.zeros(r2.shape[0], dtype=torch.bool, device=r2.device)
             for key in (("next", "done"), ("next", "truncated")):
                 v = td2.get(key, default=None)
                 if v is not None:
-                    end |= v.reshape(td2.shape)[:, -1].bool()
+                    end |= v.reshape(td2.shape)[:, -1].bool().to(r2.device)
             self._last_end = end
         return (F * r2).reshape(shape)
 
     _last_end = None
+
+    def _data_device(self, td: TensorDictBase) -> torch.device | None:
+        if td.device is not None:
+            return td.device
+        value = td.get(self.behavior_log_prob_key, default=None)
+        return value.device if value is not None else None
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         tensordict.set(self.out_key, self.weights(tensordict))

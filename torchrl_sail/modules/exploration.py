@@ -34,7 +34,9 @@ class HeldGaussianExploration(TensorDictModuleBase):
 
     Args:
         hold: frames each draw is held (paper: 8).
-        seed: seed of the module's own generator (``None``: drawn from torch's global one).
+        seed: seed of the module's own generator (``None``: drawn from torch's global one). The
+            generator is a CPU one and the noise is drawn on the CPU, then moved to ``loc``'s
+            device, so a seed gives the same noise on every device.
         loc_key, scale_key, action_key, step_count_key: the entries read and written.
 
     Examples:
@@ -93,12 +95,15 @@ class HeldGaussianExploration(TensorDictModuleBase):
         if count is None:
             raise KeyError(f"HeldGaussianExploration needs {self.step_count_key!r} (add a torchrl StepCounter "
                            "transform to the env) to know when to redraw its noise")
-        draw = (count.reshape(loc.shape[:-1]) % self.hold) == 0
+        draw = ((count.reshape(loc.shape[:-1]) % self.hold) == 0).to(loc.device)
         if self._z is None or self._z.shape != loc.shape:
-            self._z = torch.zeros(loc.shape, dtype=loc.dtype)
+            self._z = torch.zeros(loc.shape, dtype=loc.dtype, device=loc.device)
             draw = torch.ones_like(draw)
+        z = self._z.to(loc.device)
         if draw.any():
-            fresh = torch.randn(loc.shape, generator=self.generator, dtype=loc.dtype)
-            self._z = torch.where(draw.unsqueeze(-1), fresh, self._z)
-        tensordict.set(self.action_key, loc + scale * self._z.to(loc.device))
+            # drawn on the CPU generator, then moved: the same draws on every device
+            fresh = torch.randn(loc.shape, generator=self.generator, dtype=loc.dtype).to(loc.device)
+            z = torch.where(draw.unsqueeze(-1), fresh, z)
+        self._z = z
+        tensordict.set(self.action_key, loc + scale * z)
         return tensordict

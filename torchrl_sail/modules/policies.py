@@ -4,6 +4,9 @@ Both come as TorchRL :class:`~torchrl.modules.ProbabilisticActor` s, so
 collectors, ``env.rollout`` and the losses use them like any TorchRL actor.
 The per-sample score functions in :mod:`torchrl_sail.scores` recognise the
 inner modules defined here and use closed forms for them.
+
+Every factory takes ``device``: the actor is initialised on the CPU (so its initial
+parameters are the same numbers whatever the device) and then moved there, spec included.
 """
 from __future__ import annotations
 
@@ -31,16 +34,17 @@ def _activation(name: str) -> type[nn.Module]:
     return _ACTIVATIONS[name]
 
 
-def _categorical_actor(module: TensorDictModule, num_actions: int, action_key) -> ProbabilisticActor:
+def _categorical_actor(module: TensorDictModule, num_actions: int, action_key, device=None) -> ProbabilisticActor:
     """Wrap a module writing ``"logits"`` as a Categorical actor over integer actions."""
-    return ProbabilisticActor(
+    actor = ProbabilisticActor(
         module,
         in_keys=["logits"],
         out_keys=[action_key],
         distribution_class=torch.distributions.Categorical,
         return_log_prob=True,
-        spec=CategoricalSpec(num_actions, dtype=torch.int64),
+        spec=CategoricalSpec(num_actions, dtype=torch.int64, device=device),
     )
+    return actor if device is None else actor.to(device)
 
 
 class TabularSoftmaxPolicy(nn.Module):
@@ -134,8 +138,9 @@ def make_tabular_actor(
     *,
     observation_key="observation",
     action_key="action",
+    device: torch.device | str | None = None,
 ) -> ProbabilisticActor:
-    """A ``ProbabilisticActor`` over a :class:`TabularSoftmaxPolicy` (Categorical).
+    """A ``ProbabilisticActor`` over a :class:`TabularSoftmaxPolicy` (Categorical), on ``device``.
 
     Examples:
         >>> import torch
@@ -151,7 +156,7 @@ def make_tabular_actor(
         in_keys=[observation_key],
         out_keys=["logits"],
     )
-    return _categorical_actor(module, num_actions, action_key)
+    return _categorical_actor(module, num_actions, action_key, device)
 
 
 def make_gaussian_actor(
@@ -164,8 +169,9 @@ def make_gaussian_actor(
     learn_std: bool = False,
     observation_key="observation",
     action_key="action",
+    device: torch.device | str | None = None,
 ) -> ProbabilisticActor:
-    """A ``ProbabilisticActor`` over a :class:`GaussianMLP` (``IndependentNormal``).
+    """A ``ProbabilisticActor`` over a :class:`GaussianMLP` (``IndependentNormal``), on ``device``.
 
     Examples:
         >>> import torch
@@ -183,14 +189,15 @@ def make_gaussian_actor(
         in_keys=[observation_key],
         out_keys=["loc", "scale"],
     )
-    return ProbabilisticActor(
+    actor = ProbabilisticActor(
         module,
         in_keys=["loc", "scale"],
         out_keys=[action_key],
         distribution_class=IndependentNormal,
         return_log_prob=True,
-        spec=Unbounded(shape=(out_features,)),
+        spec=Unbounded(shape=(out_features,), device=device),
     )
+    return actor if device is None else actor.to(device)
 
 
 def make_categorical_mlp_actor(
@@ -201,8 +208,9 @@ def make_categorical_mlp_actor(
     activation: str = "tanh",
     observation_key="observation",
     action_key="action",
+    device: torch.device | str | None = None,
 ) -> ProbabilisticActor:
-    """A ``ProbabilisticActor``: an MLP's logits, a Categorical over integer actions.
+    """A ``ProbabilisticActor``: an MLP's logits, a Categorical over integer actions, on ``device``.
 
     Examples:
         >>> import torch
@@ -215,4 +223,4 @@ def make_categorical_mlp_actor(
     net = MLP(in_features=in_features, out_features=num_actions, num_cells=list(hidden),
               activation_class=_activation(activation))
     return _categorical_actor(TensorDictModule(net, in_keys=[observation_key], out_keys=["logits"]),
-                              num_actions, action_key)
+                              num_actions, action_key, device)

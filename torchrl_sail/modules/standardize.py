@@ -34,8 +34,8 @@ class Standardize(nn.Module):
     @torch.no_grad()
     def set_(self, loc: torch.Tensor, scale: torch.Tensor, min_scale: float = 1e-3) -> None:
         """Set the statistics in place; ``scale`` is clamped below at ``min_scale``."""
-        loc = torch.as_tensor(loc, dtype=self.loc.dtype)
-        scale = torch.as_tensor(scale, dtype=self.scale.dtype)
+        loc = torch.as_tensor(loc, dtype=self.loc.dtype, device=self.loc.device)
+        scale = torch.as_tensor(scale, dtype=self.scale.dtype, device=self.scale.device)
         if loc.shape != self.loc.shape or scale.shape != self.scale.shape:
             raise ValueError(f"Standardize.set_: expected loc and scale of shape {list(self.loc.shape)}, "
                              f"got {list(loc.shape)} and {list(scale.shape)}")
