@@ -118,7 +118,8 @@ def main() -> None:
     from torchrl_sail.modules import make_mlp_grad_net
     from torchrl_sail.objectives import SAILObjective, StateDistGradLoss
     from torchrl_sail.scores import num_parameters
-    from torchrl_sail.trainer import SAILTrainer, TrainerConfig
+    from torchrl_sail.trainer import OnPolicySource, SAILStep, SAILTrainer
+    from torchrl_sail.updaters import MinibatchTD
 
     e2e = {}
     for name, asynchronous in (("trainer_e2e_local", False), ("trainer_e2e_async", True)):
@@ -129,11 +130,10 @@ def main() -> None:
         coll = make_walker_collector(make_exploration_policy(actor, HOLD, seed=0), 16, asynchronous=asynchronous,
                                      seed=0, steps_per_batch=50)
         torch.set_num_threads(1)
-        trainer = SAILTrainer(coll, td_loss, objective, torch.optim.RMSprop(objective.parameters(), lr=1e-6), demos,
-                              TrainerConfig(iterations=batches, episodes_per_iteration=None, td_minibatch=16,
-                                            progress=False),
-                              td_optimizer=torch.optim.RMSprop(td_loss.parameters(), lr=1e-4))
-        trainer.step()  # warm-up
+        step = SAILStep(MinibatchTD(td_loss, torch.optim.RMSprop(td_loss.parameters(), lr=1e-4), minibatch=16),
+                        objective, torch.optim.RMSprop(objective.parameters(), lr=1e-6), demos, grad_net=f)
+        trainer = SAILTrainer(OnPolicySource(coll), step, iterations=batches)
+        trainer.run_iteration()  # warm-up
         t0 = time.perf_counter()
         frames0 = trainer.state.frames
         trainer.train()

@@ -1,4 +1,4 @@
-"""TD-update throughput of ``StateDistGradLoss.online_update_`` at racetrack size.
+"""TD-update throughput of ``SequentialTabularTD`` (the online tabular update) at racetrack size.
 
 Tabular ``f``: 7425 states x |theta| = 37125 (a softmax table of 7425 x 5
 logits), dense float32, 1.1 GB. Each call gets one trainer-shaped batch: 20
@@ -13,7 +13,7 @@ Variants, alternated in one run (median of the repeats):
 * ``plain-torch reference``: the same math written as simply as a user would,
   one python loop over transitions with the block-sparse score added into a
   copy of ``f[s]``.
-* ``online_update_``: the package's fast path, validation included.
+* ``SequentialTabularTD``: the package's updater, validation and the finiteness check of every written row included.
 * ``forward + SGD(sparse)`` (information only: a batch update, not the
   sequential rule): ``StateDistGradLoss(reduction="sum")`` + backward +
   ``torch.optim.SGD`` on the sparse table gradient.
@@ -33,6 +33,7 @@ from tensordict import TensorDict
 
 from torchrl_sail.modules import TabularSoftmaxPolicy, make_tabular_actor, make_tabular_grad_net
 from torchrl_sail.objectives import StateDistGradLoss
+from torchrl_sail.updaters import SequentialTabularTD
 
 W, H, MAXV = 33, 9, 2
 NV = 2 * MAXV + 1
@@ -113,7 +114,7 @@ def check_agreement(batches: list[TensorDict], lr: float) -> float:
     ref_table[rows] = ref
     loss = StateDistGradLoss(f, actor, gamma=1.0)
     for b in batches:
-        loss.online_update_(b, lr=lr)
+        SequentialTabularTD(loss, lr=lr)(b)
         reference_update(ref_table, policy_logits(actor), b, lr, 1.0)
     diff = (f.module.table.data[rows] - ref_table[rows]).abs().max().item()
     del f, ref_table
@@ -138,9 +139,9 @@ def main() -> None:
     self_loops = sum(int((b["observation"] == b["next", "observation"]).sum()) for b in batches)
 
     diff = check_agreement(batches[:2], lr)
-    print(f"agreement check (2 batches, touched rows): max |online_update_ - reference| = {diff:.2e}")
+    print(f"agreement check (2 batches, touched rows): max |SequentialTabularTD - reference| = {diff:.2e}")
     if not diff < 1e-4:
-        raise SystemExit("online_update_ and the reference loop disagree: the timings below would be meaningless")
+        raise SystemExit("SequentialTabularTD and the reference loop disagree: the timings below would be meaningless")
 
     actor = make_tabular_actor(S, A, torch.randn(S, A, generator=gen) * 0.5)
     logits = policy_logits(actor)
@@ -155,7 +156,7 @@ def main() -> None:
 
     def ours() -> int:
         for b in batches:
-            loss.online_update_(b, lr=lr)
+            SequentialTabularTD(loss, lr=lr)(b)
         return n_trans
 
     def reference() -> int:
@@ -171,7 +172,7 @@ def main() -> None:
             sgd.step()
         return n_trans
 
-    variants = {"plain-torch reference": reference, "online_update_ (ours)": ours}
+    variants = {"plain-torch reference": reference, "SequentialTabularTD (ours)": ours}
     if not args.no_autograd:
         variants["forward + SGD(sparse) [info]"] = autograd
     print(
@@ -182,7 +183,7 @@ def main() -> None:
     )
     rates = interleaved(variants, repeats)
     med = print_table("TD update throughput", rates, "plain-torch reference", "transitions/s")
-    ours_rate, ratio = med["online_update_ (ours)"], med["online_update_ (ours)"] / med["plain-torch reference"]
+    ours_rate, ratio = med["SequentialTabularTD (ours)"], med["SequentialTabularTD (ours)"] / med["plain-torch reference"]
     print(
         f"\ntargets (issue): ours >= 0.5x reference -> {ratio:.2f}x ({'met' if ratio >= 0.5 else 'NOT met'}); "
         f"ours >= 20k transitions/s -> {ours_rate:,.0f} ({'met' if ours_rate >= 20_000 else 'NOT met'})"

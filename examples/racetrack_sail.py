@@ -3,16 +3,17 @@
     python examples/racetrack_sail.py [--iterations 300]
 
 Builds the racetrack, the oracle and 100 demonstrations, starts from the
-supervised softmax table and runs Algorithm 1 with a TorchRL Collector,
-StateDistGradLoss (online tabular TD) and SAILObjective (RMSprop), printing
-the exact expected score as it goes.
+supervised softmax table and runs Algorithm 1 with the trainer's pieces: a
+collector source, a SAILStep (per-transition tabular TD on StateDistGradLoss,
+mu, RMSprop on SAILObjective) and an evaluation hook printing the exact
+expected return as it goes.
 """
 import argparse
 
 import torch
-from torchrl.collectors import Collector
-
-from torchrl_sail import SAILObjective, SAILTrainer, StateDistGradLoss, TrainerConfig
+from torchrl_sail.objectives import SAILObjective, StateDistGradLoss
+from torchrl_sail.trainer import EvaluationHook, OnPolicySource, ResumableCollector, SAILStep, SAILTrainer
+from torchrl_sail.updaters import SequentialTabularTD
 from torchrl_sail.baselines import tabular_supervised_logits, tabular_supervised_policy
 from torchrl_sail.envs import make_racetrack, optimal_policy
 from torchrl_sail.experiments.racetrack import oracle_demonstrations
@@ -35,28 +36,29 @@ def main():
     limit = track.config.max_steps
     sup, _ = tabular_supervised_policy(demos, S, A)
     print(f"optimal {finite_horizon_return(track.mdp, torch.nn.functional.one_hot(oracle, A).float(), limit):.3f}, "
-          f"supervised {finite_horizon_return(track.mdp, sup, limit):.3f} (exact expected scores)")
+          f"supervised {finite_horizon_return(track.mdp, sup, limit):.3f} (exact expected returns)")
 
     actor = make_tabular_actor(S, A, tabular_supervised_logits(demos, S, A, logit_scale=10.0))
     f = make_tabular_grad_net(S, S * A)  # a dense 7426 x 37130 table (1.1 GB)
-    td_loss = StateDistGradLoss(f, actor, gamma=1.0)
     objective = SAILObjective(actor, f)
-    optimizer = torch.optim.RMSprop(objective.parameters(), lr=0.01)
+    step = SAILStep(SequentialTabularTD(StateDistGradLoss(f, actor, gamma=1.0), lr=0.1), objective,
+                    torch.optim.RMSprop(objective.parameters(), lr=0.01), demos, grad_net=f)
     env = track.make_env(num_envs=20, seed=args.seed)
-    collector = Collector(env, actor, frames_per_batch=20 * 5, total_frames=-1)
+    collector = ResumableCollector(env, actor, frames_per_batch=20 * 5, total_frames=-1)
     policy = actor.module[0].module
 
     def evaluate(iteration):
-        return {"score_exact": finite_horizon_return(track.mdp, policy.probs(), limit)}
+        return {"return_exact": finite_horizon_return(track.mdp, policy.probs(), limit)}
 
-    config = TrainerConfig(iterations=args.iterations, episodes_per_iteration=20, td_lr=0.1, eval_interval=50)
-    trainer = SAILTrainer(collector, td_loss, objective, optimizer, demos, config, eval_fn=evaluate)
+    evaluation = EvaluationHook(evaluate, interval=50)
+    trainer = SAILTrainer(OnPolicySource(collector, episodes_per_iteration=20), step, iterations=args.iterations,
+                          hooks=[evaluation])
     try:
         trainer.train()
     finally:
         collector.shutdown()
-    for h in trainer.state.history:
-        print(f"iteration {h['iteration']:5d}  episodes {h['episodes']:6d}  score {h['score_exact']:.3f}")
+    for h in evaluation.history:
+        print(f"iteration {h['iteration']:5d}  episodes {h['episodes']:6d}  return {h['return_exact']:.3f}")
 
 
 if __name__ == "__main__":

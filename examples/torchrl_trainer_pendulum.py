@@ -15,6 +15,8 @@ from torchrl_sail.envs import make_gym_env
 from torchrl_sail.experiments.gym import evaluate_return
 from torchrl_sail.integrations import SAILOptimizationStepper
 from torchrl_sail.scores import num_parameters
+from torchrl_sail.trainer import SAILStep
+from torchrl_sail.updaters import MinibatchTD
 
 
 def main():
@@ -32,8 +34,8 @@ def main():
     td_loss = StateDistGradLoss(f, actor, gamma=1.0)
     objective = SAILObjective(actor, f)
     pi_opt = torch.optim.RMSprop(objective.parameters(), lr=1e-5)
-    stepper = SAILOptimizationStepper(td_loss, objective, torch.optim.RMSprop(td_loss.parameters(), lr=1e-4),
-                                      pi_opt, demos, demo_batch_size=128)
+    td = MinibatchTD(td_loss, torch.optim.RMSprop(td_loss.parameters(), lr=1e-4), minibatch=16)
+    stepper = SAILOptimizationStepper(SAILStep(td, objective, pi_opt, demos, grad_net=f, demo_batch_size=128))
     eval_env = make_gym_env("Pendulum-v1", 1)
     print("behaviour cloning:", evaluate_return(eval_env, actor, 10, seed=100))
     collector = Collector(env, actor, frames_per_batch=200, total_frames=args.frames)

@@ -7,6 +7,8 @@ from torchrl.envs import GymEnv
 from torchrl_sail import SAILObjective, StateDistGradLoss, make_gaussian_actor, make_mlp_grad_net
 from torchrl_sail.integrations import SAILOptimizationStepper
 from torchrl_sail.scores import num_parameters
+from torchrl_sail.trainer import SAILStep
+from torchrl_sail.updaters import MinibatchTD
 
 
 def pendulum_setup(seed=0):
@@ -28,7 +30,8 @@ def test_sail_in_torchrl_trainer():
     collector = Collector(env, actor, frames_per_batch=50, total_frames=150)
     td_opt = torch.optim.Adam(td_loss.parameters(), lr=1e-3)
     pi_opt = torch.optim.Adam(objective.parameters(), lr=1e-3)
-    stepper = SAILOptimizationStepper(td_loss, objective, td_opt, pi_opt, demos)
+    step = SAILStep(MinibatchTD(td_loss, td_opt, minibatch=16), objective, pi_opt, demos, grad_net=f)
+    stepper = SAILOptimizationStepper(step)
     before_pi = [p.detach().clone() for p in actor.parameters()]
     before_f = [p.detach().clone() for p in f.parameters()]
     trainer = Trainer(collector=collector, total_frames=150, frame_skip=1, optim_steps_per_batch=1,
@@ -38,9 +41,19 @@ def test_sail_in_torchrl_trainer():
     assert stepper.frames == 150
     assert any(not torch.equal(a, b) for a, b in zip(before_pi, actor.parameters()))
     assert any(not torch.equal(a, b) for a, b in zip(before_f, f.parameters()))
-    assert bool(objective.mu_initialized)
+    assert objective.state_dist_mean.is_set
     state = stepper.state_dict()
     assert state["frames"] == 150
+    # the stepper's state restores an identical step
+    env2, actor2, f2, demos2, td_loss2, objective2 = pendulum_setup()
+    step2 = SAILStep(MinibatchTD(td_loss2, torch.optim.Adam(td_loss2.parameters(), lr=1e-3), minibatch=16),
+                     objective2, torch.optim.Adam(objective2.parameters(), lr=1e-3), demos2, grad_net=f2)
+    restored = SAILOptimizationStepper(step2)
+    restored.load_state_dict(state)
+    assert restored.frames == 150
+    assert all(torch.equal(a, b) for a, b in zip(actor.parameters(), actor2.parameters()))
+    assert all(torch.equal(a, b) for a, b in zip(f.parameters(), f2.parameters()))
+    torch.testing.assert_close(objective2.mu, objective.mu)
 
 
 def test_losses_in_a_hand_written_torchrl_loop():

@@ -5,29 +5,29 @@ import torch
 from tensordict import TensorDict, TensorDictBase
 from torchrl.trainers import OptimizationStepper
 
-from ..objectives import SAILObjective, StateDistGradLoss
+from ..trainer.step import SAILStep
 
 __all__ = ["SAILOptimizationStepper"]
 
 
 class SAILOptimizationStepper(OptimizationStepper):
-    """One SAIL step per Trainer sub-batch: TD update of ``f_w``, ``mu``, policy step.
+    """One SAIL step per Trainer sub-batch, through the package's own :class:`~torchrl_sail.trainer.SAILStep`.
 
-    The Trainer's own ``loss_module`` / ``optimizer`` are not used for the step
-    (pass the :class:`SAILObjective` and the policy optimiser to keep its
-    bookkeeping happy); this stepper holds both losses and both optimisers.
-    Sub-batches are flat transitions from the Trainer's collector (use a
-    ``batch_size`` equal to the collector's batch, or a replay buffer).
+    For each sub-batch: ``step.td_step`` (the TD update of ``f_w``),
+    ``step.end_td`` (one divergence check), ``step.refresh_mu`` on the
+    sub-batch's states and, once ``policy_start_frames`` frames have been seen,
+    ``step.policy_step``. The Trainer's own ``loss_module`` / ``optimizer`` are
+    not used for the step (pass the objective and the policy optimiser to keep
+    its bookkeeping happy). Sub-batches are flat transitions from the Trainer's
+    collector (use a ``batch_size`` equal to the collector's batch); they are
+    not restart-linked here, unlike in :class:`~torchrl_sail.trainer.SAILTrainer`.
 
     Args:
-        td_loss, objective: the two SAIL losses.
-        td_optimizer, policy_optimizer: their optimisers.
-        demonstrations: flat TensorDict ``[N]`` of demonstrated pairs.
+        step: the :class:`~torchrl_sail.trainer.SAILStep` (TD updater, objective,
+            policy optimiser, demonstrations).
 
     Keyword Args:
-        demo_batch_size (int, optional): demonstration pairs per policy step (None: all).
         policy_start_frames (int): frames before the policy starts moving.
-        seed (int): for the demonstration minibatches.
 
     Examples:
         >>> import torch
@@ -37,14 +37,17 @@ class SAILOptimizationStepper(OptimizationStepper):
         >>> from torchrl_sail import SAILObjective, StateDistGradLoss, make_tabular_actor, make_tabular_grad_net
         >>> from torchrl_sail.integrations import SAILOptimizationStepper
         >>> from torchrl_sail.tabular import TabularEnv, random_mdp
+        >>> from torchrl_sail.trainer import SAILStep
+        >>> from torchrl_sail.updaters import SequentialTabularTD
         >>> mdp, _ = random_mdp(5, 2, seed=0)
         >>> actor, f = make_tabular_actor(5, 2), make_tabular_grad_net(5, 10)
-        >>> td_loss, objective = StateDistGradLoss(f, actor), SAILObjective(actor, f)
+        >>> objective = SAILObjective(actor, f)
         >>> pi_opt = torch.optim.RMSprop(objective.parameters(), lr=0.01)
         >>> demos = TensorDict({"observation": torch.tensor([0, 1]), "action": torch.tensor([1, 0])}, [2])
-        >>> stepper = SAILOptimizationStepper(td_loss, objective, torch.optim.SGD(td_loss.parameters(), lr=0.1),
-        ...                                   pi_opt, demos)
+        >>> step = SAILStep(SequentialTabularTD(StateDistGradLoss(f, actor), lr=0.1), objective, pi_opt, demos,
+        ...                 grad_net=f)
         >>> collector = Collector(TabularEnv(mdp, 4, seed=0), actor, frames_per_batch=40, total_frames=80)
+        >>> stepper = SAILOptimizationStepper(step)
         >>> trainer = Trainer(collector=collector, total_frames=80, frame_skip=1, optim_steps_per_batch=1,
         ...                   loss_module=objective, optimizer=pi_opt, optimization_stepper=stepper,
         ...                   batch_size=40, progress_bar=False)
@@ -53,56 +56,24 @@ class SAILOptimizationStepper(OptimizationStepper):
         80
     """
 
-    def __init__(
-        self,
-        td_loss: StateDistGradLoss,
-        objective: SAILObjective,
-        td_optimizer: torch.optim.Optimizer,
-        policy_optimizer: torch.optim.Optimizer,
-        demonstrations: TensorDictBase,
-        *,
-        demo_batch_size: int | None = None,
-        policy_start_frames: int = 0,
-        seed: int = 0,
-    ) -> None:
-        if demonstrations.batch_size.numel() == 0:
-            raise ValueError("SAILOptimizationStepper: the demonstrations are empty")
-        self.td_loss, self.objective = td_loss, objective
-        self.td_optimizer, self.policy_optimizer = td_optimizer, policy_optimizer
-        self.demonstrations = demonstrations.reshape(-1)
-        self.demo_batch_size = demo_batch_size
+    def __init__(self, step: SAILStep, *, policy_start_frames: int = 0) -> None:
+        self.sail_step = step
         self.policy_start_frames = int(policy_start_frames)
         self.frames = 0
-        self._gen = torch.Generator().manual_seed(seed)
 
     def step(self, trainer, sub_batch: TensorDictBase) -> TensorDictBase:
         flat = sub_batch.reshape(-1)
-        out = self.td_loss(flat)
-        self.td_optimizer.zero_grad(set_to_none=True)
-        out["loss_state_dist_grad"].backward()
-        self.td_optimizer.step()
-        self.objective.update_mu(flat)
+        metrics = dict(self.sail_step.td_step(flat))
+        metrics.update(self.sail_step.end_td())
+        self.sail_step.refresh_mu(flat)
         self.frames += flat.batch_size.numel()
-        metrics = {"loss_state_dist_grad": out["loss_state_dist_grad"].detach(), "td_error": out["td_error"]}
         if self.frames >= self.policy_start_frames:
-            demos = self.demonstrations
-            n = self.demo_batch_size
-            if n is not None and n < demos.batch_size.numel():
-                demos = demos[torch.randint(demos.batch_size.numel(), (n,), generator=self._gen)]
-            losses = self.objective(demos)
-            total = sum(v for k, v in losses.items() if k.startswith("loss_"))
-            self.policy_optimizer.zero_grad(set_to_none=True)
-            total.backward()
-            self.policy_optimizer.step()
-            metrics.update({k: v.detach() for k, v in losses.items()})
-        return TensorDict(metrics, batch_size=[])
+            metrics.update(self.sail_step.policy_step())
+        return TensorDict({k: torch.as_tensor(v) for k, v in metrics.items()}, batch_size=[])
 
     def state_dict(self) -> dict:
-        return {"frames": self.frames, "td_optimizer": self.td_optimizer.state_dict(),
-                "policy_optimizer": self.policy_optimizer.state_dict(), "generator": self._gen.get_state()}
+        return {"frames": self.frames, "step": self.sail_step.state_dict()}
 
     def load_state_dict(self, state_dict: dict) -> None:
         self.frames = state_dict["frames"]
-        self.td_optimizer.load_state_dict(state_dict["td_optimizer"])
-        self.policy_optimizer.load_state_dict(state_dict["policy_optimizer"])
-        self._gen.set_state(state_dict["generator"])
+        self.sail_step.load_state_dict(state_dict["step"])
