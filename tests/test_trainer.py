@@ -263,7 +263,7 @@ def replay_setup(policy_start_episodes=0, weights="trace"):
 
 def test_replay_iteration_matches_by_hand():
     """Replay: new episodes go in, sampled episodes are TD'd with their weights, mu is the
-    weighted mean of f over their current states, then one policy step."""
+    weighted mean of f over their next states, then one policy step."""
     torch.manual_seed(0)
     trainer, actor, f, replay, weigher = replay_setup()
     S, A = 6, 2
@@ -286,7 +286,7 @@ def test_replay_iteration_matches_by_hand():
         table[sn] = table[sn] + c * (table[s] + g - table[sn])
     torch.testing.assert_close(f.module.table.detach(), table, atol=1e-5, rtol=1e-5)
     w = sample[weigher.out_key]
-    mu = (w[:, None] * table[sample["observation"]]).sum(0) / w.sum()
+    mu = (w[:, None] * table[sample["next", "observation"]]).sum(0) / w.sum()
     torch.testing.assert_close(trainer.step.objective.mu, mu, atol=1e-5, rtol=1e-5)
     expected = by_hand_policy(logits0, table, mu, demos_for(S), A, 0.05, 0.1)
     torch.testing.assert_close(logits_of(actor).flatten(), expected, atol=1e-5, rtol=1e-5)

@@ -119,13 +119,14 @@ def estimate_state_dist_grad(
     every batch (snapshots must be closer than the ``1 / lr`` visits a
     constant-step TD iterate remembers, or averaging removes little noise), and
     centred by :class:`~torchrl_sail.updaters.StateDistMean` over the states
-    sampled in that phase.
+    sampled in that phase (each transition's next state).
 
     With ``behavior_logits`` the transitions come from that policy and are
     weighted by :class:`~torchrl_sail.data.OffPolicyWeights` (keyword
     arguments from ``weighting``; ``{"mode": "none"}`` turns them off), applied
     to each collector batch before linking; the centring then weights each
-    transition's current state by the same weight.
+    transition's next state by the same weight, as the replay trainer does
+    (see :class:`~torchrl_sail.trainer.EpisodeReplaySource`).
     """
     with torch.random.fork_rng(devices=[]):  # seeded sampling without touching the caller's RNG
         torch.manual_seed(seed)
@@ -169,7 +170,7 @@ def _estimate(mdp, logits, gamma, transitions, seed, num_envs, lr, average_from,
                 updater(part.transitions)
                 if i >= start_avg:
                     avg += (table.double() - avg) / (i - start_avg + 1)
-                    states.append(part.transitions.select("observation"))
+                    states.append(part.transitions.get("next").select("observation"))
                     if weigher is not None:
                         weights.append(part.transitions.get(weigher.out_key))
     finally:

@@ -148,8 +148,13 @@ class EpisodeReplaySource:
     collector: a fixed set), then samples ``sample_episodes`` stored episodes;
     the buffer's transform (e.g. :class:`~torchrl_sail.data.OffPolicyWeights`)
     writes their importance weights under ``weight_key``, which weigh both the
-    TD update (set the loss's weight key to match) and the estimate of ``mu``
-    (each transition's weight on its current state).
+    TD update (set the loss's weight key to match) and the estimate of ``mu``.
+    ``mu`` puts each transition's weight ``w_t`` on its NEXT state: ``w_t``
+    makes ``(s_t, a_t)`` distributed like ``d^pi pi``, so ``s_{t+1}`` is
+    distributed like ``d^pi``. Measured against the exact gradient
+    (``benchmarks/offpolicy_mu_weighting.py``), this centring's error in
+    ``mu`` was 2-5x smaller than weighting the current state by ``w_t``, which
+    truncating ``rho_t`` at ``c`` biases.
 
     Args:
         replay: an :class:`~torchrl_sail.data.EpisodeReplayBuffer` (episodes are
@@ -194,7 +199,8 @@ class EpisodeReplaySource:
         self.replay.extend(new)
         sample = self.replay.transitions(self.replay.sample(self.sample_episodes))
         weights = None if self.weight_key is None else sample.get(self.weight_key)
-        yield Transitions(sample, sample.select(*self.observation_keys), weights, len(new), frames)
+        states = sample.get("next").select(*self.observation_keys)  # see the class docstring
+        yield Transitions(sample, states, weights, len(new), frames)
 
     def policy_updated(self) -> None:
         if self.collector is not None:
