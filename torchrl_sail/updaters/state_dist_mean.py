@@ -75,7 +75,9 @@ class StateDistMean(nn.Module):
         if n == 0:
             raise ValueError(f"{owner}: cannot average f_w over zero states")
         if weights is not None:
-            weights = require_finite(weights.reshape(-1).to(torch.float32), "weights", owner)
+            weights = require_finite(weights.reshape(-1), "weights", owner)
+            if not weights.is_floating_point():
+                weights = weights.to(torch.get_default_dtype())
             if weights.numel() != n:
                 raise ValueError(f"{owner}: {weights.numel()} weights for {n} states")
             if bool((weights < 0).any()) or not bool(weights.sum() > 0):
@@ -91,6 +93,7 @@ class StateDistMean(nn.Module):
             raise ValueError(f"{owner}: grad_net output has {f.shape[-1]} entries, expected |theta| = {self.num_params}")
         if weights is None:
             return f.mean(0)
+        weights = weights.to(device=f.device, dtype=f.dtype)
         return (weights[:, None] * f).sum(0) / weights.sum()
 
     @torch.no_grad()
