@@ -168,3 +168,20 @@ def test_verify_discounted_in_process(tmp_path):
     torch.save({k: v for k, v in model.items() if k != "logits"}, path)
     with pytest.raises(VerifyInputError, match="missing key 'logits'"):
         load_mdp_file(path)
+
+
+def test_verify_an_episodic_mdp_on_its_restart_chain(tmp_path):
+    """With terminal states, verify links restarts and compares with the restart chain's gradient."""
+    mdp, logits = random_mdp(S, A, seed=2)
+    terminal = torch.zeros(S, dtype=torch.bool)
+    terminal[S - 1] = True
+    path = str(tmp_path / "episodic.pt")
+    initial = torch.full((S,), 1.0 / (S - 1))
+    initial[S - 1] = 0.0  # episodes do not start in the terminal state
+    torch.save({"transition": mdp.dense_transition(), "initial": initial, "logits": logits,
+                "terminal": terminal}, path)
+    record = verify(path, transitions=200_000, seed=0)
+    assert record["relative_error"] < 0.1, record
+    loaded, _, _ = load_mdp_file(path)
+    assert bool(loaded.terminal[S - 1]) and not bool(loaded.terminal[: S - 1].any())
+    assert grad_log_stationary(loaded, logits)[S - 1].abs().max() == 0  # no gradient on a terminal state

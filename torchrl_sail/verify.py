@@ -6,8 +6,10 @@ Usage::
                                   [--behavior-logits-key KEY [--no-weights]]
 
 ``FILE`` is a ``torch.save``d dict with ``transition [S, A, S]`` (each ``[s, a]``
-row sums to 1), ``initial [S]`` and ``logits [S, A]`` (the policy); other keys
-are ignored. Transitions are collected on-policy by a TorchRL ``Collector``
+row sums to 1), ``initial [S]`` and ``logits [S, A]`` (the policy), and optionally
+``terminal [S]`` (bool: an episode ends on entering such a state and restarts
+from ``initial``; the estimate and the reference are those of that restart
+chain, 0 on terminal states); other keys are ignored. Transitions are collected on-policy by a TorchRL ``Collector``
 over :class:`~torchrl_sail.tabular.TabularEnv` with the package's tabular
 actor, and fed to :class:`~torchrl_sail.objectives.StateDistGradLoss`
 (per-transition SGD through the trainer's source and updater, then Polyak
@@ -66,8 +68,12 @@ def load_mdp_file(path: str) -> tuple[TabularMDP, torch.Tensor, dict]:
         raise VerifyInputError(f"'logits' must have shape [S, A] = [{S}, {A}], got {list(logits.shape)}")
     if not logits.is_floating_point() or not torch.isfinite(logits).all():
         raise VerifyInputError("'logits' must be a finite float tensor")
+    terminal = raw.get("terminal")
+    if terminal is not None and (not isinstance(terminal, torch.Tensor) or terminal.shape != (S,)):
+        raise VerifyInputError(f"'terminal' must be a bool tensor of shape [S] = [{S}]")
     try:
-        mdp = TabularMDP.from_dense(transition, raw["initial"])
+        mdp = TabularMDP.from_dense(transition, raw["initial"],
+                                    terminal=None if terminal is None else terminal.to(torch.bool))
     except MDPValidationError as err:
         raise VerifyInputError(str(err)) from None
     return mdp, logits.float(), raw
@@ -180,6 +186,7 @@ def _estimate(mdp, logits, gamma, transitions, seed, num_envs, lr, average_from,
     averaged.module.table.data.copy_(avg)
     mean = StateDistMean(averaged).mean(torch.cat(states), torch.cat(weights) if weights else None)
     centred = avg - mean.double()
+    centred[mdp.terminal.to(torch.bool)] = 0.0  # never occupied in the restart chain: no gradient there
     return Estimate(centred=centred.float(), transitions=n_batches * frames_per_batch, seconds=seconds)
 
 
@@ -212,10 +219,12 @@ def verify(
         if not behavior.is_floating_point() or not torch.isfinite(behavior).all():
             raise VerifyInputError(f"{behavior_logits_key!r} must be a finite float tensor")
         behavior = behavior.float()
-        try:  # the behaviour policy must visit every state too
+        try:  # the behaviour policy must visit every non-terminal state too
             from .tabular import stationary_distribution
 
-            stationary_distribution(mdp, behavior, require_positive=True)
+            d_mu = stationary_distribution(mdp, behavior)
+            if (d_mu[~mdp.terminal.to(torch.bool)] < 1e-12).any():
+                raise ChainError("some non-terminal state is never visited by the behaviour policy")
         except ChainError as err:
             raise VerifyInputError(f"the behaviour policy's chain is not usable: {err}") from None
     ref = reference(mdp, logits, gamma)

@@ -100,16 +100,25 @@ def grad_log_stationary(mdp: TabularMDP, logits: torch.Tensor) -> torch.Tensor:
 
     Solves Morimura's fixed point ``f(s') = E_q[f(s) + g(s, a)]`` together with
     the constraint ``E_d[f] = 0`` as one non-singular system
-    ``(I - Q + 1 d^T) f = Q_sa G``. Needs every state to have positive
-    stationary probability.
+    ``(I - Q + 1 d^T) f = Q_sa G``. Needs every non-terminal state to have
+    positive stationary probability. Terminal states are never occupied in the
+    restart chain (entering one restarts the episode), so ``log d^pi`` is
+    undefined there; their rows are 0 (the system gives ``f(t) = -E_d[f] = 0``).
     """
-    d = stationary_distribution(mdp, logits, require_positive=True)
+    d = stationary_distribution(mdp, logits)
+    live = ~mdp.terminal.to(torch.bool)
+    if (d[live] < 1e-12).any():
+        n = int((d[live] < 1e-12).sum())
+        raise ChainError(f"{n} non-terminal state(s) have zero stationary probability (transient): "
+                         "grad log d^pi is undefined there")
     q = reverse_transitions(mdp, logits, d)  # [S', S, A]
     S, A = logits.shape
     Qs = q.sum(-1)  # [S', S]
     rhs = q.reshape(S, S * A) @ softmax_scores(logits).reshape(S * A, S * A)
     M = torch.eye(S, dtype=torch.float64) - Qs + torch.ones(S, 1, dtype=torch.float64) * d[None]
-    return torch.linalg.solve(M, rhs)
+    f = torch.linalg.solve(M, rhs)
+    f[~live] = 0.0  # exactly (the solve leaves round-off of d's least-squares solution there)
+    return f
 
 
 def td_fixed_point(mdp: TabularMDP, logits: torch.Tensor, gamma: float) -> torch.Tensor:
