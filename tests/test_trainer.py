@@ -363,3 +363,36 @@ def test_checkpoint_with_a_pickled_callable_is_refused(tmp_path):
         CheckpointHook(str(path), 1).load(trainer)
     assert not marker.exists()
     trainer.source.shutdown()
+
+
+@pytest.mark.parametrize("kind", ["on_policy", "replay"])
+def test_resume_mid_run_continues_exactly(tmp_path, kind):
+    """Stop after 3 iterations, restore a fresh trainer from the checkpoint, run 3 more: the same
+    policy, f, mu, counters as 6 uninterrupted iterations (collector, env, linker, replay, RNG)."""
+    def build(iterations):
+        torch.manual_seed(11)
+        if kind == "on_policy":
+            trainer, actor, f = make_trainer(11, iterations=iterations, episodes=3)
+        else:
+            trainer, actor, f, _, _ = replay_setup()
+            trainer.iterations = iterations
+        return trainer, actor, f
+
+    full, actor_a, f_a = build(6)
+    full.train()
+    full.source.shutdown()
+    part, _, _ = build(3)
+    path = str(tmp_path / "ck.pt")
+    part.hooks.append(CheckpointHook(path, 3))
+    part.train()
+    part.source.shutdown()
+    torch.manual_seed(12345)  # a different global RNG state: the checkpoint restores it
+    resumed, actor_b, f_b = build(6)
+    CheckpointHook(path, 3).load(resumed)
+    assert resumed.state.iteration == 3
+    resumed.train()
+    resumed.source.shutdown()
+    assert resumed.state == full.state
+    assert torch.equal(logits_of(actor_a), logits_of(actor_b))
+    assert torch.equal(f_a.module.table, f_b.module.table)
+    assert torch.equal(full.step.objective.mu, resumed.step.objective.mu)
