@@ -32,7 +32,7 @@ import numpy as np
 import torch
 from _common import interleaved, print_table
 
-from torchrl_sail.experiments.bipedal import make_exploration_policy, make_walker_collector, make_walker_policy
+from torchrl_sail.domains.walker import make_exploration_policy, make_walker_collector, make_walker_policy
 
 STD, HOLD, NOISE, NOISE_HOLD = 0.1, 8, 0.1, 5
 

@@ -4,9 +4,10 @@ Both start from the supervised policy and run Algorithm 1 with the paper's
 setting (20 parallel episodes per iteration, per-transition SGD lr 0.1 on a
 dense 7426 x 37130 f, RMSprop lr 0.01 on the policy):
 
-* ``trainer``: :func:`torchrl_sail.experiments.racetrack.build_sail_trainer`,
-  i.e. a TorchRL ``Collector`` over the batched :class:`TabularEnv`, the
-  ``RestartLinker``, ``StateDistGradLoss.online_update_``, ``SAILObjective``.
+* ``trainer``: the package's pieces as ``sail domain=racetrack algo=sail`` builds
+  them: a ``ResumableCollector`` over the batched :class:`TabularEnv` in an
+  ``OnPolicySource`` (restart link), ``SequentialTabularTD`` on
+  ``StateDistGradLoss``, ``StateDistMean``, ``SAILObjective``, ``SAILStep``, ``SAILTrainer``.
 * ``plain``: the same math in plain torch: env stepping on the model's
   successor arrays, a Python loop of row updates, the closed-form policy
   gradient, the same optimiser. No TensorDict, no TorchRL.
@@ -23,10 +24,13 @@ import time
 
 import _common  # noqa: F401
 import torch
-from hydra import compose, initialize_config_module
 
 from torchrl_sail.baselines import tabular_supervised_logits
-from torchrl_sail.experiments import racetrack
+from torchrl_sail.domains.racetrack import build_racetrack, oracle_demonstrations
+from torchrl_sail.modules import make_tabular_actor, make_tabular_grad_net
+from torchrl_sail.objectives import SAILObjective, StateDistGradLoss
+from torchrl_sail.trainer import OnPolicySource, ResumableCollector, SAILStep, SAILTrainer
+from torchrl_sail.updaters import SequentialTabularTD
 
 
 class PlainSAIL:
@@ -104,14 +108,18 @@ def main():
     args = parser.parse_args()
     torch.set_num_threads(1)
     chunk, rounds = (10, 2) if args.quick else (args.chunk, args.rounds)
-    with initialize_config_module("torchrl_sail.conf", version_base="1.3"):
-        cfg = compose("config", overrides=["domain=racetrack", "trainer.progress=false", "trainer.eval_interval=0",
-                                           "logger.backend=none"])
-    rt, oracle = racetrack.build_racetrack(cfg.domain)
-    demos = racetrack.oracle_demonstrations(rt, oracle, 100, 0)
-    trainer, _ = racetrack.build_sail_trainer(cfg, rt, demos)
+    from types import SimpleNamespace
+
+    rt, oracle = build_racetrack(SimpleNamespace(track={"max_steps": 500}, oracle_gamma=0.99))
+    demos = oracle_demonstrations(rt, oracle, 100, 0)
     S, A = rt.mdp.num_states, rt.num_actions
-    logits0 = tabular_supervised_logits(demos, S, A, logit_scale=float(cfg.algo.init_logit_scale))
+    logits0 = tabular_supervised_logits(demos, S, A, logit_scale=10.0)  # the racetrack's default start
+    actor, f = make_tabular_actor(S, A, logits0), make_tabular_grad_net(S, S * A)
+    objective = SAILObjective(actor, f)
+    step = SAILStep(SequentialTabularTD(StateDistGradLoss(f, actor), lr=0.1), objective,
+                    torch.optim.RMSprop(objective.parameters(), lr=0.01), demos, grad_net=f)
+    collector = ResumableCollector(rt.make_env(num_envs=20, seed=0), actor, frames_per_batch=20 * 5, total_frames=-1)
+    trainer = SAILTrainer(OnPolicySource(collector, episodes_per_iteration=20), step, iterations=10**9)
     plain = PlainSAIL(rt.mdp, logits0, demos["observation"], demos["action"])
     rates = {"trainer": {"it": [], "steps": []}, "plain": {"it": [], "steps": []}}
 
@@ -119,7 +127,7 @@ def main():
         f0 = trainer.state.frames if name == "trainer" else plain.frames
         t0 = time.perf_counter()
         for _ in range(chunk):
-            trainer.step() if name == "trainer" else plain.iteration()
+            trainer.run_iteration() if name == "trainer" else plain.iteration()
         dt = time.perf_counter() - t0
         f1 = trainer.state.frames if name == "trainer" else plain.frames
         rates[name]["it"].append(chunk / dt)
@@ -128,7 +136,7 @@ def main():
     for r in range(rounds):
         for name in (("trainer", "plain") if r % 2 == 0 else ("plain", "trainer")):
             run(name)
-    trainer.collector.shutdown()
+    collector.shutdown()
     print(f"\nracetrack SAIL, {rounds} rounds x {chunk} iterations per variant (medians)")
     print(f"{'variant':<10}{'iterations/s':>14}{'env steps/s':>14}{'it/s vs plain':>16}{'steps/s vs plain':>18}")
     med = {n: {k: sorted(v)[len(v) // 2] for k, v in d.items()} for n, d in rates.items()}

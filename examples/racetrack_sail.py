@@ -16,7 +16,7 @@ from torchrl_sail.trainer import EvaluationHook, OnPolicySource, ResumableCollec
 from torchrl_sail.updaters import SequentialTabularTD
 from torchrl_sail.baselines import tabular_supervised_logits, tabular_supervised_policy
 from torchrl_sail.envs import make_racetrack, optimal_policy
-from torchrl_sail.experiments.racetrack import oracle_demonstrations
+from torchrl_sail.domains.racetrack import oracle_demonstrations
 from torchrl_sail.modules import make_tabular_actor, make_tabular_grad_net
 from torchrl_sail.tabular import finite_horizon_return
 

@@ -13,7 +13,7 @@ from torchrl_sail import SAILObjective, StateDistGradLoss, load_demonstrations, 
 from torchrl_sail.baselines import behaviour_cloning
 from torchrl_sail.data import RestartLinker
 from torchrl_sail.envs import make_gym_env
-from torchrl_sail.experiments.gym import evaluate_return
+from torchrl_sail.domains.gym import evaluate_return
 from torchrl_sail.scores import num_parameters
 
 

@@ -12,7 +12,7 @@ from torchrl.trainers import Trainer
 from torchrl_sail import SAILObjective, StateDistGradLoss, load_demonstrations, make_gaussian_actor, make_mlp_grad_net
 from torchrl_sail.baselines import behaviour_cloning
 from torchrl_sail.envs import make_gym_env
-from torchrl_sail.experiments.gym import evaluate_return
+from torchrl_sail.domains.gym import evaluate_return
 from torchrl_sail.integrations import SAILOptimizationStepper
 from torchrl_sail.scores import num_parameters
 from torchrl_sail.trainer import SAILStep

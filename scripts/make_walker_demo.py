@@ -24,7 +24,7 @@ if ROOT not in sys.path:
 
 from torchrl_sail.data import save_demonstrations  # noqa: E402
 from torchrl_sail.envs.bipedal import WALKER_ORACLE_PATH, load_walker_oracle  # noqa: E402
-from torchrl_sail.experiments.bipedal import (  # noqa: E402
+from torchrl_sail.domains.walker import (  # noqa: E402
     WALKER_DEMO_PATH,
     evaluate_failure_rate,
     make_walker_demonstration,
@@ -34,6 +34,7 @@ from torchrl_sail.utils.io import atomic_json_dump  # noqa: E402
 
 def main(argv=None) -> int:
     torch.set_num_threads(1)
+    torch.multiprocessing.set_sharing_strategy("file_system")  # the 2-worker evaluation (see make_walker_collector)
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--oracle", default=WALKER_ORACLE_PATH)
     p.add_argument("--out", default=WALKER_DEMO_PATH)

@@ -1,4 +1,8 @@
-"""The Hydra app: overrides, results.json, figures, reproducibility, config errors."""
+"""The Hydra app: results.json, figures, logs, reproducibility, and one-line user errors.
+
+Runs use a small racetrack (tests/test_config.py's TINY); the paper's track is tested in
+tests/test_racetrack.py. One subprocess per kind of command-line error; the rest runs in-process.
+"""
 import json
 import os
 import subprocess
@@ -7,17 +11,25 @@ import sys
 import pytest
 import torch
 
+from torchrl_sail.app import _preflight, compose_config, run_app
+from torchrl_sail.config import ConfigError
 
-def run_sail(*overrides, cwd=None, check=True):
+TINY = ["domain=racetrack", "domain.track.width=7", "domain.track.height=8", "domain.track.off_x_max=5",
+        "domain.track.inner_x=[2,5]", "domain.track.max_steps=60"]
+QUICK = TINY + ["trainer.iterations=4", "domain.num_envs=4", "algo.episodes_per_iteration=4",
+                "trainer.eval_interval=2", "eval.episodes=50", "trainer.progress=false", "demos.episodes=10"]
+
+
+def run_sail(*overrides, env=None, check=True):
     cmd = [sys.executable, "-m", "torchrl_sail", *overrides]
-    proc = subprocess.run(cmd, capture_output=True, text=True, cwd=cwd, timeout=600)
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=600, env=env)
     if check and proc.returncode != 0:
         raise AssertionError(f"{cmd} failed ({proc.returncode}):\n{proc.stdout[-2000:]}\n{proc.stderr[-4000:]}")
     return proc
 
 
-QUICK = ["trainer.iterations=4", "trainer.episodes_per_iteration=4", "trainer.eval_interval=2",
-         "eval.episodes=50", "trainer.progress=false", "demos.episodes=10"]
+def app(tmp_path, *overrides):
+    return run_app(compose_config(list(overrides)), str(tmp_path))
 
 
 @pytest.fixture(scope="module")
@@ -27,106 +39,153 @@ def sail_run(tmp_path_factory):
     return out, proc
 
 
-def test_sail_run_writes_results_and_figure(sail_run):
+def test_sail_run_writes_results_figure_logs_and_demos(sail_run):
     out, proc = sail_run
     res = json.loads((out / "results.json").read_text())
     assert set(res["policies"]) == {"optimal", "supervised", "sail"}
+    states = res["policies"]["optimal"]["states_all"]
     for name, pol in res["policies"].items():
-        for key in ("score_mean", "score_std", "episodes", "optimal_action_mass_all", "optimal_action_mass_visited"):
+        for key in ("return_mean", "return_std", "return_exact", "episodes", "optimal_action_mass_all",
+                    "optimal_action_mass_visited"):
             assert key in pol, (name, key)
-        assert pol["episodes"] == 50
+        assert pol["episodes"] == 50 and pol["states_all"] == states == 7 * 8 * 25
         assert pol["optimal_action_mass_visited"] <= pol["optimal_action_mass_all"] + 1e-9
-    # the oracle agrees with itself everywhere, and scores best
-    assert res["policies"]["optimal"]["optimal_action_mass_all"] == pytest.approx(7425)
-    assert res["policies"]["optimal"]["score_exact"] == pytest.approx(4.7946, abs=1e-3)
-    assert res["config"]["seed"] == 3
-    assert res["config"]["trainer"]["iterations"] == 4
-    assert res["timings"]["iterations"] == 4
-    assert res["timings"]["episodes"] >= 4 * 4
+    # the oracle agrees with itself everywhere and returns the most
+    opt = res["policies"]["optimal"]
+    assert opt["optimal_action_mass_all"] == pytest.approx(states)
+    assert opt["return_exact"] == pytest.approx(4.8018, abs=1e-3)
+    assert all(p["return_exact"] <= opt["return_exact"] + 1e-9 for p in res["policies"].values())
+    assert res["config"]["seed"] == 3 and res["config"]["trainer"]["iterations"] == 4
+    assert res["timings"]["iterations"] == 4 and res["timings"]["episodes"] >= 4 * 4
+    assert [h["iteration"] for h in res["history"]] == [0, 2, 4]
     assert (out / "fig1.png").stat().st_size > 1000
     assert str(out / "results.json") in proc.stdout
-    # the demonstrations it generated are a reusable dataset
-    assert (out / "demos").is_dir()
+    assert (out / "demos").is_dir()  # the generated demonstrations are a reusable dataset
+    # the CSV logger has the learning curve, from its start
+    rows = [line.split(",") for line in (out / "logs" / "scalars" / "eval" / "return_exact.csv").read_text().split()]
+    assert [int(r[0]) for r in rows] == [0, 2, 4]
+    assert all(-60 <= float(r[1]) <= 5 for r in rows)
 
 
 def test_same_seed_same_results_and_given_demos(sail_run, tmp_path):
     out, _ = sail_run
     first = json.loads((out / "results.json").read_text())
-    again = tmp_path / "again"
-    run_sail(*QUICK, "seed=3", f"hydra.run.dir={again}", f"demos.path={out / 'demos'}")
-    second = json.loads((again / "results.json").read_text())
+    second = app(tmp_path, *QUICK, "seed=3", "logger.backend=none", f"demos.path={out / 'demos'}")
     assert second["demonstrations"] == str(out / "demos")
     for name in ("supervised", "sail"):
         assert second["policies"][name] == first["policies"][name]
+    assert second["history"] == first["history"]
 
 
-def test_supervised_algo_only_evaluates_baselines(tmp_path):
-    run_sail("algo=supervised", "eval.episodes=30", "demos.episodes=10", f"hydra.run.dir={tmp_path}")
-    res = json.loads((tmp_path / "results.json").read_text())
-    assert set(res["policies"]) == {"optimal", "supervised"}
-    assert res["algo"] == "supervised"
-    assert (tmp_path / "fig1.png").exists()
+def test_bc_only_evaluates_the_baselines(tmp_path):
+    with pytest.warns(DeprecationWarning, match="algo=supervised"):
+        res = app(tmp_path, *TINY, "algo=supervised", "eval.episodes=30", "demos.episodes=10")
+    assert set(res["policies"]) == {"optimal", "supervised"} and res["algo"] == "bc"
+    assert (tmp_path / "fig1.png").exists() and (tmp_path / "results.json").exists()
 
 
-def test_config_typo_and_unknown_value_fail_loudly(tmp_path):
-    proc = run_sail("trainer.iteratons=3", f"hydra.run.dir={tmp_path}", check=False)
-    assert proc.returncode != 0
-    assert "iteratons" in proc.stderr
-    proc = run_sail("algo=sial", f"hydra.run.dir={tmp_path}", check=False)
-    assert proc.returncode != 0
-    assert "sial" in proc.stderr
-    proc = run_sail(*QUICK, "algo.mu_mode=median", f"hydra.run.dir={tmp_path}", check=False)
-    assert proc.returncode != 0
-    assert "mu_mode" in proc.stderr
+def test_off_policy_algos_and_relent_irl(tmp_path):
+    common = [*TINY, "eval.episodes=20", "demos.episodes=10", "trainer.progress=false"]
+    res = app(tmp_path / "irl", *common, "algo=relent_irl", "algo.sample_episodes=5", "algo.trials=2",
+              "algo.iterations=50")
+    irl = res["policies"]["relent_irl"]
+    assert irl["trials"] == 2 and res["sample_episodes"] == 5
+    assert irl["return_exact"] >= res["policies"]["supervised"]["return_exact"] - 1e-9  # bounded below, as the paper
+    for algo, extra in (("sail_reuse", ["algo.sample_episodes=3"]),
+                        ("sail_uniform", ["algo.sample_episodes=3", "algo.iterations=3", "algo.replay_episodes=2"])):
+        res = app(tmp_path / algo, *common, f"algo={algo}", *extra, "trainer.eval_interval=0")
+        assert res["timings"]["iterations"] == 3 and "sail" in res["policies"] and res["history"] == []
+
+
+def test_resume_from_a_missing_checkpoint_is_a_named_error(tmp_path):
+    from torchrl_sail.trainer import CheckpointError
+
+    with pytest.raises(CheckpointError, match="no checkpoint at"):
+        app(tmp_path, *QUICK, "resume=true")
+
+
+# ------------------------------------------------------------ one-line errors
+def test_a_bad_option_is_one_line_before_any_work(tmp_path):
+    proc = run_sail(*TINY, "trainer.iterations=-1", f"hydra.run.dir={tmp_path}", check=False)
+    assert proc.returncode == 2
+    assert proc.stderr.strip().splitlines()[-1] == "error: trainer.iterations=-1 must be >= 0"
+    assert "Traceback" not in proc.stderr and "racetrack:" not in proc.stderr  # nothing was built
     assert not (tmp_path / "results.json").exists()
 
 
-def test_bad_demonstrations_path_is_named(tmp_path):
+def test_full_error_shows_the_traceback(tmp_path):
+    proc = run_sail("seed=abc", f"hydra.run.dir={tmp_path}", check=False,
+                    env={**os.environ, "HYDRA_FULL_ERROR": "1"})
+    assert proc.returncode != 0 and "Traceback" in proc.stderr and "seed" in proc.stderr
+
+
+def test_bad_demonstrations_are_one_line(tmp_path):
     bad = tmp_path / "demos.pt"
     torch.save({"observation": torch.tensor([1, 2]), "action": torch.tensor([7, 0])}, bad)
     proc = run_sail(*QUICK, f"demos.path={bad}", f"hydra.run.dir={tmp_path / 'r'}", check=False)
-    assert proc.returncode != 0
-    assert "outside the action spec" in proc.stderr
+    assert proc.returncode == 1 and "Traceback" not in proc.stderr
+    last = proc.stderr.strip().splitlines()[-1]
+    assert last.startswith("error: ") and "outside the action spec" in last
 
 
-def test_unknown_logger_backend_is_named(tmp_path):
-    proc = run_sail(*QUICK, "logger.backend=mlflow", f"hydra.run.dir={tmp_path}", check=False)
-    assert proc.returncode != 0
-    assert "logger.backend='mlflow'" in proc.stderr
+@pytest.mark.parametrize("overrides, message", [
+    (["trainer.iteratons=3"], "error: unknown key 'trainer.iteratons' (trainer has: progress, iterations,"),
+    (["algo=sial"], "error: algo=sial is not one of: bc, relent_irl, sail, sail_reuse, sail_uniform, supervised"),
+    (["domain=gym"], "error: domain=gym needs demos.path=DIR"),
+    (["algo.mu_mode=median"], "error: algo.mu_mode='median' is not one of: batch, ema"),
+    (["-m", "algo=sail,relent_irl", "domain=walker"], "error: algo=relent_irl is not available on domain=walker"),
+    (["logger.backend=mlflow"], "error: logger.backend='mlflow' is not one of"),
+])
+def test_preflight_errors_name_the_key(overrides, message, capsys):
+    with pytest.raises(SystemExit) as err:
+        _preflight(overrides)
+    assert err.value.code == 2
+    lines = capsys.readouterr().err.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith(message)
 
 
-def test_csv_logger_records_training_curves(sail_run):
-    out, _ = sail_run
-    curve = out / "logs" / "scalars" / "eval" / "score_exact.csv"
-    rows = [line.split(",") for line in curve.read_text().split()]
-    assert [int(r[0]) for r in rows] == [0, 2, 4]
-    assert all(-60 <= float(r[1]) <= 5 for r in rows)
+def test_preflight_accepts_a_good_sweep_and_help():
+    _preflight(["-m", "seed=0,1", "algo=bc,sail", *TINY])
+    _preflight(["--help"])
 
 
 def test_tensorboard_logger_writes_events(tmp_path):
     pytest.importorskip("tensorboard")
-    run_sail(*QUICK, "logger.backend=tensorboard", f"hydra.run.dir={tmp_path}")
+    app(tmp_path, *QUICK, "logger.backend=tensorboard")
     events = list((tmp_path / "tensorboard").rglob("events.out.tfevents.*"))
     assert events and events[0].stat().st_size > 0
 
 
 def test_wandb_logger_offline(tmp_path):
     pytest.importorskip("wandb")  # an optional extra: pip install 'torchrl-sail[wandb]'
-    run_sail(*QUICK, "logger.backend=wandb", f"hydra.run.dir={tmp_path}")
+    app(tmp_path, *QUICK, "logger.backend=wandb")
     assert list((tmp_path / "wandb").rglob("*.wandb"))
 
 
-def test_relent_irl_and_off_policy_algos_run_through_the_app(tmp_path):
-    run_sail("algo=relent_irl", "algo.sample_episodes=5", "algo.trials=2", "algo.iterations=50", "eval.episodes=20",
-             "demos.episodes=10", "trainer.progress=false", f"hydra.run.dir={tmp_path / 'irl'}")
-    res = json.loads((tmp_path / "irl" / "results.json").read_text())
-    irl = res["policies"]["relent_irl"]
-    assert irl["trials"] == 2 and res["sample_episodes"] == 5
-    assert irl["score_exact"] >= res["policies"]["supervised"]["score_exact"] - 1e-9  # bounded below, as the paper
-    for algo, extra in (("sail_reuse", ["algo.sample_episodes=3"]),
-                        ("sail_uniform", ["algo.sample_episodes=3", "algo.iterations=3", "algo.replay_episodes=2"])):
-        out = tmp_path / algo
-        run_sail(f"algo={algo}", *extra, "eval.episodes=20", "demos.episodes=10", "trainer.progress=false",
-                 "trainer.eval_interval=0", f"hydra.run.dir={out}")
-        res = json.loads((out / "results.json").read_text())
-        assert res["timings"]["iterations"] == 3 and "sail" in res["policies"]
+def test_config_error_is_a_value_error():
+    assert issubclass(ConfigError, ValueError)
+
+
+def test_resumed_run_reaches_the_same_result(tmp_path):
+    """A run stopped at iteration 4 (its checkpoint) and resumed to 6 equals an uninterrupted run of 6."""
+    common = [*TINY, "trainer.eval_interval=2", "trainer.checkpoint_interval=2", "domain.num_envs=3",
+              "algo.episodes_per_iteration=3", "eval.episodes=20", "demos.episodes=5", "trainer.progress=false",
+              "logger.backend=none", "seed=4"]
+    full = app(tmp_path / "full", *common, "trainer.iterations=6")
+    app(tmp_path / "part", *common, "trainer.iterations=4")
+    resumed = app(tmp_path / "part", *common, "trainer.iterations=6", "resume=true")
+    assert resumed["policies"]["sail"] == full["policies"]["sail"]
+    assert resumed["history"] == full["history"] and [h["iteration"] for h in full["history"]] == [0, 2, 4, 6]
+    for k in ("iterations", "episodes", "frames"):
+        assert resumed["timings"][k] == full["timings"][k]
+
+
+def test_old_experiment_modules_still_import_with_a_warning():
+    import importlib
+
+    for old, name in (("racetrack", "oracle_demonstrations"), ("bipedal", "load_walker_policy"),
+                      ("gym", "evaluate_return")):
+        sys.modules.pop(f"torchrl_sail.experiments.{old}", None)
+        with pytest.warns(DeprecationWarning, match=f"torchrl_sail.experiments.{old} is deprecated"):
+            module = importlib.import_module(f"torchrl_sail.experiments.{old}")
+        assert callable(getattr(module, name)) and callable(module.run)

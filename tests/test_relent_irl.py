@@ -274,7 +274,7 @@ def test_score_on_the_grid_is_optimal_and_bounded():
 
 def test_score_on_the_racetrack_smoke():
     from torchrl_sail.envs import make_racetrack, optimal_policy
-    from torchrl_sail.experiments.racetrack import oracle_demonstrations
+    from torchrl_sail.domains.racetrack import oracle_demonstrations
 
     rt = make_racetrack()
     actions, _ = optimal_policy(rt)

@@ -8,7 +8,10 @@ import pytest
 pytest.importorskip("hydra_plugins.hydra_joblib_launcher")
 pytest.importorskip("hydra_plugins.hydra_submitit_launcher")
 
-QUICK = ["algo=supervised", "eval.episodes=20", "demos.episodes=5", "trainer.progress=false"]
+# the supervised baseline on a small racetrack (the oracle's exact return there: 4.8018)
+QUICK = ["algo=bc", "eval.episodes=20", "demos.episodes=5", "trainer.progress=false", "domain=racetrack",
+         "domain.track.width=7", "domain.track.height=8", "domain.track.off_x_max=5", "domain.track.inner_x=[2,5]",
+         "domain.track.max_steps=60"]
 
 
 def sweep(launcher, tmp_path):
@@ -23,16 +26,17 @@ def sweep(launcher, tmp_path):
     return results
 
 
-def test_joblib_sweep_and_aggregate(tmp_path):
+def test_joblib_sweep_and_aggregate(tmp_path, capsys):
+    from torchrl_sail.aggregate import main
+
     sweep("local_parallel", tmp_path)
-    proc = subprocess.run([sys.executable, "-m", "torchrl_sail.aggregate", str(tmp_path)], capture_output=True,
-                          text=True, timeout=120)
-    assert proc.returncode == 0, proc.stderr
-    assert "| supervised | " in proc.stdout and "| 0,1 |" in proc.stdout
+    assert main([str(tmp_path)]) == 0
+    out = capsys.readouterr().out
+    assert "| bc | " in out and "| 0,1 |" in out and "optimal return_exact" in out
     rows = json.loads((tmp_path / "aggregate.json").read_text())
     assert len(rows) == 1 and rows[0]["seeds"] == [0, 1]
     mean, ci = rows[0]["metrics"]["optimal"]
-    assert mean == pytest.approx(4.7946, abs=1e-3) and ci == pytest.approx(0.0, abs=1e-9)
+    assert mean == pytest.approx(4.8018, abs=1e-3) and ci == pytest.approx(0.0, abs=1e-9)
 
 
 def test_slurm_config_through_submitit_local_executor(tmp_path):
@@ -40,10 +44,18 @@ def test_slurm_config_through_submitit_local_executor(tmp_path):
     assert list(tmp_path.rglob("*_submitted.pkl")) or list(tmp_path.rglob(".submitit"))
 
 
-def test_aggregate_errors(tmp_path):
-    proc = subprocess.run([sys.executable, "-m", "torchrl_sail.aggregate", str(tmp_path / "nope")],
-                          capture_output=True, text=True, timeout=60)
-    assert proc.returncode == 2 and "not a directory" in proc.stderr
-    proc = subprocess.run([sys.executable, "-m", "torchrl_sail.aggregate", str(tmp_path)],
-                          capture_output=True, text=True, timeout=60)
-    assert proc.returncode == 2 and "no results.json" in proc.stderr
+def test_aggregate_errors_and_old_metric_names(tmp_path, capsys):
+    from torchrl_sail.aggregate import main
+
+    assert main([str(tmp_path / "nope")]) == 2 and "not a directory" in capsys.readouterr().err
+    assert main([str(tmp_path)]) == 2 and "no results.json" in capsys.readouterr().err
+    # results written before the racetrack's metric was called a return still aggregate
+    for seed, value in ((0, 1.0), (1, 3.0)):
+        run = tmp_path / f"old{seed}"
+        run.mkdir()
+        (run / "results.json").write_text(json.dumps({
+            "domain": "racetrack", "algo": "supervised", "policies": {"supervised": {"score_exact": value}},
+            "config": {"seed": seed, "domain": {"name": "racetrack"}, "algo": {"name": "supervised"}}}))
+    assert main([str(tmp_path), "--metric", "score_exact"]) == 0
+    rows = json.loads((tmp_path / "aggregate.json").read_text())
+    assert rows[0]["algo"] == "bc" and rows[0]["metrics"]["supervised"][0] == pytest.approx(2.0)

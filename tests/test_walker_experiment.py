@@ -11,7 +11,7 @@ from tensordict import TensorDict
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from torchrl_sail.envs.bipedal import REACHED_END, WALKER_ORACLE_PATH, walker_fell
-from torchrl_sail.experiments.bipedal import (
+from torchrl_sail.domains.walker import (
     WALKER_ASSETS,
     WALKER_DEMO_PATH,
     WalkerCheckpointError,
@@ -231,31 +231,31 @@ def test_oracle_is_small():
 
 # -------------------------------------------------------------------- the app
 def _run_app(tmp_path, *overrides):
-    from hydra import compose, initialize_config_module
+    from torchrl_sail.app import compose_config, run_app
 
-    from torchrl_sail.app import run_app
-
-    with initialize_config_module("torchrl_sail.conf", version_base="1.3"):
-        cfg = compose("config", overrides=["domain=bipedal", "trainer.progress=false", "logger.backend=none",
-                                           *overrides])
+    cfg = compose_config(["domain=walker", "trainer.progress=false", "logger.backend=none", *overrides])
     return run_app(cfg, str(tmp_path))
 
 
 def test_app_eval_mode_writes_failure_rates_of_the_shipped_checkpoints(tmp_path):
-    _run_app(tmp_path, "algo=sail", "mode=eval", "eval.episodes=2", "domain.eval_num_envs=2",
+    _run_app(tmp_path, "algo=sail", "mode=eval", "eval.episodes=1", "domain.eval_num_envs=1",
              "domain.eval_workers=1")
     res = json.load(open(tmp_path / "results.json"))
+    assert res["domain"] == "walker" and res["mode"] == "eval" and set(res["policies"]) == {"bc", "sail", "oracle"}
     for name in ("bc", "sail", "oracle"):
-        assert res[name]["episodes"] == 2 and 0.0 <= res[name]["failure_rate"] <= 1.0
+        assert res[name] == res["policies"][name]
+        assert res[name]["episodes"] == 1 and 0.0 <= res[name]["failure_rate"] <= 1.0
         assert os.path.samefile(res["checkpoints"][name], os.path.join(WALKER_ASSETS, os.path.basename(
             res["checkpoints"][name])))
 
 
 def test_app_eval_mode_bad_checkpoint_is_a_named_error(tmp_path):
+    from torchrl_sail.config import ConfigError
+
     with pytest.raises(WalkerCheckpointError, match="no walker policy"):
         _run_app(tmp_path, "mode=eval", "eval.episodes=1", f"domain.checkpoints.bc={tmp_path}/none.pt",
                  "domain.eval_policies=[bc]")
-    with pytest.raises(ValueError, match="eval_policies"):
+    with pytest.raises(ConfigError, match="domain.eval_policies: 'teacher' is not one of: bc, sail, oracle"):
         _run_app(tmp_path, "mode=eval", "domain.eval_policies=[bc,teacher]")
 
 
@@ -263,11 +263,18 @@ def h_files(run_dir):
     return sorted(os.listdir(run_dir / "policies"))
 
 
-def test_app_trains_bc_and_sail_and_writes_fig3(tmp_path):
+def _quick_failure_rate(policy, episodes, **kwargs):
+    return {"failure_rate": 0.25, "success_rate": 0.5, "episodes": episodes, "falls": 1, "reached_end": 2,
+            "timeouts": 1, "return_mean": 0.0, "length_mean": 1.0, "seconds": 0.0}
+
+
+def test_app_trains_bc_and_sail_and_writes_fig3(tmp_path, monkeypatch):
+    # the traversals are replaced (the tests above and the mode=eval test run real ones): this is about the run
+    monkeypatch.setattr("torchrl_sail.domains.walker.evaluate_failure_rate", _quick_failure_rate)
     res = _run_app(tmp_path, "algo=sail", "trainer.iterations=3", "trainer.eval_interval=2",
-                   "trainer.checkpoint_interval=0", "domain.bc_epochs=2", "domain.policy_start_episodes=0",
+                   "trainer.checkpoint_interval=0", "domain.bc_epochs=2", "algo.policy_start_episodes=0",
                    "eval.episodes=2", "domain.train_eval_episodes=2", "domain.num_envs=4", "domain.eval_num_envs=2",
-                   "domain.eval_workers=1", "domain.collector=local", "trainer.steps_per_batch=20")
+                   "domain.eval_workers=1", "domain.collector=local", "domain.steps_per_batch=20")
     on_disk = json.load(open(tmp_path / "results.json"))
     assert on_disk["bc"]["episodes"] == 2 and on_disk["sail"]["episodes"] == 2
     assert [h["iteration"] for h in on_disk["history"]] == [0, 2, 3]
@@ -283,15 +290,17 @@ def test_app_trains_bc_and_sail_and_writes_fig3(tmp_path):
 
 
 def test_app_rejects_unknown_collector_and_algo(tmp_path):
-    with pytest.raises(ValueError, match="domain.collector"):
-        _run_app(tmp_path, "algo=sail", "domain.collector=threads", "domain.bc_epochs=1", "eval.episodes=1",
-                 "domain.eval_workers=1", "domain.eval_num_envs=1")
-    with pytest.raises(ValueError, match="not available on domain=bipedal"):
+    from torchrl_sail.config import ConfigError
+
+    with pytest.raises(ConfigError, match="domain.collector='threads' is not one of: async, local"):
+        _run_app(tmp_path, "algo=sail", "domain.collector=threads")
+    with pytest.raises(ConfigError, match="not available on domain=walker"):
         _run_app(tmp_path, "algo=relent_irl")
+    assert not os.listdir(tmp_path)  # refused before anything was written
 
 
-def test_app_supervised_only(tmp_path):
-    _run_app(tmp_path, "algo=supervised", "domain.bc_epochs=1", "eval.episodes=2", "domain.eval_num_envs=2",
+def test_app_bc_only(tmp_path):
+    _run_app(tmp_path, "algo=bc", "domain.bc_epochs=1", "eval.episodes=2", "domain.eval_num_envs=2",
              "domain.eval_workers=1")
     res = json.load(open(tmp_path / "results.json"))
     assert set(res["policies"]) == {"bc"} and res["bc"]["episodes"] == 2 and "sail" not in res
@@ -300,6 +309,6 @@ def test_app_supervised_only(tmp_path):
 
 def test_walker_action_spec_matches_the_env():
     from torchrl_sail.envs.bipedal import make_walker_env
-    from torchrl_sail.experiments.bipedal import WALKER_ACTION_SPEC
+    from torchrl_sail.domains.walker import WALKER_ACTION_SPEC
 
     assert WALKER_ACTION_SPEC == make_walker_env(1, noise_std=0.0, step_counter=False).action_spec

@@ -13,21 +13,38 @@ The public API:
 * tabular tools: :class:`TabularMDP`, :class:`TabularEnv` and the exact references
   in :mod:`torchrl_sail.tabular`.
 """
-from .data import DemonstrationError, link_episode_restarts, load_demonstrations, save_demonstrations
-from .modules import (
-    GaussianMLP,
-    TabularGradNet,
-    TabularSoftmaxPolicy,
-    make_gaussian_actor,
-    make_mlp_grad_net,
-    make_tabular_actor,
-    make_tabular_grad_net,
-)
-from .objectives import SAILObjective, StateDistGradLoss, TDDivergenceError
-from .scores import FuncScore, GaussianMLPScore, TabularSoftmaxScore, make_score_function
-from .tabular import TabularEnv, TabularMDP
-from .trainer import EpisodeReplaySource, OnPolicySource, SAILStep, SAILTrainer
-from .updaters import MinibatchTD, SequentialTabularTD, StateDistMean
+import importlib
+
+# The public names, imported on first use (PEP 562): ``import torchrl_sail.app`` (the
+# ``sail`` command) does not pay for TorchRL's import before it has checked the config.
+_EXPORTS = {
+    "DemonstrationError": ".data", "link_episode_restarts": ".data", "load_demonstrations": ".data",
+    "save_demonstrations": ".data",
+    "GaussianMLP": ".modules", "TabularGradNet": ".modules", "TabularSoftmaxPolicy": ".modules",
+    "make_gaussian_actor": ".modules", "make_mlp_grad_net": ".modules", "make_tabular_actor": ".modules",
+    "make_tabular_grad_net": ".modules",
+    "SAILObjective": ".objectives", "StateDistGradLoss": ".objectives", "TDDivergenceError": ".objectives",
+    "FuncScore": ".scores", "GaussianMLPScore": ".scores", "TabularSoftmaxScore": ".scores",
+    "make_score_function": ".scores",
+    "TabularEnv": ".tabular", "TabularMDP": ".tabular",
+    "EpisodeReplaySource": ".trainer", "OnPolicySource": ".trainer", "SAILStep": ".trainer",
+    "SAILTrainer": ".trainer",
+    "MinibatchTD": ".updaters", "SequentialTabularTD": ".updaters", "StateDistMean": ".updaters",
+}
+
+
+def __getattr__(name: str):
+    module = _EXPORTS.get(name)
+    if module is None:
+        raise AttributeError(f"module 'torchrl_sail' has no attribute {name!r}")
+    value = getattr(importlib.import_module(module, __name__), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__():
+    return sorted(set(globals()) | set(_EXPORTS))
+
 
 __version__ = "0.1.0"
 

@@ -2,15 +2,16 @@
 
 Usage::
 
-    python -m torchrl_sail.aggregate MULTIRUN_DIR [--metric score_exact] [--fig2 fig2.png]
+    python -m torchrl_sail.aggregate MULTIRUN_DIR [--metric return_exact] [--fig2 fig2.png]
 
 Reads every ``results.json`` below ``MULTIRUN_DIR``, groups runs whose resolved
 configs differ only in ``seed`` (and output paths), and prints (and writes
 ``aggregate.md`` / ``aggregate.json`` into ``MULTIRUN_DIR``) one row per group:
 the metric of each evaluated policy, mean +- the 95% confidence half-width of
 the mean (Student t over seeds; blank with one seed). ``--fig2`` also draws
-the paper's Fig. 2 (score against unsupervised sample episodes) from runs that
-carry ``sample_episodes``.
+the paper's Fig. 2 (return against unsupervised sample episodes) from runs that
+carry ``sample_episodes``. Results written before the racetrack's metric was called a
+return (``score_exact``, ``score_mean``, ...) are read under the new names.
 """
 from __future__ import annotations
 
@@ -55,15 +56,28 @@ def _group_key(run: dict) -> str:
     cfg = dict(run.get("config", {}))
     cfg.pop("seed", None)
     cfg.get("demos", {}).pop("path", None) if isinstance(cfg.get("demos"), dict) else None
-    return json.dumps({"domain": cfg.get("domain", {}).get("name"), "algo": cfg.get("algo"),
+    domain = cfg.get("domain", {}).get("name")
+    return json.dumps({"domain": OLD_NAMES.get(domain, domain), "algo": cfg.get("algo"),
                        "trainer": cfg.get("trainer"), "demos": cfg.get("demos")}, sort_keys=True)
 
 
+#: Old metric names of the racetrack's results -> the current ones.
+OLD_METRICS = {"score_exact": "return_exact", "score_mean": "return_mean", "score_std": "return_std",
+               "score_exact_unbounded": "return_exact_unbounded", "score_std_over_trials": "return_std_over_trials"}
+#: Old algorithm and domain names in results -> the current ones.
+OLD_NAMES = {"supervised": "bc", "bipedal": "walker"}
+
+
 def _policy_metrics(run: dict, metric: str) -> dict[str, float]:
-    return {name: pol[metric] for name, pol in run.get("policies", {}).items() if metric in pol}
+    out = {}
+    for name, pol in run.get("policies", {}).items():
+        pol = {OLD_METRICS.get(k, k): v for k, v in pol.items()}
+        if metric in pol:
+            out[name] = pol[metric]
+    return out
 
 
-def aggregate(runs: list[dict], metric: str = "score_exact") -> list[dict]:
+def aggregate(runs: list[dict], metric: str = "return_exact") -> list[dict]:
     """One row per configuration: ``{"algo", "sample_episodes", "seeds", metric per policy: (mean, ci)}``."""
     groups: dict[str, list[dict]] = defaultdict(list)
     for run in runs:
@@ -76,8 +90,8 @@ def aggregate(runs: list[dict], metric: str = "score_exact") -> list[dict]:
                 per_policy[name].append(float(value))
         first = members[0]
         rows.append({
-            "domain": first.get("domain"),
-            "algo": first.get("algo"),
+            "domain": OLD_NAMES.get(first.get("domain"), first.get("domain")),
+            "algo": OLD_NAMES.get(first.get("algo"), first.get("algo")),
             "sample_episodes": first.get("sample_episodes"),
             "seeds": sorted(r.get("config", {}).get("seed") for r in members),
             "metrics": {name: _ci(vals) for name, vals in per_policy.items()},
@@ -103,7 +117,7 @@ def to_markdown(rows: list[dict], metric: str) -> str:
 
 
 def plot_fig2(rows: list[dict], path: str) -> None:
-    """Fig. 2: score against the number of unsupervised sample episodes (log x)."""
+    """Fig. 2: return against the number of unsupervised sample episodes (log x)."""
     import io
 
     import matplotlib
@@ -135,7 +149,7 @@ def plot_fig2(rows: list[dict], path: str) -> None:
             ax.axhline(sum(refs[ref]) / len(refs[ref]), color=color, ls=ls, label=ref)
     ax.set_xscale("log")
     ax.set_xlabel("unsupervised sample episodes")
-    ax.set_ylabel("exact expected score (500-step limit)")
+    ax.set_ylabel("exact expected return (500-step limit)")
     ax.set_title("Racetrack, off-policy (paper Fig. 2)")
     ax.legend(fontsize=8)
     buf = io.BytesIO()
@@ -147,7 +161,7 @@ def plot_fig2(rows: list[dict], path: str) -> None:
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m torchrl_sail.aggregate", description=__doc__.split("\n")[1])
     parser.add_argument("root", help="a Hydra multirun directory (or any folder of runs)")
-    parser.add_argument("--metric", default="score_exact")
+    parser.add_argument("--metric", default="return_exact")
     parser.add_argument("--fig2", default=None, help="also draw Fig. 2 to this PNG")
     args = parser.parse_args(argv)
     if not os.path.isdir(args.root):
@@ -157,8 +171,9 @@ def main(argv: list[str] | None = None) -> int:
     if not runs:
         print(f"error: no results.json below {args.root}", file=sys.stderr)
         return 2
-    rows = aggregate(runs, args.metric)
-    md = to_markdown(rows, args.metric)
+    metric = OLD_METRICS.get(args.metric, args.metric)
+    rows = aggregate(runs, metric)
+    md = to_markdown(rows, metric)
     print(md, end="")
     atomic_write_bytes(os.path.join(args.root, "aggregate.md"), md.encode())
     atomic_json_dump(rows, os.path.join(args.root, "aggregate.json"))

@@ -4,9 +4,15 @@ Examples::
 
     sail                                        # short racetrack SAIL run
     sail domain=racetrack algo=sail seed=1      # the paper's setting
-    sail domain=racetrack algo=supervised
-    sail domain=bipedal algo=sail mode=eval eval.episodes=1000   # shipped walker checkpoints
+    sail domain=racetrack algo=bc
+    sail domain=walker algo=sail mode=eval eval.episodes=1000   # shipped walker checkpoints
     sail trainer.iterations=50 hydra.run.dir=/tmp/run
+
+The app validates the composed configuration (:func:`torchrl_sail.config.load_config`),
+builds the domain (:mod:`torchrl_sail.domains`) and the algorithm
+(:mod:`torchrl_sail.algorithms`) once, runs it and writes ``results.json`` and the
+domain's figure. A user error (a bad option, demonstration file or checkpoint) prints
+one line and exits non-zero; ``HYDRA_FULL_ERROR=1`` shows the traceback instead.
 """
 from __future__ import annotations
 
@@ -14,11 +20,13 @@ import json
 import logging
 import os
 import sys
+import warnings
 
 import hydra
 import torch
 from omegaconf import DictConfig, OmegaConf
 
+from .config import AppConfig, ConfigError, load_config, rewrite_overrides, unread_keys
 from .utils.io import atomic_json_dump
 
 log = logging.getLogger("torchrl_sail")
@@ -28,7 +36,12 @@ if not OmegaConf.has_resolver("sail_asset"):
     # ${sail_asset:walker/bc_policy.pt}: a file shipped inside the package, wherever it is installed
     OmegaConf.register_new_resolver("sail_asset", lambda name: os.path.join(_ASSETS, name))
 
-__all__ = ["main", "run_app"]
+__all__ = ["main", "run_app", "run_experiment", "compose_config", "LOGGER_BACKENDS"]
+
+LOGGER_BACKENDS = ("csv", "tensorboard", "wandb", "none")
+#: Metrics printed in the one-line summary, per policy.
+SUMMARY_METRICS = ("return_mean", "return_std", "optimal_action_mass_all", "optimal_action_mass_visited",
+                   "failure_rate")
 
 
 def _run_dir() -> str:
@@ -40,13 +53,10 @@ def _run_dir() -> str:
         return os.getcwd()
 
 
-LOGGER_BACKENDS = ("csv", "tensorboard", "wandb", "none")
-
-
-def _make_logger(cfg: DictConfig, run_dir: str):
+def _make_logger(opts, run_dir: str):
     """TorchRL's CSV logger by default; TensorBoard and W&B (offline) as optional extras."""
-    backend = cfg.logger.backend
-    if backend in (None, "none"):
+    backend, project, exp_name = opts.backend, opts.project, opts.exp_name
+    if backend == "none":
         return None
     if backend == "csv":
         from torchrl.record.loggers.csv import CSVLogger
@@ -56,7 +66,7 @@ def _make_logger(cfg: DictConfig, run_dir: str):
         try:
             import tensorboard  # noqa: F401
         except ImportError:
-            raise ImportError("logger.backend=tensorboard needs: pip install 'torchrl-sail[tensorboard]'") from None
+            raise ConfigError("logger.backend=tensorboard needs: pip install 'torchrl-sail[tensorboard]'") from None
         from torchrl.record.loggers.tensorboard import TensorboardLogger
 
         return TensorboardLogger(exp_name="tensorboard", log_dir=run_dir)
@@ -64,59 +74,78 @@ def _make_logger(cfg: DictConfig, run_dir: str):
         try:
             import wandb  # noqa: F401
         except ImportError:
-            raise ImportError("logger.backend=wandb needs: pip install 'torchrl-sail[wandb]'") from None
+            raise ConfigError("logger.backend=wandb needs: pip install 'torchrl-sail[wandb]'") from None
         from torchrl.record.loggers.wandb import WandbLogger
 
-        return WandbLogger(exp_name=str(cfg.logger.get("exp_name") or "sail"), save_dir=run_dir,
-                           project=str(cfg.logger.get("project") or "torchrl-sail"), offline=True)
-    raise ValueError(f"logger.backend={backend!r} is not one of: {', '.join(LOGGER_BACKENDS)}")
+        return WandbLogger(exp_name=str(exp_name), save_dir=run_dir, project=str(project), offline=True)
+    raise ConfigError(f"logger.backend={backend!r} is not one of: {', '.join(LOGGER_BACKENDS)}")
 
 
-def run_app(cfg: DictConfig, run_dir: str) -> dict:
-    """Run the experiment ``cfg`` describes, writing results into ``run_dir``."""
-    torch.set_num_threads(1)
+def compose_config(overrides=(), config_name: str = "config") -> DictConfig:
+    """The composed configuration for ``overrides`` (old names rewritten, with a warning each)."""
+    from hydra import compose, initialize_config_module
+
+    with initialize_config_module("torchrl_sail.conf", version_base="1.3"):
+        return compose(config_name, overrides=rewrite_overrides(list(overrides)))
+
+
+def run_experiment(cfg, run_dir: str, *, logger="config", plot: bool = False) -> dict:
+    """Build the domain and the algorithm of ``cfg`` once and run them; returns the results dict.
+
+    ``cfg``: a composed ``DictConfig`` or a validated :class:`~torchrl_sail.config.AppConfig`.
+    ``logger``: a TorchRL logger, None, or ``"config"`` (the one ``logger.*`` asks for).
+    With ``plot`` the domain's figure is drawn into ``run_dir``. Nothing else is written
+    there but what the domain writes (demonstrations, policy files, checkpoints).
+    """
+    from .algorithms import make_algorithm
+    from .domains import make_domain
+
+    typed = cfg if isinstance(cfg, AppConfig) else load_config(cfg)
     os.makedirs(run_dir, exist_ok=True)
-    if cfg.mode not in ("train", "eval"):
-        raise ValueError(f"mode={cfg.mode!r} is not one of: train, eval")
-    logger = _make_logger(cfg, run_dir)
-    name = cfg.domain.name
-    if name == "racetrack":
-        from .experiments import racetrack
-
-        if cfg.mode != "train":
-            raise ValueError("mode=eval is for domains with shipped checkpoints; the racetrack trains in minutes")
-        results = racetrack.run(cfg, run_dir, logger=logger)
-        if results.get("status") != "diverged":
-            fig = os.path.join(run_dir, "fig1.png")
-            from .plots import plot_fig1
-
-            plot_fig1(results, fig)
-            results["figure"] = fig
-    elif name == "bipedal":
-        from .experiments import bipedal
-
-        results = bipedal.run(cfg, run_dir, logger=logger)
-        if cfg.mode == "train":
-            fig = os.path.join(run_dir, "fig3.png")
-            from .plots import plot_fig3
-
-            plot_fig3(results, fig)
-            results["figure"] = fig
-    elif name == "gym":
-        from .experiments import gym as gym_experiment
-
-        if cfg.mode != "train":
-            raise ValueError("mode=eval is not available on domain=gym yet")
-        results = gym_experiment.run(cfg, run_dir, logger=logger)
+    domain = make_domain(typed, run_dir)
+    algorithm = make_algorithm(typed, domain)
+    torch.manual_seed(int(typed.seed))
+    if typed.mode == "eval":
+        results = domain.evaluate_checkpoints()
+        results["algo"] = typed.algo.name
     else:
-        raise ValueError(f"domain.name={name!r} is not one of: racetrack, bipedal, gym")
-    results["config"] = OmegaConf.to_container(cfg, resolve=True)
+        algorithm.logger = _make_logger(typed.logger, run_dir) if logger == "config" else logger
+        results = algorithm.run()
+        if plot and domain.figure and results.get("status") != "diverged":
+            fig = os.path.join(run_dir, domain.figure)
+            domain.plot(results, fig)
+            results["figure"] = fig
+    domain.finalize(results)
+    return results
+
+
+def _warn_unread_overrides(unread: list[str]) -> None:
+    """Name the command-line overrides this run never read (e.g. ``+domain.init_logit_scale=5`` with algo=bc)."""
+    try:
+        from hydra.core.hydra_config import HydraConfig
+
+        given = {o.lstrip("+~").split("=", 1)[0] for o in HydraConfig.get().overrides.task}
+    except Exception:  # noqa: BLE001 - outside a Hydra job: nothing to compare with
+        return
+    ignored = [k for k in unread if k in given]
+    if ignored:
+        print(f"warning: this run did not use: {', '.join(ignored)}", file=sys.stderr)
+
+
+def run_app(cfg, run_dir: str) -> dict:
+    """Run the experiment ``cfg`` (a composed ``DictConfig``) describes; write ``results.json`` into ``run_dir``.
+
+    Raises :class:`~torchrl_sail.config.ConfigError` (and the domains' file errors) before
+    any work when an option is wrong; ``SystemExit(1)`` after writing results when the TD
+    update diverged.
+    """
+    typed = cfg if isinstance(cfg, AppConfig) else load_config(cfg)
+    results = run_experiment(typed, run_dir, plot=True)
+    _warn_unread_overrides(unread_keys(typed))
+    results["config"] = object.__getattribute__(typed, "_composed")
     out = os.path.join(run_dir, "results.json")
     atomic_json_dump(results, out)
-    summary = {k: {m: round(v[m], 3) for m in ("score_mean", "score_std", "optimal_action_mass_all",
-                                               "optimal_action_mass_visited", "return_mean", "return_std",
-                                               "failure_rate") if m in v}
-               for k, v in results["policies"].items()}
+    summary = {k: {m: round(v[m], 3) for m in SUMMARY_METRICS if m in v} for k, v in results["policies"].items()}
     print(json.dumps(summary))
     print(f"results: {out}")
     if "figure" in results:
@@ -128,13 +157,144 @@ def run_app(cfg: DictConfig, run_dir: str) -> dict:
     return results
 
 
+# ---------------------------------------------------------------- the CLI
+def _full_error() -> bool:
+    return os.environ.get("HYDRA_FULL_ERROR") == "1"
+
+
+def _fail(message: str, code: int = 2):
+    print(f"error: {message}", file=sys.stderr)
+    raise SystemExit(code)
+
+
+def _user_errors() -> tuple:
+    from .data import DemonstrationError
+    from .domains.walker import WalkerCheckpointError
+    from .trainer import CheckpointError
+
+    return (ConfigError, DemonstrationError, CheckpointError, WalkerCheckpointError, ValueError, FileNotFoundError)
+
+
+def _configure_process() -> None:
+    """Process-wide settings of a ``sail`` job (only here, never in library code)."""
+    torch.set_num_threads(1)  # tiny models on shared cores: one thread is fastest
+    # the walker's multi-process collectors: the default fd sharing fails on such machines
+    torch.multiprocessing.set_sharing_strategy("file_system")
+    warnings.filterwarnings("default", category=DeprecationWarning, module=r"torchrl_sail\.")
+
+
 @hydra.main(config_path="conf", config_name="config", version_base="1.3")
 def _hydra_main(cfg: DictConfig) -> None:
-    run_app(cfg, _run_dir())
+    _configure_process()
+    try:
+        run_app(cfg, _run_dir())
+    except _user_errors() as err:
+        if _full_error():
+            raise
+        if isinstance(err, ConfigError):
+            _fail(_one_line(err), 2)
+        _fail(f"{_one_line(err)} ({type(err).__name__}; HYDRA_FULL_ERROR=1 shows the traceback)", 1)
+
+
+def _one_line(err: BaseException) -> str:
+    return next((ln.strip() for ln in str(err).splitlines() if ln.strip()), type(err).__name__)
+
+
+_SKIP_PREFLIGHT = ("-h", "--help", "--hydra-help", "--version", "-c", "--cfg", "-p", "--package", "-i", "--info",
+                   "-sc", "--shell-completion", "-cp", "--config-path", "-cn", "--config-name", "-cd",
+                   "--config-dir", "--experimental-rerun", "--resolve")
+
+
+def _group_options(group: str) -> list[str]:
+    here = os.path.join(os.path.dirname(os.path.abspath(__file__)), "conf", group)
+    return sorted(f[:-5] for f in os.listdir(here) if f.endswith(".yaml"))
+
+
+def _compose_error(err: BaseException, overrides: list[str]) -> str:
+    """One line for a Hydra composition error: the key or group value and what is allowed."""
+    import re
+
+    text = str(err)
+    m = re.search(r"Could not find '([^/']+)/([^']+)'", text)
+    if m:
+        return f"{m.group(1)}={m.group(2)} is not one of: {', '.join(_group_options(m.group(1)))}"
+    m = re.search(r"Could not (?:override|delete|append to) '([^']+)'", text)
+    if m:
+        key = m.group(1)
+        parent, _, leaf = key.rpartition(".")
+        others = [o for o in overrides if not o.lstrip("+~").startswith(key + "=") and o.lstrip("+~") != key]
+        try:
+            node = compose_config(others)
+            for part in parent.split(".") if parent else []:
+                node = node[part]
+            have = ", ".join(str(k) for k in node.keys())
+            return f"unknown key {key!r} ({parent or 'the config'} has: {have})"
+        except Exception:  # noqa: BLE001 - the key's parent does not exist either
+            return f"unknown key {key!r}"
+    return _one_line(err)
+
+
+def _sweeps(overrides: list[str]) -> list[list[str]]:
+    """The single-value override lists a multirun expands to (at most 64; else one value per sweep at a time)."""
+    import itertools
+
+    from hydra.core.override_parser.overrides_parser import OverridesParser
+
+    parsed = OverridesParser.create().parse_overrides(overrides)
+    choices = []
+    for arg, o in zip(overrides, parsed):
+        if o.is_sweep_override():
+            key = arg.split("=", 1)[0]
+            choices.append([f"{key}={v}" for v in o.sweep_string_iterator()])
+        else:
+            choices.append([arg])
+    total = 1
+    for c in choices:
+        total *= len(c)
+    if total <= 64:
+        return [list(p) for p in itertools.product(*choices)]
+    first = [c[0] for c in choices]
+    return [first] + [first[:i] + [v] + first[i + 1:] for i, c in enumerate(choices) for v in c[1:]]
+
+
+def _preflight(args: list[str]) -> None:
+    """Compose and validate before Hydra runs anything: a bad option is one line, exit 2."""
+    from .domains import domain_class
+
+    if any(a.split("=", 1)[0] in _SKIP_PREFLIGHT for a in args if a.startswith("-")):
+        return
+    multirun = any(a in ("-m", "--multirun") for a in args)
+    overrides = [a for a in args if not a.startswith("-") and not a.lstrip("+~").startswith("hydra")]
+    try:
+        runs = _sweeps(overrides) if multirun else [overrides]
+    except Exception:  # noqa: BLE001 - a sweep syntax only Hydra knows: Hydra checks it
+        return
+    for ovs in runs:
+        try:
+            cfg = compose_config(ovs)
+        except Exception as err:  # noqa: BLE001 - any composition error, reported as one line
+            if _full_error():
+                raise
+            _fail(_compose_error(err, ovs))
+        try:
+            typed = load_config(cfg)
+            domain_class(typed.domain.name)(typed, os.getcwd())  # the domains' own checks (no work)
+        except ConfigError as err:
+            if _full_error():
+                raise
+            _fail(str(err))
 
 
 def main() -> None:
     """Console script ``sail``."""
+    args = sys.argv[1:]
+    warnings.filterwarnings("default", category=DeprecationWarning, module=r"torchrl_sail\.")
+    try:
+        args = rewrite_overrides(args)
+    except ConfigError as err:
+        _fail(str(err))
+    _preflight(args)
+    sys.argv = [sys.argv[0], *args]
     _hydra_main()
 
 

@@ -15,7 +15,7 @@ def _save(fig, path: str) -> None:
 
 
 def plot_fig1(results: dict, path: str) -> None:
-    """Fig. 1: (a) soft counts of the optimal action, (b) score +- 2 sigma, (c) learning curve."""
+    """Fig. 1: (a) soft counts of the optimal action, (b) return +- 2 sigma, (c) learning curve."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -44,17 +44,17 @@ def plot_fig1(results: dict, path: str) -> None:
     ax.legend(fontsize=8)
     ax = axes[1]
     order = [n for n in ("supervised", "sail", "optimal") if n in pols]
-    means = [pols[n]["score_mean"] for n in order]
-    errs = [2 * pols[n]["score_std"] for n in order]
+    means = [pols[n]["return_mean"] for n in order]
+    errs = [2 * pols[n]["return_std"] for n in order]
     ax.bar(order, means, yerr=errs, capsize=6, color=[f"C{i}" for i in range(len(order))])
-    ax.set_ylabel(f"score (+- 2 sigma), {pols[order[0]]['episodes']} episodes")
-    ax.set_title("(b) score")
+    ax.set_ylabel(f"return (+- 2 sigma), {pols[order[0]]['episodes']} episodes")
+    ax.set_title("(b) return")
     if history:
         ax = axes[2]
         its = [h["iteration"] for h in history]
-        ax.plot(its, [h["score_exact"] for h in history], label="SAIL (exact expected score)")
-        ax.axhline(pols["optimal"]["score_exact"], color="k", ls="--", label="optimal")
-        ax.axhline(pols["supervised"]["score_exact"], color="C0", ls=":", label="supervised")
+        ax.plot(its, [h["return_exact"] for h in history], label="SAIL (exact expected return)")
+        ax.axhline(pols["optimal"]["return_exact"], color="k", ls="--", label="optimal")
+        ax.axhline(pols["supervised"]["return_exact"], color="C0", ls=":", label="supervised")
         ax.set_xlabel("iteration")
         ax.set_title("(c) learning curve")
         ax.legend(fontsize=8)
@@ -71,7 +71,8 @@ def plot_fig3(results: dict, path: str) -> None:
     import matplotlib.pyplot as plt
 
     fig, ax = plt.subplots(figsize=(5.5, 3.6))
-    bc = results.get("bc")
+    pols = results.get("policies") or {}
+    bc = pols.get("bc")
     if bc is not None:
         ax.axhline(bc["failure_rate"], color="C1", ls="--",
                    label=f"supervised (BC): {bc['failure_rate']:.3f} over {bc['episodes']}")
@@ -86,7 +87,7 @@ def plot_fig3(results: dict, path: str) -> None:
         if all("success_rate" in h for h in history):
             ax.plot(its, [1 - h["success_rate"] for h in history], "o:", color="C0", ms=3, alpha=0.7,
                     label="SAIL during training, not reaching the end")
-    sail = results.get("sail")
+    sail = pols.get("sail")
     if sail is not None:
         x = history[-1]["iteration"] if history else 0
         ax.plot([x], [sail["failure_rate"]], "*", color="C0", ms=12,

@@ -1,32 +1,32 @@
 # torchrl-sail: the command line picks domain and algorithm, e.g.
 #   sail                                   short racetrack SAIL run (default)
 #   sail domain=racetrack algo=sail        the paper's setting (5000 iterations)
-#   sail domain=racetrack algo=supervised  the supervised baseline only
+#   sail domain=racetrack algo=bc          the supervised baseline only
+#   sail domain=walker algo=sail           the noisy BipedalWalker: BC, then SAIL
+#
+# Where options live (the typed schema with every option: torchrl_sail/config.py):
+#   domain/       the env, networks, evaluation, supervised (BC) start; eval.episodes, demos.*
+#   algo/         every SAIL knob (algo.*), and for the SAIL variants the loop (trainer.*) and resume
+#   algo_domain/  <algo>_<domain>.yaml: a pair's own defaults (the walker's td_lr 1e-4, ...) and the
+#                 domain options only that algorithm uses (f_w's network, the collector)
+# An option nothing reads on the chosen domain x algo does not exist there: Hydra refuses it.
 defaults:
   - _self_
   - domain: racetrack_quick
   - algo: sail
+  - optional algo_domain: ${algo}_${domain}
 
 seed: 0
-mode: train            # train | eval
-resume: false          # continue from <run dir>/checkpoint.pt (same hydra.run.dir)
+mode: train            # train | eval (eval: domains with shipped checkpoints, the walker)
 
 demos:
-  path: null           # a demonstration dataset to use instead of the generated one
-  episodes: 100        # oracle episodes to generate when path is null
-  seed: 0
+  path: null           # a demonstration dataset (see the domain's file)
 
 eval:
-  episodes: 1000       # Monte-Carlo evaluation episodes per policy
+  episodes: 1000       # evaluation episodes per policy
 
 trainer:
-  iterations: 5000
-  episodes_per_iteration: 20   # finished episodes per iteration (= parallel envs)
-  steps_per_batch: 5           # env steps per collector batch (amortises TorchRL's per-call cost)
-  eval_interval: 100
-  log_interval: 10
-  progress: true
-  checkpoint_interval: 1000    # iterations between atomic checkpoints (0: none)
+  progress: true       # progress bars
 
 logger:
   backend: csv         # csv | tensorboard | wandb (offline) | none

@@ -68,7 +68,8 @@ class EpisodeReplayBuffer:
     terminating transition linked to its own first state
     (:func:`~torchrl_sail.data.link_episode_restarts`) and a ``"valid"`` mask
     marking real steps. ``transform`` (e.g. :class:`OffPolicyWeights`) is
-    applied to sampled ``[B, max_steps]`` episodes.
+    applied to sampled ``[B, max_steps]`` episodes. ``device`` (default: where
+    the first episode is) is where the storage keeps them.
 
     Examples:
         >>> import torch
@@ -84,11 +85,11 @@ class EpisodeReplayBuffer:
     """
 
     def __init__(self, capacity: int, max_steps: int, *, transform=None, seed: int | None = None,
-                 observation_keys=("observation",)):
+                 observation_keys=("observation",), device=None):
         self.capacity, self.max_steps = int(capacity), int(max_steps)
         self.observation_keys = list(observation_keys)
-        self.rb = TensorDictReplayBuffer(storage=LazyTensorStorage(self.capacity), sampler=RandomSampler(),
-                                         batch_size=1)
+        storage = LazyTensorStorage(self.capacity) if device is None else LazyTensorStorage(self.capacity, device=device)
+        self.rb = TensorDictReplayBuffer(storage=storage, sampler=RandomSampler(), batch_size=1)
         self.transform = transform
         self._gen = torch.Generator().manual_seed(0 if seed is None else seed)
 

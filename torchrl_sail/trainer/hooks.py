@@ -1,7 +1,7 @@
 """Trainer hooks, one job each: evaluate, log, show progress, checkpoint.
 
 A hook has ``after_iteration(trainer, metrics)`` and may have
-``on_train_start(trainer)``, ``on_train_end(trainer)``, ``close()`` and
+``on_train_start(trainer, metrics)``, ``on_train_end(trainer)``, ``close()`` and
 ``state_dict()`` / ``load_state_dict()``. Hooks run in list order after each
 iteration and share the iteration's ``metrics`` dict: :class:`EvaluationHook`
 adds its results under ``"eval/<name>"``, which :class:`LoggingHook` and
@@ -61,9 +61,9 @@ class EvaluationHook:
         self.history.append({"iteration": trainer.state.iteration, "episodes": trainer.state.episodes, **out})
         return out
 
-    def on_train_start(self, trainer) -> None:
+    def on_train_start(self, trainer, metrics: dict) -> None:
         if trainer.state.iteration == 0 and not self.history:
-            self.evaluate(trainer)
+            metrics.update({f"eval/{k}": v for k, v in self.evaluate(trainer).items()})
 
     def after_iteration(self, trainer, metrics: dict) -> None:
         if trainer.state.iteration % self.interval == 0:
@@ -89,6 +89,11 @@ class LoggingHook:
             raise ValueError(f"log interval must be >= 1, got {interval}")
         self.logger, self.interval = logger, int(interval)
 
+    def on_train_start(self, trainer, metrics: dict) -> None:
+        for k, v in metrics.items():  # the evaluation before the first iteration
+            if k.startswith("eval/") and (x := _scalar(v)) is not None:
+                self.logger.log_scalar(k, x, step=trainer.state.iteration)
+
     def after_iteration(self, trainer, metrics: dict) -> None:
         it = trainer.state.iteration
         regular = it % self.interval == 0
@@ -112,7 +117,7 @@ class ProgressHook:
         self._bar = None
         self._shown: dict = {}
 
-    def on_train_start(self, trainer) -> None:
+    def on_train_start(self, trainer, metrics: dict) -> None:
         from tqdm.auto import tqdm
 
         self._bar = tqdm(total=trainer.iterations, initial=trainer.state.iteration, desc=self.desc,

@@ -46,7 +46,7 @@ class SAILTrainer:
         iterations (int): iterations to run in :meth:`train`.
         policy_start_episodes (int): episodes to collect before the policy moves.
         hooks: objects with ``after_iteration(trainer, metrics)`` and optionally
-            ``on_train_start(trainer)``, ``on_train_end(trainer)`` (after the
+            ``on_train_start(trainer, metrics)``, ``on_train_end(trainer)`` (after the
             last iteration), ``close()`` (always, also after an error),
             ``state_dict()`` / ``load_state_dict()``.
 
@@ -125,9 +125,10 @@ class SAILTrainer:
 
     def train(self) -> TrainerState:
         """Run until ``iterations``; the hooks see the start, every iteration and the end."""
+        start: dict = {}  # shared like an iteration's metrics: an evaluation at the start reaches the logger
         for hook in self.hooks:
             if hasattr(hook, "on_train_start"):
-                hook.on_train_start(self)
+                hook.on_train_start(self, start)
         try:
             while self.state.iteration < self.iterations:
                 metrics = self.run_iteration()

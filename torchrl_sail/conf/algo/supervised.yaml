@@ -1,2 +1,4 @@
-# The supervised baseline only: the demonstrated action where demonstrated, uniform elsewhere.
-name: supervised
+# @package _global_
+# Deprecated name of algo=bc: `sail algo=supervised ...` runs algo=bc with a warning.
+defaults:
+  - bc

@@ -1,0 +1,233 @@
+"""The typed configuration: validation before any work, renames, per-pair defaults, every key read."""
+from __future__ import annotations
+
+import os
+import warnings
+
+import pytest
+import torch
+
+from torchrl_sail.app import compose_config, run_experiment
+from torchrl_sail.config import ConfigError, load_config, rewrite_overrides, unread_keys
+
+#: A small racetrack (1401 states, the oracle returns 4.80 in 8 steps) for runs that are not about the paper's track.
+TINY = ["domain=racetrack", "domain.track.width=7", "domain.track.height=8", "domain.track.off_x_max=5",
+        "domain.track.inner_x=[2,5]", "domain.track.max_steps=60"]
+QUIET = ["trainer.progress=false", "logger.backend=none"]
+
+
+def typed(*overrides):
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", DeprecationWarning)
+        return load_config(compose_config(list(overrides)))
+
+
+# --------------------------------------------------------------- validation
+@pytest.mark.parametrize("override, message", [
+    ("seed=abc", "seed: Value 'abc' of type 'str' could not be converted to Integer"),
+    ("seed=-1", "seed=-1 must be >= 0"),
+    ("trainer.iterations=-1", "trainer.iterations=-1 must be >= 0"),
+    ("eval.episodes=0", "eval.episodes=0 must be >= 1"),
+    ("algo.mu_mode=median", "algo.mu_mode='median' is not one of: batch, ema"),
+    ("algo.first_state=anchor", "algo.first_state='anchor' is not one of: restart, none"),
+    ("algo.td_lr=0", "algo.td_lr=0 must be > 0"),
+    ("logger.backend=mlflow", "logger.backend='mlflow' is not one of: csv, tensorboard, wandb, none"),
+    ("+domain.colour=red", "unknown key 'domain.colour': domain=racetrack takes name, oracle_gamma, track"),
+    ("+algo.td_lr_dacay=0.5", "unknown key 'algo.td_lr_dacay': algo=sail takes name, gamma, td_lr, td_lr_decay"),
+    ("domain.track.start=[1]", "domain.track.start=[1] must have 2 entries"),
+    ("mode=eval", "mode=eval is not available on domain=racetrack (it has: train)"),
+])
+def test_bad_values_are_one_line_errors_naming_the_key(override, message):
+    with pytest.raises(ConfigError) as err:
+        typed(override)
+    assert message in str(err.value)
+    assert "\n" not in str(err.value)
+
+
+def test_unsupported_pair_names_the_allowed_algorithms():
+    with pytest.raises(ConfigError, match=r"algo=relent_irl is not available on domain=walker \(choose one of: bc, sail\)"):
+        typed("domain=walker", "algo=relent_irl")
+    with pytest.raises(ConfigError, match="not available on domain=gym"):
+        typed("domain=gym", "algo=sail_reuse")
+
+
+def test_typed_values_and_defaults():
+    cfg = typed()  # `sail` with no overrides: the quick racetrack
+    assert cfg.trainer.iterations == 400 and cfg.eval.episodes == 500 and cfg.domain.num_envs == 20
+    assert cfg.algo.episodes_per_iteration == 20 and cfg.domain.init_logit_scale == 10.0
+    assert typed("domain=racetrack").trainer.iterations == 5000
+    assert typed("algo.td_lr=1e-2").algo.td_lr == pytest.approx(0.01)
+
+
+# ---------------------------------------------------- per-pair defaults
+def test_walker_defaults_of_sail_and_overrides_take_effect():
+    cfg = typed("domain=walker", "algo=sail")
+    a = cfg.algo
+    assert (a.td_lr, a.policy_lr, a.td_minibatch, a.policy_start_episodes) == (1e-4, 1e-6, 16, 1000)
+    assert a.episodes_per_iteration == 1 and cfg.domain.num_envs == 16 and cfg.trainer.iterations == 15000
+    assert typed("domain=walker", "algo=sail", "algo.policy_lr=1e-5").algo.policy_lr == pytest.approx(1e-5)
+    g = typed("domain=gym", "algo=sail").algo
+    assert (g.td_lr, g.policy_lr, g.demo_batch_size, g.episodes_per_iteration) == (1e-4, 1e-5, 128, None)
+
+
+def test_options_an_algorithm_does_not_use_do_not_exist_for_it():
+    # the SAIL loop's knobs are not options of the supervised baseline, nor the collector of uniform replay
+    assert compose_config(["algo=bc"]).trainer.keys() == {"progress"}
+    assert "num_envs" not in compose_config(["algo=sail_uniform"]).domain
+    assert "td_minibatch" not in compose_config(["algo=sail"]).algo  # tabular f: per-transition TD
+    with pytest.raises(Exception, match="trainer.iterations"):
+        compose_config(["algo=bc", "trainer.iterations=5"])
+
+
+# ------------------------------------------------------------- renames
+def test_old_names_still_work_with_a_deprecation_warning():
+    with pytest.warns(DeprecationWarning, match="domain=bipedal is deprecated; use domain=walker"):
+        cfg = load_config(compose_config(["domain=bipedal", "algo=sail"]))
+    assert cfg.domain.name == "walker" and cfg.algo.td_lr == 1e-4  # the walker's SAIL defaults came along
+    with pytest.warns(DeprecationWarning, match="algo=supervised is deprecated; use algo=bc"):
+        assert load_config(compose_config(["algo=supervised"])).algo.name == "bc"
+    with pytest.warns(DeprecationWarning, match="first_state=wrap is deprecated"):
+        assert load_config(compose_config(["algo.first_state=wrap"])).algo.first_state == "restart"
+    with pytest.warns(DeprecationWarning, match="domain.sail_policy_lr is deprecated; use algo.policy_lr"):
+        cfg = load_config(compose_config(["domain=walker", "algo=sail", "domain.sail_policy_lr=1e-5"]))
+    assert cfg.algo.policy_lr == pytest.approx(1e-5)
+    # a sweep over old names is rewritten value by value
+    with pytest.warns(DeprecationWarning):
+        assert rewrite_overrides(["algo=supervised,sail"]) == ["algo=bc,sail"]
+    # the key that meant parallel envs on one domain and finished episodes on another: what it meant there
+    with pytest.warns(DeprecationWarning, match="trainer.episodes_per_iteration is deprecated"):
+        assert rewrite_overrides(["trainer.episodes_per_iteration=4"]) == [
+            "domain.num_envs=4", "algo.episodes_per_iteration=4"]
+        assert rewrite_overrides(["domain=bipedal", "trainer.episodes_per_iteration=2"])[1:] == [
+            "algo.episodes_per_iteration=2"]
+        assert rewrite_overrides(["domain=gym", "trainer.episodes_per_iteration=8"])[1:] == ["domain.num_envs=8"]
+
+
+# ------------------------------------------------------ every key is read
+@pytest.fixture(scope="module")
+def pendulum_demos(tmp_path_factory):
+    from torchrl_sail.data import save_demonstrations
+    from torchrl_sail.envs import make_gym_env
+
+    env = make_gym_env("Pendulum-v1", 1, seed=0)
+    with torch.no_grad():
+        roll = env.rollout(30)
+    torch.set_num_threads(1)
+    path = str(tmp_path_factory.mktemp("gym") / "pendulum")
+    save_demonstrations(roll.reshape(-1).select("observation", "action", "next"), path)
+    return path
+
+
+RACETRACK_SMALL = TINY + ["demos.episodes=5", "eval.episodes=10"]
+LOOP_SMALL = ["trainer.eval_interval=1", "trainer.checkpoint_interval=1"]
+SAIL_SMALL = ["trainer.iterations=2"] + LOOP_SMALL
+WALKER_SMALL = ["domain=walker", "domain.bc_epochs=1", "eval.episodes=1", "domain.eval_num_envs=1",
+                "domain.eval_workers=1"]
+
+PAIRS = {
+    ("racetrack", "bc"): [RACETRACK_SMALL + ["algo=bc"]],
+    ("racetrack", "sail"): [RACETRACK_SMALL + SAIL_SMALL + ["algo=sail", "domain.num_envs=2"]],
+    ("racetrack", "sail_reuse"): [RACETRACK_SMALL + LOOP_SMALL + ["algo=sail_reuse", "algo.sample_episodes=2"]],
+    ("racetrack", "sail_uniform"): [RACETRACK_SMALL + LOOP_SMALL + [
+        "algo=sail_uniform", "algo.sample_episodes=3", "algo.iterations=2", "algo.replay_episodes=2"]],
+    ("racetrack", "relent_irl"): [RACETRACK_SMALL + ["algo=relent_irl", "algo.sample_episodes=3", "algo.trials=1",
+                                                     "algo.iterations=5"]],
+    ("walker", "bc"): [WALKER_SMALL + ["algo=bc"], WALKER_SMALL + ["algo=bc", "mode=eval"]],
+    ("walker", "sail"): [WALKER_SMALL + SAIL_SMALL + [
+        "algo=sail", "algo.policy_start_episodes=0", "algo.episodes_per_iteration=null", "domain.num_envs=2",
+        "domain.collector=local", "domain.steps_per_batch=10", "domain.train_eval_episodes=1"],
+        WALKER_SMALL + ["algo=sail", "mode=eval"]],
+    ("gym", "bc"): [["domain=gym", "algo=bc", "domain.bc_epochs=1", "eval.episodes=1", "demos.path=DEMOS"]],
+    ("gym", "sail"): [["domain=gym", "algo=sail", "domain.bc_epochs=1", "eval.episodes=1", "demos.path=DEMOS",
+                       "domain.num_envs=2", "domain.steps_per_batch=5"] + SAIL_SMALL],
+}
+
+
+def _run_pair(runs, tmp_path, demos_path, extra=()):
+    """Run each override list of a pair; the reads of all of its runs; the unread composed keys."""
+    first = None
+    for i, overrides in enumerate(runs):
+        overrides = [o.replace("DEMOS", demos_path) for o in overrides] + QUIET + list(extra)
+        cfg = typed(*overrides)
+        if first is None:
+            first = cfg
+        else:  # the same options object: reads add up over the pair's runs (train, then eval)
+            assert object.__getattribute__(cfg, "_composed").keys() == object.__getattribute__(first, "_composed").keys()
+            object.__setattr__(first, "mode", cfg.mode)
+        run_experiment(first, str(tmp_path / f"run{i}"))
+    return unread_keys(first)
+
+
+def _quick_failure_rate(policy, episodes, **kwargs):
+    """A stand-in for the walker's traversals (tests/test_walker_experiment.py runs the real ones)."""
+    return {"failure_rate": 0.0, "success_rate": 1.0, "episodes": episodes, "falls": 0, "reached_end": episodes,
+            "timeouts": 0, "return_mean": 0.0, "length_mean": 1.0, **kwargs}
+
+
+@pytest.mark.parametrize("pair", sorted(PAIRS), ids=lambda p: f"{p[0]}-{p[1]}")
+def test_every_composed_option_is_read(pair, tmp_path, pendulum_demos, monkeypatch):
+    """Each domain x algorithm: a small run of it (and of mode=eval where the domain has it) reads every key.
+
+    The walker's options are read as in a real run; only its Box2D traversals are replaced.
+    """
+    if pair[0] == "walker":
+        monkeypatch.setattr("torchrl_sail.domains.walker.evaluate_failure_rate", _quick_failure_rate)
+    assert _run_pair(PAIRS[pair], tmp_path, pendulum_demos) == []
+
+
+def test_an_option_no_code_reads_is_reported(tmp_path, pendulum_demos):
+    # init_logit_scale sets SAIL's start; the supervised baseline alone never reads it
+    unread = _run_pair(PAIRS[("racetrack", "bc")], tmp_path, pendulum_demos, extra=["+domain.init_logit_scale=5"])
+    assert unread == ["domain.init_logit_scale"]
+
+
+def test_every_pair_is_covered():
+    from torchrl_sail.config import DOMAIN_OPTIONS
+
+    assert set(PAIRS) == {(d, a) for d, cls in DOMAIN_OPTIONS.items() for a in cls.algorithms}
+
+
+def test_walker_policy_lr_override_reaches_the_optimiser(tmp_path, monkeypatch):
+    """algo.policy_lr on the walker is the policy optimiser's rate (it used to be ignored)."""
+    from torchrl_sail import trainer as trainer_mod
+
+    seen = {}
+    real_init = trainer_mod.SAILTrainer.__init__
+
+    def spy(self, source, step, **kw):
+        seen["policy_lr"] = step.policy_optimizer.param_groups[0]["lr"]
+        seen["td_lr"] = step.td_updater.optimizer.param_groups[0]["lr"]
+        seen["minibatch"] = step.td_updater.minibatch
+        seen["policy_start"] = kw["policy_start_episodes"]
+        real_init(self, source, step, **kw)
+        self.iterations = 0  # no training needed to see the settings
+
+    monkeypatch.setattr(trainer_mod.SAILTrainer, "__init__", spy)
+    cfg = typed(*WALKER_SMALL, "algo=sail", "algo.policy_lr=1e-5", "trainer.eval_interval=0",
+                "trainer.checkpoint_interval=0", "domain.collector=local", "domain.num_envs=1", *QUIET)
+    run_experiment(cfg, str(tmp_path), logger=None)
+    assert seen == {"policy_lr": pytest.approx(1e-5), "td_lr": pytest.approx(1e-4), "minibatch": 16,
+                    "policy_start": 1000}
+    assert os.path.exists(tmp_path / "sail_policy.pt")
+
+
+def test_device_options_are_checked_before_any_work_and_cuda_runs_when_present(tmp_path):
+    """algo.device / algo.collector_device: a bad value or a missing GPU is one line before work starts;
+    with a GPU, the tiny racetrack SAIL run trains there and gives the CPU run's result."""
+    from torchrl_sail.app import run_app
+
+    tiny = ["domain=racetrack", "domain.track.width=7", "domain.track.height=8", "domain.track.off_x_max=5",
+            "domain.track.inner_x=[2,5]", "domain.track.max_steps=60", "trainer.iterations=3",
+            "trainer.eval_interval=0", "eval.episodes=20", "trainer.progress=false", "demos.episodes=5",
+            "logger.backend=none", "trainer.checkpoint_interval=0"]
+    with pytest.raises(ConfigError, match=r"algo.device='tpu' is not a device"):
+        load_config(compose_config([*tiny, "algo.device=tpu"]))
+    with pytest.raises(ConfigError, match=r"algo.collector_device='gpu' is not a device"):
+        load_config(compose_config([*tiny, "algo.collector_device=gpu"]))
+    if not torch.cuda.is_available():
+        with pytest.raises(ConfigError, match="no CUDA device is available"):
+            load_config(compose_config([*tiny, "algo.device=cuda"]))
+        pytest.skip("no CUDA device on this machine: the cuda run is not tried")
+    cpu = run_app(compose_config([*tiny, "algo.device=cpu"]), str(tmp_path / "cpu"))
+    gpu = run_app(compose_config([*tiny, "algo.device=cuda"]), str(tmp_path / "cuda"))
+    assert gpu["policies"]["sail"]["return_exact"] == pytest.approx(cpu["policies"]["sail"]["return_exact"], abs=1e-3)

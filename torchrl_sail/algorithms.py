@@ -1,0 +1,280 @@
+"""The algorithms of the ``sail`` app, written once for every domain.
+
+* ``bc``: the supervised baseline only (behaviour cloning; the racetrack's tabular supervised policy);
+* ``sail``: on-policy SAIL (Algorithm 1) from the supervised start;
+* ``sail_reuse``: off-policy SAIL reusing the last episodes of the current policy (paper 4.1.2 a);
+* ``sail_uniform``: off-policy SAIL from a fixed set of uniform-policy episodes (paper 4.1.2 b);
+* ``relent_irl``: the RelEntIRL baseline (tabular domains).
+
+Each builds the library's pieces (docs/architecture.md) from the typed ``algo`` and
+``trainer`` options and asks the :class:`~torchrl_sail.domains.Domain` for the rest.
+Which domain runs which algorithm is the domain options' ``algorithms`` (checked by
+:func:`~torchrl_sail.config.load_config`).
+
+Examples:
+    >>> from torchrl_sail.algorithms import ALGORITHMS
+    >>> sorted(ALGORITHMS)
+    ['bc', 'relent_irl', 'sail', 'sail_reuse', 'sail_uniform']
+"""
+from __future__ import annotations
+
+import logging
+import math
+import os
+import time
+from typing import ClassVar
+
+import torch
+
+from .config import AppConfig, ConfigError
+from .domains import Domain
+
+log = logging.getLogger("torchrl_sail")
+
+__all__ = ["Algorithm", "BC", "SAIL", "SAILReuse", "SAILUniform", "RelEntIRL", "ALGORITHMS", "make_algorithm"]
+
+
+class Algorithm:
+    """Runs one algorithm on a domain in ``mode=train``; :meth:`run` returns the results dict."""
+
+    name: ClassVar[str] = ""
+
+    def __init__(self, cfg: AppConfig, domain: Domain, logger=None) -> None:
+        self.cfg, self.domain, self.logger = cfg, domain, logger
+        self.opts = cfg.algo
+        self.seed = int(cfg.seed)
+
+    def run(self) -> dict:
+        """Demonstrations, references, the supervised baseline, then :meth:`train`."""
+        t_start = time.perf_counter()
+        d = self.domain
+        demos = d.demonstrations()
+        results = {**d.describe(demos), "algo": self.name, "policies": {}}
+        results["policies"].update(d.reference_policies())
+        supervised, extra = d.supervised(demos)
+        results.update(extra)
+        results["policies"][d.baseline_key] = d.evaluate(supervised)
+        self.train(demos, supervised, results)
+        results["wall_seconds"] = time.perf_counter() - t_start
+        self._log_final(results)
+        return results
+
+    def train(self, demos, supervised, results: dict) -> None:
+        """What the algorithm adds to the supervised baseline (nothing for ``bc``)."""
+
+    def _log_final(self, results: dict) -> None:
+        if self.logger is None:
+            return
+        for pol, metrics in results["policies"].items():
+            for k, v in metrics.items():
+                if isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v):
+                    self.logger.log_scalar(f"final/{pol}/{k}", float(v), step=0)
+
+
+class BC(Algorithm):
+    """The supervised baseline only."""
+
+    name = "bc"
+
+
+class _SAILBase(Algorithm):
+    """SAIL from the supervised start: losses, TD updater, policy step, hooks, checkpoint, results."""
+
+    def iterations(self) -> int:
+        raise NotImplementedError
+
+    def policy_start_episodes(self) -> int:
+        return 0
+
+    def make_source(self, actor, td_loss):
+        raise NotImplementedError
+
+    def train(self, demos, supervised, results: dict) -> None:
+        from .objectives import SAILObjective, StateDistGradLoss
+        from .trainer import SAILStep
+        from .updaters import MinibatchTD, SequentialTabularTD, StateDistMean
+
+        o, d = self.opts, self.domain
+        self.device = torch.device(str(o.device))
+        self.collector_device = None if o.collector_device is None else torch.device(str(o.collector_device))
+        actor = d.sail_start(demos, supervised).to(self.device)
+        f = d.make_grad_net(actor).to(self.device)
+        demos = demos.to(self.device)
+        td_loss = StateDistGradLoss(f, actor, gamma=float(o.gamma))
+        mu = StateDistMean(f, mode=str(o.mu_mode), decay=float(o.mu_decay))
+        objective = SAILObjective(actor, f, state_dist_mean=mu, state_coef=float(o.state_coef),
+                                  prior_weight=float(o.prior_weight))
+        if d.tabular:
+            td = SequentialTabularTD(td_loss, lr=float(o.td_lr), lr_decay=float(o.td_lr_decay))
+        else:
+            td = MinibatchTD(td_loss, torch.optim.RMSprop(td_loss.parameters(), lr=float(o.td_lr)),
+                             minibatch=o.td_minibatch, lr_decay=float(o.td_lr_decay))
+        policy_opt = torch.optim.RMSprop(objective.parameters(), lr=float(o.policy_lr))
+        source = self.make_source(actor, td_loss)
+        step = SAILStep(td, objective, policy_opt, demos, grad_net=f, demo_batch_size=o.demo_batch_size,
+                        generator=torch.Generator().manual_seed(self.seed))
+        self._run_trainer(source, step, actor, results)
+
+    def collector_devices(self) -> dict:
+        """TorchRL collector device arguments: the policy on ``device``, batches stored on
+        ``collector_device``, the environments on the CPU (none when everything is on the CPU)."""
+        storing = self.collector_device or self.device
+        if self.device.type == "cpu" and storing.type == "cpu":
+            return {}
+        return {"policy_device": self.device, "env_device": torch.device("cpu"), "storing_device": storing}
+
+    def replay_device(self):
+        """Where a replay buffer keeps its episodes: on the learner's device (None on the CPU: the default)."""
+        return None if self.device.type == "cpu" else self.device
+
+    def _run_trainer(self, source, step, actor, results: dict) -> None:
+        from .trainer import CheckpointHook, EvaluationHook, LoggingHook, ProgressHook, SAILTrainer
+        from .updaters import TDDivergenceError
+
+        tr, d = self.cfg.trainer, self.domain
+        path = os.path.join(d.run_dir, "checkpoint.pt")
+        hooks, eval_hook = [], None
+        if int(tr.eval_interval) > 0:
+            eval_hook = EvaluationHook(d.training_eval(actor), interval=int(tr.eval_interval))
+            hooks.append(eval_hook)
+        log_interval = int(tr.log_interval)
+        if self.logger is not None:
+            hooks.append(LoggingHook(self.logger, interval=log_interval))
+        interval = int(tr.checkpoint_interval)
+        if interval > 0:
+            hooks.append(CheckpointHook(path, interval))
+        if self.cfg.trainer.progress:
+            hooks.append(ProgressHook(interval=log_interval))
+        trainer = SAILTrainer(source, step, iterations=self.iterations(),
+                              policy_start_episodes=self.policy_start_episodes(), hooks=hooks)
+        try:
+            if self.cfg.resume:
+                CheckpointHook(path, max(1, interval)).load(trainer)
+                log.info("resumed from %s at iteration %d", path, trainer.state.iteration)
+            trainer.train()
+        except TDDivergenceError as err:  # a safe stop: the last good checkpoint stays, results are written
+            results.update(status="diverged", error=str(err), checkpoint=path)
+            return
+        finally:
+            source.shutdown()
+        actor.to("cpu")  # the domains evaluate and save on the CPU, where the environments step
+        d.after_training(actor, trainer)
+        results["policies"]["sail"] = d.evaluate(actor)
+        results["history"] = [] if eval_hook is None else eval_hook.history
+        results["timings"] = dict(trainer.timings, eval=0.0 if eval_hook is None else eval_hook.seconds,
+                                  iterations=trainer.state.iteration, frames=trainer.state.frames,
+                                  episodes=trainer.state.episodes)
+
+
+class SAIL(_SAILBase):
+    """On-policy SAIL: a collector of the current policy, restart-linked (Algorithm 1)."""
+
+    name = "sail"
+
+    def iterations(self) -> int:
+        return int(self.cfg.trainer.iterations)
+
+    def policy_start_episodes(self) -> int:
+        return int(self.opts.policy_start_episodes)
+
+    def make_source(self, actor, td_loss):
+        from .trainer import OnPolicySource
+
+        n = self.opts.episodes_per_iteration
+        return OnPolicySource(self.domain.make_collector(actor, **self.collector_devices()),
+                              episodes_per_iteration=None if n is None else int(n),
+                              first_state=str(self.opts.first_state))
+
+
+class _Replay(_SAILBase):
+    def _weigher(self, actor, td_loss):
+        from .data import OffPolicyWeights
+
+        w = self.opts.weights
+        weigher = OffPolicyWeights(actor, mode=str(w.mode), truncation=float(w.truncation), beta=float(w.beta),
+                                   trace_clip=None if w.trace_clip is None else float(w.trace_clip))
+        td_loss.set_keys(weight=weigher.out_key)
+        return weigher
+
+    def train(self, demos, supervised, results: dict) -> None:
+        results["sample_episodes"] = int(self.opts.sample_episodes)
+        super().train(demos, supervised, results)
+
+
+class SAILReuse(_Replay):
+    """Off-policy SAIL, paper 4.1.2 (a): one new episode per iteration, TD on the last ``replay_capacity``."""
+
+    name = "sail_reuse"
+
+    def iterations(self) -> int:
+        return int(self.opts.sample_episodes)  # one new episode per iteration
+
+    def policy_start_episodes(self) -> int:
+        return int(self.opts.policy_start_episodes)
+
+    def make_source(self, actor, td_loss):
+        from .data import EpisodeReplayBuffer
+        from .trainer import EpisodeReplaySource
+
+        weigher = self._weigher(actor, td_loss)
+        collector = self.domain.make_collector(actor, num_envs=1, **self.collector_devices())
+        replay = EpisodeReplayBuffer(int(self.opts.replay_capacity), self.domain.tabular_model().config.max_steps,
+                                     transform=weigher, seed=self.seed, device=self.replay_device())
+        return EpisodeReplaySource(replay, collector=collector, new_episodes=1,
+                                   sample_episodes=int(self.opts.replay_episodes))
+
+
+class SAILUniform(_Replay):
+    """Off-policy SAIL, paper 4.1.2 (b): a fixed set of uniform-policy episodes, no collection."""
+
+    name = "sail_uniform"
+
+    def iterations(self) -> int:
+        return int(self.opts.iterations)
+
+    def make_source(self, actor, td_loss):
+        from .data import EpisodeReplayBuffer
+        from .trainer import EpisodeReplaySource
+
+        weigher = self._weigher(actor, td_loss)
+        n = int(self.opts.sample_episodes)
+        replay = EpisodeReplayBuffer(n, self.domain.tabular_model().config.max_steps, transform=weigher,
+                                     seed=self.seed, device=self.replay_device())
+        replay.extend(self.domain.uniform_episodes(n, seed=self.seed + 777))
+        return EpisodeReplaySource(replay, collector=None, new_episodes=0,
+                                   sample_episodes=int(self.opts.replay_episodes))
+
+
+class RelEntIRL(Algorithm):
+    """RelEntIRL (Boularias et al. 2011) from uniform-policy samples, as the paper reports it."""
+
+    name = "relent_irl"
+
+    def train(self, demos, supervised, results: dict) -> None:
+        from .baselines.relent_irl import relent_irl_score
+
+        o, d = self.opts, self.domain
+        out = relent_irl_score(d.tabular_model(), demos, int(o.sample_episodes), trials=int(o.trials), seed=self.seed,
+                               supervised_score=results["policies"][d.baseline_key]["return_exact"],
+                               progress=bool(self.cfg.trainer.progress), epsilon=float(o.epsilon), lr=float(o.lr),
+                               iterations=int(o.iterations), discount=float(o.discount))
+        results["relent_irl"] = out
+        results["sample_episodes"] = int(o.sample_episodes)
+        results["policies"]["relent_irl"] = {
+            "return_exact": out["bounded_mean"],  # bounded below by supervised, per trial, as the paper reports
+            "return_exact_unbounded": out["mean"],
+            "return_std_over_trials": out["std"],
+            "trials": out["trials"],
+        }
+
+
+ALGORITHMS: dict[str, type[Algorithm]] = {cls.name: cls for cls in (BC, SAIL, SAILReuse, SAILUniform, RelEntIRL)}
+
+
+def make_algorithm(cfg: AppConfig, domain: Domain, logger=None) -> Algorithm:
+    """The algorithm ``cfg.algo.name`` names on ``domain``."""
+    allowed = type(cfg.domain).algorithms
+    if cfg.algo.name not in allowed:
+        raise ConfigError(f"algo={cfg.algo.name} is not available on domain={domain.name} "
+                          f"(choose one of: {', '.join(allowed)})")
+    return ALGORITHMS[cfg.algo.name](cfg, domain, logger)

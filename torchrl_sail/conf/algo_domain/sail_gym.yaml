@@ -1,0 +1,16 @@
+# @package _global_
+# SAIL on a gymnasium env.
+algo:
+  td_lr: 1.0e-4               # RMSprop for f_w
+  td_minibatch: 16            # transitions per f_w step (the paper's walker)
+  policy_lr: 1.0e-5           # RMSprop for the policy during SAIL
+  policy_start_episodes: 0
+  demo_batch_size: 128
+  episodes_per_iteration: null  # an iteration is one collector batch
+domain:
+  f_hidden: [64, 64]          # gradient network (ReLU)
+  num_envs: 8                 # parallel envs
+  steps_per_batch: 25
+trainer:
+  iterations: 200
+  eval_interval: 50

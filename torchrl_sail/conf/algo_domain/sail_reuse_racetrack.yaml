@@ -1,0 +1,5 @@
+# @package _global_
+# SAIL with episode reuse on the racetrack: the supervised start; one env collects.
+domain:
+  init_logit_scale: 10.0
+  steps_per_batch: 5

@@ -1,0 +1,5 @@
+# @package _global_
+defaults:
+  - sail_reuse_racetrack
+trainer:
+  eval_interval: 50

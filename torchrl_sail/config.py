@@ -1,0 +1,538 @@
+"""The typed schema of the ``sail`` app's configuration, and its validation.
+
+Hydra composes ``conf/`` (YAML, no types); :func:`load_config` then checks the
+result against the dataclasses below and returns them filled in. A wrong type,
+an out-of-range value, an unknown choice or an unknown key is a
+:class:`ConfigError` whose one-line message names the key and what it accepts,
+raised before any work starts.
+
+Which schema applies is chosen by ``domain.name`` and ``algo.name``
+(:data:`DOMAIN_OPTIONS`, :data:`ALGO_OPTIONS`). Fields typed ``Optional`` with a
+``None`` default are the ones only some domain x algorithm pairs compose (for
+example ``algo.td_minibatch``, for a neural ``f_w`` only): a pair's
+``conf/algo_domain/<algo>_<domain>.yaml`` adds them.
+
+Every option is read: each option group is an :class:`Options` dataclass that
+records which of its fields code has read. :func:`unread_keys` lists the keys of
+the composed configuration that nothing read; the app refuses a run with any
+(``tests/test_config.py`` checks every domain x algorithm pair).
+
+Examples:
+    >>> from torchrl_sail.config import ConfigError, load_config
+    >>> cfg = load_config({"domain": {"name": "racetrack"}, "algo": {"name": "sail", "mu_mode": "ema"}})
+    >>> cfg.algo.mu_mode, cfg.trainer.progress
+    ('ema', True)
+    >>> try:
+    ...     load_config({"domain": {"name": "racetrack"}, "algo": {"name": "sail", "mu_mode": "median"}})
+    ... except ConfigError as err:
+    ...     print(err)
+    algo.mu_mode='median' is not one of: batch, ema
+"""
+from __future__ import annotations
+
+import dataclasses
+import warnings
+from dataclasses import dataclass, field
+from typing import Any, ClassVar, List, Optional
+
+__all__ = [
+    "ConfigError",
+    "Options",
+    "AppConfig",
+    "DOMAIN_OPTIONS",
+    "ALGO_OPTIONS",
+    "ALGO_ALIASES",
+    "DOMAIN_ALIASES",
+    "MOVED_KEYS",
+    "SPLIT_MEANING",
+    "load_config",
+    "unread_keys",
+    "reset_reads",
+    "rewrite_overrides",
+]
+
+
+class ConfigError(ValueError):
+    """A configuration value the app cannot run with; the message is one line naming the key."""
+
+
+# ------------------------------------------------------------------ recording
+class Options:
+    """Base of the option dataclasses: remembers which fields have been read.
+
+    Reading a field (``opts.lr``) adds its name to the instance's read set;
+    :func:`unread_keys` compares that set with the composed configuration.
+    """
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "_read", set())
+
+    def __getattribute__(self, name: str):
+        if name[:1] != "_":
+            d = object.__getattribute__(self, "__dict__")
+            if name in d and "_read" in d:
+                d["_read"].add(name)
+        return object.__getattribute__(self, name)
+
+
+def _peek(obj, name: str):
+    """A field's value without recording the read."""
+    return object.__getattribute__(obj, name)
+
+
+def reset_reads(obj) -> None:
+    """Forget every recorded read below ``obj``."""
+    if isinstance(obj, Options):
+        _peek(obj, "_read").clear()
+        for f in dataclasses.fields(obj):
+            reset_reads(_peek(obj, f.name))
+
+
+def unread_keys(cfg: AppConfig, composed: dict | None = None) -> list[str]:
+    """Dotted keys of ``composed`` (default: what :func:`load_config` read) that no code has read."""
+    composed = _peek(cfg, "_composed") if composed is None else composed
+    out: list[str] = []
+
+    def walk(obj, tree: dict, prefix: str) -> None:
+        for key, value in tree.items():
+            path = f"{prefix}{key}"
+            if not isinstance(obj, Options) or not hasattr(obj, "__dataclass_fields__") or key not in obj.__dataclass_fields__:
+                out.append(path)
+                continue
+            child = _peek(obj, key)
+            if isinstance(child, Options) and isinstance(value, dict):
+                walk(child, value, path + ".")
+            elif key not in _peek(obj, "_read"):
+                out.append(path)
+
+    walk(cfg, composed, "")
+    return out
+
+
+# ------------------------------------------------------------ field helpers
+def _opt(default, *, doc: str = "", **checks):
+    """A field with checks: ``ge``, ``gt``, ``le``, ``lt``, ``choices``, ``each_choice``, ``each_ge``, ``aliases``."""
+    meta = dict(checks, doc=doc)
+    if isinstance(default, (list, dict)):
+        return field(default_factory=lambda: type(default)(default), metadata=meta)
+    return field(default=default, metadata=meta)
+
+
+def _sub(cls):
+    return field(default_factory=cls)
+
+
+# ------------------------------------------------------------------- groups
+@dataclass
+class DemosOptions(Options):
+    path: Optional[str] = _opt(None, doc="a demonstration dataset (racetrack: instead of generating; walker: "
+                                         "instead of the shipped one; gym: required)")
+    episodes: int = _opt(100, ge=1, doc="racetrack: oracle episodes to generate when path is null")
+    seed: int = _opt(0, ge=0, doc="racetrack: seed of the generated oracle episodes")
+
+
+@dataclass
+class EvalOptions(Options):
+    episodes: int = _opt(1000, ge=1, doc="evaluation episodes per policy")
+
+
+@dataclass
+class TrainerOptions(Options):
+    """The SAIL loop (``algo=sail``, ``sail_reuse``, ``sail_uniform``); ``progress`` for every algorithm."""
+
+    iterations: Optional[int] = _opt(None, ge=0, doc="on-policy SAIL iterations (the replay variants: algo.*)")
+    eval_interval: Optional[int] = _opt(None, ge=0, doc="iterations between evaluations (0: none)")
+    log_interval: Optional[int] = _opt(None, ge=1, doc="iterations between logged training metrics")
+    checkpoint_interval: Optional[int] = _opt(None, ge=0, doc="iterations between checkpoints (0: none)")
+    progress: bool = _opt(True, doc="progress bars")
+
+
+@dataclass
+class LoggerOptions(Options):
+    backend: str = _opt("csv", choices=("csv", "tensorboard", "wandb", "none"))
+    project: str = _opt("torchrl-sail", doc="wandb only")
+    exp_name: str = _opt("sail", doc="wandb only")
+
+
+# ------------------------------------------------------------------ domains
+@dataclass
+class TrackOptions(Options):
+    """:class:`~torchrl_sail.envs.RacetrackConfig`'s fields (the paper's track by default)."""
+
+    width: int = _opt(33, ge=1)
+    height: int = _opt(9, ge=1)
+    max_speed: int = _opt(2, ge=1)
+    fail_prob_fast: float = _opt(0.8, ge=0.0, le=1.0)
+    fail_prob_slow: float = _opt(0.1, ge=0.0, le=1.0)
+    start: List[int] = _opt([1, 6], length=2)
+    off_x_min: int = 0
+    off_y_min: int = 0
+    off_x_max: int = 31
+    off_y_max: int = 6
+    inner_x: List[int] = _opt([2, 31], length=2)
+    inner_y: List[int] = _opt([2, 6], length=2)
+    off_track_penalty: float = -0.1
+    finish_reward: float = 5.0
+    wrong_way_penalty: float = -5.0
+    finish_x_max: int = 3
+    finish_y: int = 5
+    off_track_finish_ends: bool = False
+    max_steps: int = _opt(500, ge=1, doc="step limit (truncation); the paper sets none")
+
+
+@dataclass
+class RacetrackOptions(Options):
+    algorithms: ClassVar[tuple] = ("bc", "sail", "sail_reuse", "sail_uniform", "relent_irl")
+    modes: ClassVar[tuple] = ("train",)
+
+    name: str = "racetrack"
+    oracle_gamma: float = _opt(0.99, gt=0.0, le=1.0, doc="discount of the oracle's value iteration")
+    track: TrackOptions = _sub(TrackOptions)
+    init_logit_scale: Optional[float] = _opt(None, ge=0.0, doc="SAIL's supervised start: this logit on the "
+                                                              "demonstrated action")
+    num_envs: Optional[int] = _opt(None, ge=1, doc="parallel envs of the on-policy collector")
+    steps_per_batch: Optional[int] = _opt(None, ge=1, doc="env steps per env per collector batch")
+
+
+@dataclass
+class WalkerCheckpoints(Options):
+    bc: str = ""
+    sail: str = ""
+    oracle: str = ""
+
+
+@dataclass
+class WalkerOptions(Options):
+    algorithms: ClassVar[tuple] = ("bc", "sail")
+    modes: ClassVar[tuple] = ("train", "eval")
+
+    name: str = "walker"
+    noise_std: float = _opt(0.1, ge=0.0, doc="torque noise N(0, std^2) ...")
+    noise_hold: int = _opt(5, ge=1, doc="... held for this many frames")
+    hidden: List[int] = _opt([100], each_ge=1, doc="policy MLP hidden sizes")
+    activation: str = _opt("tanh", choices=("tanh", "relu"))
+    exploration_std: float = _opt(0.1, gt=0.0, doc="the Gaussian policy's std (SAIL's exploration noise)")
+    bc_epochs: int = _opt(3000, ge=1)
+    bc_batch_size: int = _opt(128, ge=1)
+    bc_lr: float = _opt(1e-3, gt=0.0)
+    eval_num_envs: int = _opt(16, ge=1)
+    eval_workers: int = _opt(2, ge=1)
+    eval_policies: List[str] = _opt(["bc", "sail", "oracle"], each_choice=("bc", "sail", "oracle"))
+    checkpoints: WalkerCheckpoints = _sub(WalkerCheckpoints)
+    # SAIL on the walker (conf/algo_domain/sail_walker.yaml)
+    exploration_hold: Optional[int] = _opt(None, ge=1, doc="SAIL's exploration noise is held this many frames")
+    f_hidden: Optional[List[int]] = _opt(None, each_ge=1, doc="f_w's hidden sizes")
+    num_envs: Optional[int] = _opt(None, ge=1, doc="walkers of the SAIL collector")
+    steps_per_batch: Optional[int] = _opt(None, ge=1)
+    collector: Optional[str] = _opt(None, choices=("async", "local"))
+    train_eval_episodes: Optional[int] = _opt(None, ge=1, doc="traversals per evaluation during training")
+
+
+@dataclass
+class GymOptions(Options):
+    algorithms: ClassVar[tuple] = ("bc", "sail")
+    modes: ClassVar[tuple] = ("train",)
+
+    name: str = "gym"
+    env_id: str = "Pendulum-v1"
+    hidden: List[int] = _opt([64], each_ge=1)
+    policy_std: float = _opt(0.3, gt=0.0, doc="continuous actions: the Gaussian policy's fixed std")
+    bc_epochs: int = _opt(300, ge=1)
+    bc_lr: float = _opt(1e-3, gt=0.0)
+    # SAIL on gym (conf/algo_domain/sail_gym.yaml)
+    f_hidden: Optional[List[int]] = _opt(None, each_ge=1)
+    num_envs: Optional[int] = _opt(None, ge=1)
+    steps_per_batch: Optional[int] = _opt(None, ge=1)
+
+
+# --------------------------------------------------------------- algorithms
+@dataclass
+class BCOptions(Options):
+    name: str = "bc"
+
+
+@dataclass
+class SailCommon(Options):
+    """Knobs every SAIL variant reads."""
+
+    name: str = "sail"
+    gamma: float = _opt(1.0, ge=0.0, le=1.0, doc="1: eq. 5; < 1: eq. 6")
+    td_lr: float = _opt(0.1, gt=0.0, doc="f_w's learning rate (tabular: SGD per transition; neural: RMSprop)")
+    td_lr_decay: float = _opt(1.0, gt=0.0, doc="multiply td_lr by this every iteration")
+    td_minibatch: Optional[int] = _opt(None, ge=1, doc="neural f_w: transitions per optimiser step")
+    policy_lr: float = _opt(0.01, gt=0.0, doc="RMSprop for the policy")
+    demo_batch_size: Optional[int] = _opt(None, ge=1, doc="demonstrated pairs per policy step (null: all)")
+    state_coef: float = 1.0
+    prior_weight: float = _opt(0.0, ge=0.0)
+    mu_mode: str = _opt("batch", choices=("batch", "ema"))
+    mu_decay: float = _opt(0.99, ge=0.0, lt=1.0)
+    device: str = _opt("cpu", doc="where the policy, f_w, mu, the scores and the TD/policy steps run: cpu | cuda[:N]")
+    collector_device: Optional[str] = _opt(None, doc="where collected batches are stored (null: device); "
+                                                     "the environments step on the CPU")
+
+
+@dataclass
+class SailOptions(SailCommon):
+    policy_start_episodes: int = _opt(0, ge=0, doc="the policy moves after this many episodes")
+    episodes_per_iteration: Optional[int] = _opt(20, ge=1, doc="finished episodes that end an iteration "
+                                                               "(null: one collector batch)")
+    first_state: str = _opt("restart", choices=("restart", "none"), aliases={"wrap": "restart"})
+
+
+@dataclass
+class OffPolicyWeightsOptions(Options):
+    mode: str = _opt("trace", choices=("trace", "rho", "none"))
+    truncation: float = _opt(10.0, gt=0.0)
+    beta: float = _opt(0.9, ge=0.0, lt=1.0)
+    trace_clip: Optional[float] = _opt(10.0, ge=1.0)
+
+
+@dataclass
+class SailReuseOptions(SailCommon):
+    name: str = "sail_reuse"
+    sample_episodes: int = _opt(1000, ge=1, doc="episodes of the current policy (= iterations)")
+    replay_capacity: int = _opt(20, ge=1)
+    replay_episodes: int = _opt(20, ge=1)
+    policy_start_episodes: int = _opt(0, ge=0)
+    weights: OffPolicyWeightsOptions = _sub(OffPolicyWeightsOptions)
+
+
+@dataclass
+class SailUniformOptions(SailCommon):
+    name: str = "sail_uniform"
+    sample_episodes: int = _opt(1000, ge=1, doc="the fixed set of uniform-policy episodes")
+    replay_episodes: int = _opt(4, ge=1)
+    iterations: int = _opt(600, ge=0)
+    weights: OffPolicyWeightsOptions = _sub(OffPolicyWeightsOptions)
+
+
+@dataclass
+class RelEntIRLOptions(Options):
+    name: str = "relent_irl"
+    sample_episodes: int = _opt(1000, ge=1)
+    trials: int = _opt(20, ge=1)
+    epsilon: float = _opt(0.1, ge=0.0, doc="L1 bound of the dual")
+    lr: float = _opt(1.0, gt=0.0, doc="subgradient step, decayed as lr / sqrt(k + 1)")
+    iterations: int = _opt(1000, ge=1)
+    discount: float = _opt(0.9, gt=0.0, le=1.0, doc="per-step discount of the feature counts")
+
+
+DOMAIN_OPTIONS: dict[str, type] = {"racetrack": RacetrackOptions, "walker": WalkerOptions, "gym": GymOptions}
+ALGO_OPTIONS: dict[str, type] = {"bc": BCOptions, "sail": SailOptions, "sail_reuse": SailReuseOptions,
+                                 "sail_uniform": SailUniformOptions, "relent_irl": RelEntIRLOptions}
+#: Old names that still work, with a DeprecationWarning.
+DOMAIN_ALIASES = {"bipedal": "walker"}
+ALGO_ALIASES = {"supervised": "bc"}
+#: Keys that moved: old -> new (rewritten on the command line with a warning).
+MOVED_KEYS: dict[str, str] = {
+    "domain.f_lr": "algo.td_lr",
+    "domain.sail_policy_lr": "algo.policy_lr",
+    "domain.td_minibatch": "algo.td_minibatch",
+    "domain.policy_start_episodes": "algo.policy_start_episodes",
+    "domain.demo_batch_size": "algo.demo_batch_size",
+    "algo.init_logit_scale": "domain.init_logit_scale",
+    "trainer.steps_per_batch": "domain.steps_per_batch",
+}
+#: ``trainer.episodes_per_iteration`` meant parallel envs on one domain and finished episodes on another;
+#: it was split into ``domain.num_envs`` and ``algo.episodes_per_iteration``. What it meant, per domain:
+SPLIT_KEY = "trainer.episodes_per_iteration"
+SPLIT_MEANING = {"racetrack": ("domain.num_envs", "algo.episodes_per_iteration"),
+                 "walker": ("algo.episodes_per_iteration",), "gym": ("domain.num_envs",)}
+
+
+@dataclass
+class AppConfig(Options):
+    """The whole configuration; ``domain`` and ``algo`` hold the chosen schemas."""
+
+    domain: Any = None
+    algo: Any = None
+    seed: int = _opt(0, ge=0)
+    mode: str = _opt("train", choices=("train", "eval"))
+    resume: bool = _opt(False, doc="continue from <run dir>/checkpoint.pt")
+    demos: DemosOptions = _sub(DemosOptions)
+    eval: EvalOptions = _sub(EvalOptions)
+    trainer: TrainerOptions = _sub(TrainerOptions)
+    logger: LoggerOptions = _sub(LoggerOptions)
+
+
+# --------------------------------------------------------------- validation
+def _deprecated(msg: str) -> None:
+    warnings.warn(msg, DeprecationWarning, stacklevel=3)
+
+
+def _fmt(value) -> str:
+    return repr(value) if not isinstance(value, float) else f"{value:g}"
+
+
+def _check_value(path: str, value, meta: dict):
+    if value is None:
+        return value
+    aliases = meta.get("aliases") or {}
+    if isinstance(value, str) and value in aliases:
+        _deprecated(f"{path}={value} is deprecated; use {path}={aliases[value]}")
+        value = aliases[value]
+    choices = meta.get("choices")
+    if choices is not None and value not in choices:
+        raise ConfigError(f"{path}={value!r} is not one of: {', '.join(choices)}")
+    for op, test, word in (("ge", lambda v, b: v >= b, ">="), ("gt", lambda v, b: v > b, ">"),
+                           ("le", lambda v, b: v <= b, "<="), ("lt", lambda v, b: v < b, "<")):
+        if op in meta and not test(value, meta[op]):
+            raise ConfigError(f"{path}={_fmt(value)} must be {word} {meta[op]}")
+    if "length" in meta and len(value) != meta["length"]:
+        raise ConfigError(f"{path}={list(value)} must have {meta['length']} entries")
+    if "each_ge" in meta:
+        for v in value:
+            if v < meta["each_ge"]:
+                raise ConfigError(f"{path}={list(value)}: every entry must be >= {meta['each_ge']}")
+    if "each_choice" in meta:
+        for v in value:
+            if v not in meta["each_choice"]:
+                raise ConfigError(f"{path}: {v!r} is not one of: {', '.join(meta['each_choice'])}")
+    return value
+
+
+def _check(obj: Options, prefix: str) -> None:
+    for f in dataclasses.fields(obj):
+        path = f"{prefix}{f.name}"
+        value = _peek(obj, f.name)
+        if isinstance(value, Options):
+            _check(value, path + ".")
+            continue
+        new = _check_value(path, value, dict(f.metadata))
+        if new is not value:
+            object.__setattr__(obj, f.name, new)
+
+
+def _one_line_omegaconf(err) -> str:
+    key = getattr(err, "full_key", None) or ""
+    first = next((ln.strip() for ln in str(err).splitlines() if ln.strip()), type(err).__name__)
+    return f"{key}: {first}" if key else first
+
+
+def _check_device(path: str, value) -> None:
+    """A torch device string this machine has (checked before any work starts)."""
+    if value is None:
+        return
+    import torch
+
+    try:
+        dev = torch.device(str(value))
+    except (RuntimeError, ValueError):
+        raise ConfigError(f"{path}={value!r} is not a device: use cpu, cuda or cuda:N") from None
+    if dev.type not in ("cpu", "cuda"):
+        raise ConfigError(f"{path}={value!r}: only cpu and cuda devices are supported")
+    if dev.type == "cuda":
+        if not torch.cuda.is_available():
+            raise ConfigError(f"{path}={value}: no CUDA device is available on this machine")
+        if dev.index is not None and dev.index >= torch.cuda.device_count():
+            raise ConfigError(f"{path}={value}: this machine has {torch.cuda.device_count()} CUDA device(s)")
+
+
+def load_config(cfg) -> AppConfig:
+    """Validate a composed configuration (a ``DictConfig`` or plain dict); return it typed.
+
+    Raises :class:`ConfigError` with a one-line message naming the key.
+    """
+    from omegaconf import DictConfig, OmegaConf
+    from omegaconf.errors import ConfigKeyError, OmegaConfBaseException
+
+    if isinstance(cfg, DictConfig):
+        try:
+            container = OmegaConf.to_container(cfg, resolve=True)
+        except OmegaConfBaseException as err:
+            raise ConfigError(_one_line_omegaconf(err)) from None
+    else:
+        container = OmegaConf.to_container(OmegaConf.create(cfg), resolve=True)
+    container = {k: v for k, v in container.items() if k != "hydra"}
+    for group, table, aliases in (("domain", DOMAIN_OPTIONS, DOMAIN_ALIASES), ("algo", ALGO_OPTIONS, ALGO_ALIASES)):
+        node = container.get(group)
+        if not isinstance(node, dict) or "name" not in node:
+            raise ConfigError(f"{group}.name is missing (choose {group}=" + "|".join(table) + ")")
+        if node["name"] in aliases:
+            _deprecated(f"{group}={node['name']} is deprecated; use {group}={aliases[node['name']]}")
+            node["name"] = aliases[node["name"]]
+        if node["name"] not in table:
+            raise ConfigError(f"{group}={node['name']!r} is not one of: {', '.join(table)}")
+    dcls, acls = DOMAIN_OPTIONS[container["domain"]["name"]], ALGO_OPTIONS[container["algo"]["name"]]
+    schema = OmegaConf.structured(AppConfig)
+    schema.domain = OmegaConf.structured(dcls)
+    schema.algo = OmegaConf.structured(acls)
+    try:
+        merged = OmegaConf.merge(schema, container)
+        typed = OmegaConf.to_object(merged)
+    except ConfigKeyError as err:
+        key = getattr(err, "full_key", "") or ""
+        parent = key.rsplit(".", 1)[0] if "." in key else ""
+        label = {"": "the config", "domain": f"domain={dcls().name}", "algo": f"algo={acls().name}"}.get(parent, parent)
+        node = OmegaConf.select(schema, parent) if parent else schema
+        if node is None or not hasattr(node, "keys"):
+            raise ConfigError(f"unknown key {key!r}") from None
+        raise ConfigError(f"unknown key {key!r}: {label} takes {', '.join(map(str, node.keys()))}") from None
+    except OmegaConfBaseException as err:
+        raise ConfigError(_one_line_omegaconf(err)) from None
+    _check(typed, "")
+    domain, algo = typed.domain, typed.algo
+    for key in ("device", "collector_device"):
+        if key in getattr(algo, "__dataclass_fields__", {}):
+            _check_device(f"algo.{key}", _peek(algo, key))
+    if algo.name not in domain.algorithms:
+        raise ConfigError(f"algo={algo.name} is not available on domain={domain.name} "
+                          f"(choose one of: {', '.join(domain.algorithms)})")
+    if typed.mode not in domain.modes:
+        raise ConfigError(f"mode={typed.mode} is not available on domain={domain.name} "
+                          f"(it has: {', '.join(domain.modes)})")
+    object.__setattr__(typed, "_composed", container)
+    reset_reads(typed)
+    return typed
+
+
+# ---------------------------------------------------------- command line
+def _split(arg: str):
+    prefix = ""
+    for p in ("++", "+", "~"):
+        if arg.startswith(p):
+            prefix, arg = p, arg[len(p):]
+            break
+    key, sep, value = arg.partition("=")
+    return prefix, key, sep, value
+
+
+def rewrite_overrides(overrides: list[str]) -> list[str]:
+    """Old names on a command line -> new ones, with a DeprecationWarning each.
+
+    ``domain=bipedal`` -> ``domain=walker``, ``algo=supervised`` -> ``algo=bc`` (also inside
+    a comma sweep), and the keys of :data:`MOVED_KEYS`; a key that was split raises
+    :class:`ConfigError` naming its successors.
+    """
+    out = []
+    domain = "racetrack"
+    for arg in overrides:
+        prefix, key, sep, value = _split(arg)
+        if key == "domain" and sep:
+            domain = DOMAIN_ALIASES.get(value, value).removesuffix("_quick")
+    for arg in overrides:
+        prefix, key, sep, value = _split(arg)
+        if not sep or key.startswith("hydra"):
+            out.append(arg)
+            continue
+        if key == SPLIT_KEY:
+            if domain not in SPLIT_MEANING:
+                raise ConfigError(f"{key} was split: use domain.num_envs (parallel envs) and "
+                                  "algo.episodes_per_iteration (finished episodes that end an iteration)")
+            new = SPLIT_MEANING[domain]
+            _deprecated(f"{key} is deprecated; on domain={domain} it is {' and '.join(new)}")
+            out.extend(f"{prefix}{k}={value}" for k in new)
+            continue
+        if key in ("domain", "algo") and prefix == "":
+            aliases = DOMAIN_ALIASES if key == "domain" else ALGO_ALIASES
+            parts = value.split(",")
+            if any(p in aliases for p in parts):
+                new = ",".join(aliases.get(p, p) for p in parts)
+                _deprecated(f"{key}={value} is deprecated; use {key}={new}")
+                arg = f"{key}={new}"
+        elif key in MOVED_KEYS:
+            new_key = MOVED_KEYS[key]
+            _deprecated(f"{key} is deprecated; use {new_key}")
+            arg = f"{prefix}{new_key}={value}"
+        out.append(arg)
+    return out

@@ -1,0 +1,123 @@
+"""The Domain protocol: what the algorithms (:mod:`torchrl_sail.algorithms`) need from a domain.
+
+A domain is built from the typed configuration (:class:`~torchrl_sail.config.AppConfig`)
+and a run directory; building it does no work (no env, no value iteration), so a
+wrong option is reported before anything runs. The algorithms then ask it, in order,
+for the demonstrations, the supervised (BC) policy, SAIL's start, the gradient
+network ``f_w``, a collector, an evaluation, a figure.
+
+Options are read where they are used, so an option a run does not use stays unread;
+``tests/test_config.py`` checks that every composed option of every domain x algorithm
+pair is read by some run of that pair.
+"""
+from __future__ import annotations
+
+import contextlib
+from collections.abc import Callable
+from typing import Any, ClassVar
+
+import torch
+from tensordict import TensorDictBase
+
+from ..config import AppConfig, ConfigError
+
+__all__ = ["Domain", "preserve_num_threads"]
+
+
+@contextlib.contextmanager
+def preserve_num_threads():
+    """Restore torch's thread count on exit (TorchRL's multi-process collectors lower it)."""
+    n = torch.get_num_threads()
+    try:
+        yield
+    finally:
+        if torch.get_num_threads() != n:
+            torch.set_num_threads(n)
+
+
+class Domain:
+    """Base class of the domains; subclasses set the class attributes and override the methods.
+
+    Attributes:
+        name: the ``domain=`` name.
+        tabular: ``f_w`` is a table (per-transition TD, :class:`~torchrl_sail.updaters.SequentialTabularTD`);
+            otherwise a network (:class:`~torchrl_sail.updaters.MinibatchTD`).
+        baseline_key: ``results["policies"]`` key of the supervised (BC) policy.
+        figure: file name of the figure :meth:`plot` draws (None: none).
+    """
+
+    name: ClassVar[str] = ""
+    tabular: ClassVar[bool] = False
+    baseline_key: ClassVar[str] = "supervised"
+    figure: ClassVar[str | None] = None
+
+    def __init__(self, cfg: AppConfig, run_dir: str) -> None:
+        self.cfg, self.run_dir = cfg, run_dir
+        self.opts = cfg.domain
+        self.seed = int(cfg.seed)
+        self.progress = bool(cfg.trainer.progress)
+
+    # --------------------------------------------------------------- data
+    def demonstrations(self) -> TensorDictBase:
+        """The flat demonstrations ``[N]`` (``observation``, ``action``); may build the domain first."""
+        raise NotImplementedError
+
+    def describe(self, demos: TensorDictBase) -> dict:
+        """The first entries of ``results.json`` (domain, demonstrations, ...)."""
+        return {"domain": self.name, "demo_steps": int(demos.batch_size.numel())}
+
+    def reference_policies(self) -> dict[str, dict]:
+        """Evaluations of reference policies (the racetrack's oracle); none by default."""
+        return {}
+
+    # ------------------------------------------------ supervised and start
+    def supervised(self, demos: TensorDictBase) -> tuple[Any, dict]:
+        """The supervised baseline: ``(policy, extra results)``; ``policy`` goes to :meth:`evaluate`."""
+        raise NotImplementedError
+
+    def sail_start(self, demos: TensorDictBase, supervised_policy) -> Any:
+        """SAIL's actor (a TorchRL ``ProbabilisticActor``) from the supervised start (Algorithm 1, line 2)."""
+        raise NotImplementedError
+
+    # ------------------------------------------------------- SAIL's pieces
+    def make_grad_net(self, actor) -> Any:
+        """``f_w``: a ``TensorDictModule`` writing ``state_dist_grad`` (``[|theta|]`` per state)."""
+        raise NotImplementedError
+
+    def make_collector(self, actor, *, num_envs: int | None = None, **devices):
+        """A TorchRL collector of ``actor`` (with the domain's exploration), ``[num_envs, T]`` batches.
+
+        ``num_envs=None``: the domain's ``num_envs`` option. ``devices`` are TorchRL's collector
+        device arguments (``policy_device``, ``env_device``, ``storing_device``), passed through.
+        """
+        raise NotImplementedError
+
+    def uniform_episodes(self, episodes: int, seed: int) -> list[TensorDictBase]:
+        """Episodes of the uniform policy with behaviour log-probs (off-policy SAIL)."""
+        raise ConfigError(f"domain={self.name} has no uniform-policy episodes")
+
+    def tabular_model(self):
+        """The exact model (``.mdp``, ``.config.max_steps``) of a tabular domain."""
+        raise ConfigError(f"domain={self.name} is not tabular")
+
+    def training_eval(self, actor) -> Callable[[int], dict]:
+        """``fn(iteration) -> dict``: the evaluation during training (learning curve)."""
+        raise NotImplementedError
+
+    def after_training(self, actor, trainer) -> None:
+        """Called once training ended (the walker writes its policy file)."""
+
+    # ---------------------------------------------------------- evaluation
+    def evaluate(self, policy) -> dict:
+        """The final evaluation of a policy (``eval.episodes`` episodes)."""
+        raise NotImplementedError
+
+    def evaluate_checkpoints(self) -> dict:
+        """``mode=eval``: evaluate saved policies, no training."""
+        raise ConfigError(f"mode=eval is not available on domain={self.name}")
+
+    def finalize(self, results: dict) -> None:
+        """Last touches to ``results`` before they are written (none by default)."""
+
+    def plot(self, results: dict, path: str) -> None:
+        """Draw :attr:`figure` from ``results``."""

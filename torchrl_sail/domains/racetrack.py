@@ -1,0 +1,235 @@
+"""The racetrack domain (paper section 4.1, Figs. 1 and 2): ``domain=racetrack``.
+
+An exact tabular MDP (:mod:`torchrl_sail.envs.racetrack`): the oracle is value
+iteration on the model, the demonstrations are its seeded episodes, the supervised
+baseline is the paper's tabular one (the demonstrated action where demonstrated,
+uniform elsewhere), SAIL starts from a softmax table with ``init_logit_scale`` on the
+demonstrated actions and learns a dense tabular ``f_w``. A policy's **return** is the
+oracle's reward summed over an episode within the step limit: ``return_mean`` /
+``return_std`` over ``eval.episodes`` Monte-Carlo episodes, ``return_exact`` by dynamic
+programming.
+
+Public helpers: :func:`build_racetrack`, :func:`oracle_demonstrations`,
+:func:`evaluate_policy`, :func:`uniform_episodes`.
+"""
+from __future__ import annotations
+
+import logging
+import os
+
+import torch
+from tensordict import TensorDict
+from torchrl.envs.utils import ExplorationType, set_exploration_type
+
+from ..baselines import tabular_supervised_logits, tabular_supervised_policy
+from ..config import ConfigError
+from ..data import DemonstrationError, load_demonstrations, save_demonstrations
+from ..envs import RacetrackConfig, make_racetrack, optimal_policy
+from ..modules import make_tabular_actor, make_tabular_grad_net
+from ..tabular import finite_horizon_return, sample_episodes
+from .base import Domain
+
+log = logging.getLogger(__name__)
+
+__all__ = ["RacetrackDomain", "build_racetrack", "oracle_demonstrations", "evaluate_policy", "uniform_episodes",
+           "track_config"]
+
+
+def track_config(track) -> RacetrackConfig:
+    """A :class:`RacetrackConfig` from ``domain.track`` (typed options, a mapping or a DictConfig)."""
+    import dataclasses
+
+    if dataclasses.is_dataclass(track):
+        kwargs = {f.name: getattr(track, f.name) for f in dataclasses.fields(RacetrackConfig)}
+    else:
+        from omegaconf import OmegaConf
+
+        kwargs = OmegaConf.to_container(track, resolve=True) if OmegaConf.is_config(track) else dict(track or {})
+    for key in ("start", "inner_x", "inner_y"):
+        if key in kwargs:
+            kwargs[key] = tuple(kwargs[key])
+    try:
+        return RacetrackConfig(**kwargs)
+    except (TypeError, ValueError) as err:
+        raise ConfigError(f"domain.track: {err}") from None
+
+
+def build_racetrack(domain_cfg) -> tuple:
+    """``(racetrack, oracle_actions [S])`` from the ``domain`` options (``track``, ``oracle_gamma``)."""
+    track = domain_cfg.track if hasattr(domain_cfg, "track") else domain_cfg.get("track")
+    rt = make_racetrack(track_config(track))
+    actions, _ = optimal_policy(rt, gamma=float(domain_cfg.oracle_gamma))
+    return rt, actions
+
+
+def oracle_demonstrations(rt, oracle_actions: torch.Tensor, episodes: int, seed: int) -> TensorDict:
+    """``episodes`` seeded oracle episodes through the TorchRL env, as a flat TensorDict.
+
+    Each step keeps ``observation``, ``action``, the ``next`` entries and the
+    episode index ``episode``; steps after an episode's end are dropped.
+    """
+    logits = torch.nn.functional.one_hot(oracle_actions, rt.num_actions).float() * 20.0
+    actor = make_tabular_actor(rt.mdp.num_states, rt.num_actions, logits)
+    env = rt.make_env(num_envs=episodes, seed=seed)
+    with set_exploration_type(ExplorationType.DETERMINISTIC), torch.no_grad():
+        roll = env.rollout(rt.config.max_steps, actor, break_when_any_done=False, break_when_all_done=True)
+    done = roll.get(("next", "done")).squeeze(-1)
+    # keep steps up to and including each row's first done
+    before = (done.cumsum(-1) - done.long()) == 0
+    roll.set("episode", torch.arange(episodes)[:, None].expand_as(done).clone())
+    keep = roll[before]
+    return keep.select("observation", "action", "episode", "next").clone()
+
+
+def evaluate_policy(rt, probs: torch.Tensor, oracle_actions: torch.Tensor, *, episodes: int, seed: int) -> dict:
+    """Return and Fig. 1a soft counts of a tabular policy ``probs [S, A]``.
+
+    ``return_mean`` / ``return_std`` come from ``episodes`` Monte-Carlo episodes with
+    the step limit; ``return_exact`` is the exact expected return (dynamic programming,
+    same limit). The soft counts sum ``pi(a*(s) | s)`` over all grid states and over
+    the states visited in those episodes.
+    """
+    G = rt.num_grid_states
+    limit = rt.config.max_steps
+    stats = sample_episodes(rt.mdp, probs, episodes, limit, seed=seed)
+    mass = probs[torch.arange(G), oracle_actions[:G]].double()
+    visited = stats.visited[:G]
+    return {
+        "return_mean": float(stats.returns.mean()),
+        "return_std": float(stats.returns.std(unbiased=False)),
+        "return_exact": finite_horizon_return(rt.mdp, probs, limit),
+        "episodes": int(episodes),
+        "finish_rate": float(stats.terminated.double().mean()),
+        "mean_length": float(stats.lengths.double().mean()),
+        "optimal_action_mass_all": float(mass.sum()),
+        "optimal_action_mass_visited": float(mass[visited].sum()),
+        "states_all": int(G),
+        "states_visited": int(visited.sum()),
+        "chance_all": float(G / rt.num_actions),
+        "chance_visited": float(visited.sum()) / rt.num_actions,
+        "max_steps": int(limit),
+    }
+
+
+def uniform_episodes(rt, episodes: int, seed: int) -> list:
+    """``episodes`` episodes of the uniform policy through the TorchRL env (with behaviour log-probs)."""
+    actor = make_tabular_actor(rt.mdp.num_states, rt.num_actions)  # zero logits: uniform
+    env = rt.make_env(num_envs=episodes, seed=seed)
+    with set_exploration_type(ExplorationType.RANDOM), torch.no_grad():
+        roll = env.rollout(rt.config.max_steps, actor, break_when_any_done=False, break_when_all_done=True)
+    done = roll.get(("next", "done")).squeeze(-1)
+    first_end = done.int().argmax(-1).tolist()  # the step limit guarantees a done in every row
+    return [roll[n, : e + 1].clone() for n, e in enumerate(first_end)]
+
+
+def _probs(policy) -> torch.Tensor:
+    """``[S, A]`` probabilities of a probability table or a tabular actor."""
+    if isinstance(policy, torch.Tensor):
+        return policy
+    from ..modules import TabularSoftmaxPolicy
+
+    for m in policy.modules():
+        if isinstance(m, TabularSoftmaxPolicy):
+            return m.probs()
+    raise TypeError("not a tabular policy: no TabularSoftmaxPolicy inside")
+
+
+class RacetrackDomain(Domain):
+    """The racetrack for the algorithms; builds the track and its oracle on first use."""
+
+    name = "racetrack"
+    tabular = True
+    baseline_key = "supervised"
+    figure = "fig1.png"
+
+    def __init__(self, cfg, run_dir: str) -> None:
+        super().__init__(cfg, run_dir)
+        self._rt = self._oracle = None
+        self.demo_path = None
+
+    @property
+    def rt(self):
+        if self._rt is None:
+            self._rt, self._oracle = build_racetrack(self.opts)
+        return self._rt
+
+    @property
+    def oracle_actions(self) -> torch.Tensor:
+        self.rt  # noqa: B018 - builds it
+        return self._oracle
+
+    def tabular_model(self):
+        return self.rt
+
+    # --------------------------------------------------------------- data
+    def demonstrations(self):
+        from torchrl.data import Categorical
+
+        rt, spec = self.rt, Categorical(self.rt.num_actions)
+        demos_opts = self.cfg.demos
+        path = demos_opts.path
+        if path:
+            demos = load_demonstrations(path, action_spec=spec)
+            obs = demos.get("observation")
+            if obs.is_floating_point() or obs.min() < 0 or obs.max() >= rt.mdp.num_states:
+                raise DemonstrationError(
+                    f"demonstrations key 'observation' must hold state indices in [0, {rt.mdp.num_states})")
+        else:
+            demos = oracle_demonstrations(rt, self.oracle_actions, int(demos_opts.episodes), int(demos_opts.seed))
+            path = os.path.join(self.run_dir, "demos")
+            save_demonstrations(demos, path)
+            demos = load_demonstrations(path, action_spec=spec)
+        self.demo_path = path
+        log.info("racetrack: %d states, %d demonstration steps in %s", rt.mdp.num_states, demos.numel(), path)
+        return demos
+
+    def describe(self, demos) -> dict:
+        return {"domain": self.name, "demonstrations": self.demo_path, "demo_steps": int(demos.numel())}
+
+    def reference_policies(self) -> dict:
+        probs = torch.nn.functional.one_hot(self.oracle_actions, self.rt.num_actions).float()
+        return {"optimal": self.evaluate(probs)}
+
+    # ------------------------------------------------ supervised and start
+    def supervised(self, demos):
+        probs, _ = tabular_supervised_policy(demos, self.rt.mdp.num_states, self.rt.num_actions)
+        return probs, {}
+
+    def sail_start(self, demos, supervised_policy):
+        S, A = self.rt.mdp.num_states, self.rt.num_actions
+        logits = tabular_supervised_logits(demos, S, A, logit_scale=float(self.opts.init_logit_scale))
+        return make_tabular_actor(S, A, logits)
+
+    # ------------------------------------------------------- SAIL's pieces
+    def make_grad_net(self, actor):
+        S, A = self.rt.mdp.num_states, self.rt.num_actions
+        return make_tabular_grad_net(S, S * A)
+
+    def make_collector(self, actor, *, num_envs: int | None = None, **devices):
+        from ..trainer import ResumableCollector
+
+        n = int(self.opts.num_envs if num_envs is None else num_envs)
+        env = self.rt.make_env(num_envs=n, seed=self.seed)
+        return ResumableCollector(env, actor, frames_per_batch=n * int(self.opts.steps_per_batch), total_frames=-1,
+                                  **devices)
+
+    def uniform_episodes(self, episodes: int, seed: int) -> list:
+        return uniform_episodes(self.rt, episodes, seed)
+
+    def training_eval(self, actor):
+        rt = self.rt
+
+        def fn(iteration: int) -> dict:
+            return {"return_exact": finite_horizon_return(rt.mdp, _probs(actor), rt.config.max_steps)}
+
+        return fn
+
+    # ---------------------------------------------------------- evaluation
+    def evaluate(self, policy) -> dict:
+        return evaluate_policy(self.rt, _probs(policy), self.oracle_actions, episodes=int(self.cfg.eval.episodes),
+                               seed=self.seed + 10_000)
+
+    def plot(self, results: dict, path: str) -> None:
+        from ..plots import plot_fig1
+
+        plot_fig1(results, path)
