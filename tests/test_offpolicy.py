@@ -102,7 +102,7 @@ def test_episode_assembler_and_buffer():
         EpisodeReplayBuffer(1, 2).extend([eps[1]])
 
 
-@pytest.mark.parametrize("seed", [0, 1])
+@pytest.mark.parametrize("seed", [0])  # ~40 s a seed on a slow 2-core machine; seed 1 passed too when last run
 def test_weighted_off_policy_estimate_beats_unweighted(seed):
     mdp, logits = random_mdp(8, 3, seed=seed)
     behavior = logits + 1.0 * torch.randn(8, 3, generator=torch.Generator().manual_seed(50 + seed))

@@ -396,7 +396,7 @@ def test_constructor_argument_errors():
 
 
 # ------------------------------------------------------------ TD convergence
-CASES = [(8, 2, 0), (10, 3, 1), (9, 2, 2)]
+CASES = [(8, 2, 0), (10, 3, 1)]  # (tests/test_reference_sail.py and test_convergence.py check more MDPs, faster)
 TRANSITIONS = 200_000  # measured: ~5-6% error, ~4-5 s per run on this machine
 
 

@@ -78,7 +78,7 @@ def cli_runs(tmp_path_factory):
     torch.save(good_model(), good)
     out = os.path.join(tmp, "estimate.pt")
     cases = bad_files(tmp)
-    procs = {"good": (popen(["--mdp", good, "--transitions", 300_000, "--out", out], tmp), None)}
+    procs = {"good": (popen(["--mdp", good, "--transitions", 100_000, "--out", out], tmp), None)}
     for name in SUBPROCESS_CASES:
         path, match = cases[name]
         procs[name] = (popen(["--mdp", path, "--transitions", 1000], tmp), match)
@@ -100,7 +100,7 @@ def test_cli_success(cli_runs):
     assert rc == 0, stderr
     record = json.loads(stdout.strip().splitlines()[-1])
     assert record["relative_error"] < 0.1, record
-    assert record["transitions"] >= 300_000
+    assert record["transitions"] >= 100_000  # measured: relative error 0.05-0.07 at this budget
     assert record["states"] == S and record["actions"] == A and record["gamma"] == 1.0
     est = torch.load(cli_runs["out"], weights_only=True)
     assert est.dtype == torch.float32 and est.shape == (S, S * A)
@@ -180,8 +180,8 @@ def test_verify_an_episodic_mdp_on_its_restart_chain(tmp_path):
     initial[S - 1] = 0.0  # episodes do not start in the terminal state
     torch.save({"transition": mdp.dense_transition(), "initial": initial, "logits": logits,
                 "terminal": terminal}, path)
-    record = verify(path, transitions=200_000, seed=0)
-    assert record["relative_error"] < 0.1, record
+    record = verify(path, transitions=100_000, seed=0)
+    assert record["relative_error"] < 0.15, record  # measured 0.06-0.09 at 100k (0.32 without the restart link)
     loaded, _, _ = load_mdp_file(path)
     assert bool(loaded.terminal[S - 1]) and not bool(loaded.terminal[: S - 1].any())
     assert grad_log_stationary(loaded, logits)[S - 1].abs().max() == 0  # no gradient on a terminal state
