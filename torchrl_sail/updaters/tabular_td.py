@@ -1,6 +1,8 @@
 """Per-transition in-place TD for a tabular ``f_w``: eq. 5 / 6 exactly, in collection order."""
 from __future__ import annotations
 
+import math
+
 import torch
 from tensordict import TensorDictBase
 
@@ -10,10 +12,6 @@ from ..scores import TabularSoftmaxScore
 from .divergence import check_weights, raise_nonfinite
 
 __all__ = ["SequentialTabularTD"]
-
-# rows checked for finiteness at a time (bounds the temporary of the check)
-_CHECK_ROWS = 256
-
 
 class SequentialTabularTD:
     """Plain per-transition SGD on a tabular ``f``, in place, in the given order.
@@ -147,6 +145,7 @@ class SequentialTabularTD:
             return dst
 
         score_fn = loss.score_fn
+        s_list, sn_list, gain_list = s.tolist(), sn.tolist(), gains.tolist()
         if loss.tensor_keys.score not in td.keys(True) and isinstance(score_fn, TabularSoftmaxScore):
             bs, vals = score_fn.blocks(td)
             A = vals.shape[-1]
@@ -156,23 +155,25 @@ class SequentialTabularTD:
             if table.is_contiguous():  # block s of row s' as one slice of the flat table
                 flat = table.view(-1)
                 offsets = (sn * P + bs * A).tolist()
-                for si, ni, c, o, v in zip(s.tolist(), sn.tolist(), gains.tolist(), offsets, scaled):
+                for si, ni, c, o, v in zip(s_list, sn_list, gain_list, offsets, scaled):
                     bootstrap(si, ni, c)
                     flat[o : o + A].add_(v)
             else:
-                for si, ni, c, lo, v in zip(s.tolist(), sn.tolist(), gains.tolist(), (bs * A).tolist(), scaled):
+                for si, ni, c, lo, v in zip(s_list, sn_list, gain_list, (bs * A).tolist(), scaled):
                     bootstrap(si, ni, c)
                     table[ni, lo : lo + A].add_(v)
         else:
             g = loss.scores(td)
             if not bool(torch.isfinite(g).all()):
                 raise_nonfinite(owner, loss, td)
-            for si, ni, c, gi in zip(s.tolist(), sn.tolist(), gains.tolist(), g.unbind(0)):
+            for si, ni, c, gi in zip(s_list, sn_list, gain_list, g.unbind(0)):
                 for d, (a, b) in zip(bootstrap(si, ni, c), bounds):
                     d.add_(gi[a:b] if n_pieces > 1 else gi, alpha=c)
-        # every row written (each destination once), in bounded chunks
-        written = torch.unique(sn)
-        for chunk in written.split(_CHECK_ROWS):
-            if not bool(torch.isfinite(table.index_select(0, chunk)).all()):
-                raise_nonfinite(owner, loss, td)
-        return {"td_transitions": int(s.numel())}
+        # every row written, each once, through the cached row views: a row's sum is finite exactly
+        # when the row is (NaN and inf propagate; a finite row overflows its float32 sum only far past
+        # any value TD reaches before diverging), and one reduction costs a fifth of torch.isfinite
+        for ni in set(sn_list):
+            for piece in pieces_of(ni):
+                if not math.isfinite(piece.sum().item()):
+                    raise_nonfinite(owner, loss, td)
+        return {"td_transitions": len(s_list)}
