@@ -61,13 +61,25 @@ def _flatten_workers(batch: TensorDictBase) -> TensorDictBase:
     return batch.reshape(-1, batch.shape[-1]) if batch.ndim > 2 else batch
 
 
+class _CollectorStream:
+    """The collector's batches, one at a time, across iterations (``[W, N, T]`` flattened to ``[W*N, T]``)."""
+
+    collector = None
+    _stream = None
+
+    def _next_batch(self) -> TensorDictBase:
+        if self._stream is None:
+            self._stream = iter(self.collector)
+        return _flatten_workers(next(self._stream))
+
+
 def _is_multiprocess(collector) -> bool:
     from torchrl.collectors import MultiCollector
 
     return isinstance(collector, MultiCollector)
 
 
-class OnPolicySource:
+class OnPolicySource(_CollectorStream):
     """Batches of the current policy from a TorchRL collector, restart-linked.
 
     Each iteration pulls ``[N, T]`` batches until ``episodes_per_iteration``
@@ -100,11 +112,6 @@ class OnPolicySource:
         self.observation_keys = tuple(observation_keys)
         self.linker = RestartLinker(self.observation_keys)
         self._stream = None
-
-    def _next_batch(self) -> TensorDictBase:
-        if self._stream is None:
-            self._stream = iter(self.collector)
-        return _flatten_workers(next(self._stream))
 
     def iteration(self) -> Iterator[Transitions]:
         """The parts of one iteration: one per collector batch."""
@@ -139,7 +146,7 @@ class OnPolicySource:
         self._stream = None
 
 
-class EpisodeReplaySource:
+class EpisodeReplaySource(_CollectorStream):
     """Off-policy SAIL (paper 4.1.2): TD on whole episodes sampled from a replay buffer.
 
     Each iteration first adds ``new_episodes`` finished episodes of the current
@@ -184,11 +191,6 @@ class EpisodeReplaySource:
         self.observation_keys = tuple(observation_keys)
         self.assembler = EpisodeAssembler()
         self._stream = None
-
-    def _next_batch(self) -> TensorDictBase:
-        if self._stream is None:
-            self._stream = iter(self.collector)
-        return _flatten_workers(next(self._stream))
 
     def iteration(self) -> Iterator[Transitions]:
         new, frames = [], 0
