@@ -231,3 +231,17 @@ def test_device_options_are_checked_before_any_work_and_cuda_runs_when_present(t
     cpu = run_app(compose_config([*tiny, "algo.device=cpu"]), str(tmp_path / "cpu"))
     gpu = run_app(compose_config([*tiny, "algo.device=cuda"]), str(tmp_path / "cuda"))
     assert gpu["policies"]["sail"]["return_exact"] == pytest.approx(cpu["policies"]["sail"]["return_exact"], abs=1e-3)
+
+
+def test_track_options_mirror_the_racetrack_config():
+    """domain.track's typed schema repeats RacetrackConfig's fields and defaults: they must not drift apart."""
+    import dataclasses
+
+    from torchrl_sail.config import TrackOptions
+    from torchrl_sail.envs import RacetrackConfig
+
+    ours = {f.name: getattr(TrackOptions(), f.name) for f in dataclasses.fields(TrackOptions)}
+    theirs = {f.name: getattr(RacetrackConfig(), f.name) for f in dataclasses.fields(RacetrackConfig)}
+    assert sorted(ours) == sorted(theirs)
+    for name, value in theirs.items():
+        assert (list(value) if isinstance(value, tuple) else value) == ours[name], name
