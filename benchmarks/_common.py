@@ -47,3 +47,19 @@ def print_table(title: str, rates: dict[str, list[float]], reference: str, unit:
         lo, hi = min(rates[n]), max(rates[n])
         print(f"{n:<{width}}{m:>16,.0f}{m / ref:>13.2f}x   {lo:,.0f}..{hi:,.0f}")
     return med
+
+
+def machine_line() -> str:
+    """``lscpu``'s model name, the core count and ``uptime`` (load average): print it with every figure."""
+    import os
+    import platform
+    import subprocess
+
+    def sh(cmd: str) -> str:
+        try:
+            return subprocess.run(cmd, shell=True, capture_output=True, text=True, timeout=10).stdout.strip()
+        except (OSError, subprocess.SubprocessError):
+            return ""
+
+    model = sh("lscpu | grep -m1 'Model name'").split(":", 1)[-1].strip() or platform.processor()
+    return f"machine: {model}, {os.cpu_count()} cores; uptime: {sh('uptime')}"

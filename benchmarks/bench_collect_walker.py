@@ -15,7 +15,7 @@ resetting fallen walkers, and count environment frames per second:
   for batches, so this is the rate collection can feed the learner at.
 
 Then the trainer itself (``trainer_e2e_*``): ``SAILTrainer`` iterations with the neural
-``f`` (TD minibatches of 16, RMSprop) on top of each collector, frames per second of wall
+``f`` (TD minibatches of 16, RMSprop, the default ``FlatMLPTD``) on top of each collector, frames per second of wall
 time, to show how much of the run collection costs.
 
 Run: ``python benchmarks/bench_collect_walker.py [--frames 16000] [--repeats 3]``.
@@ -30,7 +30,7 @@ import time
 import _common  # noqa: F401  (puts the checkout on sys.path)
 import numpy as np
 import torch
-from _common import interleaved, print_table
+from _common import interleaved, machine_line, print_table
 
 from torchrl_sail.domains.walker import make_exploration_policy, make_walker_collector, make_walker_policy
 
@@ -106,6 +106,7 @@ def main() -> None:
         "trainer_async": functools.partial(collector_frames, asyn, batches),
     }
     rates = interleaved(variants, args.repeats)
+    print(machine_line())
     print_table(f"Noisy walker collection, 24-100-4 policy with held exploration ({args.frames} frames a run)",
                 rates, "raw_gymnasium_1env", "frames/s")
     local.shutdown()
@@ -119,7 +120,7 @@ def main() -> None:
     from torchrl_sail.objectives import SAILObjective, StateDistGradLoss
     from torchrl_sail.scores import num_parameters
     from torchrl_sail.trainer import OnPolicySource, SAILStep, SAILTrainer
-    from torchrl_sail.updaters import MinibatchTD
+    from torchrl_sail.updaters import make_minibatch_td
 
     e2e = {}
     for name, asynchronous in (("trainer_e2e_local", False), ("trainer_e2e_async", True)):
@@ -130,8 +131,7 @@ def main() -> None:
         coll = make_walker_collector(make_exploration_policy(actor, HOLD, seed=0), 16, asynchronous=asynchronous,
                                      seed=0, steps_per_batch=50)
         torch.set_num_threads(1)
-        step = SAILStep(MinibatchTD(td_loss, torch.optim.RMSprop(td_loss.parameters(), lr=1e-4), minibatch=16),
-                        objective, torch.optim.RMSprop(objective.parameters(), lr=1e-6), demos, grad_net=f)
+        step = SAILStep(make_minibatch_td(td_loss, lr=1e-4, minibatch=16), objective, torch.optim.RMSprop(objective.parameters(), lr=1e-6), demos, grad_net=f)
         trainer = SAILTrainer(OnPolicySource(coll), step, iterations=batches)
         trainer.run_iteration()  # warm-up
         t0 = time.perf_counter()

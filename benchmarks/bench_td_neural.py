@@ -1,39 +1,58 @@
-"""TD-step throughput of ``StateDistGradLoss`` for a neural ``f`` (the walker setting).
+"""TD-step cost for a neural ``f`` (the walker setting), against the floor of its arithmetic.
 
-``f = make_mlp_grad_net(24, P, hidden=(80, 80))`` and the paper's policy
-``make_gaussian_actor(24, 4, hidden=(100,), std=0.1)`` (fixed noise, so
-``P = |theta| = 2904``; with ``learn_std=True`` it would be 2908). One TD step =
-closed-form scores (``GaussianMLPScore``, computed inside the loss) +
-``StateDistGradLoss.forward`` + backward + ``torch.optim.RMSprop(lr=1e-4)``
-step, at batch sizes 16 (the paper's minibatch) and 256.
+``f = make_mlp_grad_net(24, P, hidden=(80, 80), input_norm=True)`` (243,704 weights) and the
+paper's policy ``make_gaussian_actor(24, 4, hidden=(100,), std=0.1)`` (``P = |theta| = 2904``).
+One TD step at minibatch 16 = the scores ``g(s, a)``, ``f(s)`` without gradient, ``f(s')``
+with it, the semi-gradient backward and one RMSprop step (lr 1e-4).
 
-Reference, in the same run: the same math in plain torch (an ``nn.Sequential``
-``f``, the closed-form scores written inline, the semi-gradient loss
-``0.5 ||sg(gamma f(s) + g) - f(s')||^2`` by hand, the same optimiser).
-The optimiser is tried as RMSprop's default CPU loop and with
-``foreach=True`` (RMSprop has no ``fused`` option in this torch).
+**The floor**, each part timed alone in this run:
 
-Then the score functions alone (samples/s): a per-sample autograd loop (the
-reference), ``FuncScore`` (vmap of grad), ``GaussianMLPScore``, and for
-information the inline closed form of the TD reference (``torch.cat`` of
-batched outer products, fixed to this 1-hidden-layer shape).
+* the GEMMs of the two forwards and the backward (``[32 x 24] -> 80 -> 80 -> 2904`` for both
+  states stacked, then the weight gradients and the hidden-layer input gradients of the
+  ``s'`` half: about 31 MFLOP), into preallocated outputs;
+* one optimiser pass over the 243,704 weights: RMSprop's arithmetic on flat buffers
+  (four in-place ops), and, where a C++ compiler is present, the same pass as one
+  ``torch.compile``-d loop; the faster counts.
 
-Run: ``python benchmarks/bench_td_neural.py [--quick] [--threads N]``.
+floor = GEMMs + optimiser pass. Each variant below is reported as transitions/s and as the
+fraction of the floor it reaches (floor time per step / its time per step; 1.0 = the floor).
+
+**Variants**, same run, alternated:
+
+* ``plain torch (autograd)``: the reference, the same math in plain torch (an
+  ``nn.Sequential`` ``f``, the closed-form scores inline, the loss by hand,
+  ``torch.optim.RMSprop``), per minibatch;
+* ``README path``: ``StateDistGradLoss`` + ``torch.optim.RMSprop`` (default and
+  ``foreach=True``), per minibatch: what a TorchRL user writes;
+* ``trainer: FlatMLPTD``: what the trainer runs (``make_minibatch_td``, the default for an
+  MLP ``f``), called on an iteration's 1,520 transitions (95 minibatches, scores included);
+  ``compile=True`` too where a compiler is present; and ``MinibatchTD`` + RMSprop, the
+  trainer's previous step, called the same way.
+
+Before timing, ``FlatMLPTD`` and ``MinibatchTD`` + ``torch.optim.RMSprop`` run the same
+three iterations at float64 from the same ``f``; the run stops if their weights differ by
+more than 1e-10. Then the score functions alone (samples/s).
+
+Run: ``python benchmarks/bench_td_neural.py [--quick] [--threads N] [--no-compile]``.
 The figures are only comparable within one run (shared, noisy machine).
 """
 from __future__ import annotations
 
 import argparse
+import copy
+import shutil
+import sys
 
 import _common  # noqa: F401  (puts the checkout on sys.path)
 import torch
-from _common import interleaved, print_table
+from _common import interleaved, machine_line, median, print_table
 from tensordict import TensorDict
 from torch import nn
 
 from torchrl_sail.modules import GaussianMLP, make_gaussian_actor, make_mlp_grad_net
 from torchrl_sail.objectives import StateDistGradLoss
 from torchrl_sail.scores import FuncScore, GaussianMLPScore, num_parameters
+from torchrl_sail.updaters import FlatMLPTD, MinibatchTD, make_minibatch_td
 
 OBS, ACT, STD = 24, 4, 0.1
 
@@ -133,14 +152,86 @@ def check_agreement(actor, net: GaussianMLP, P: int) -> tuple[float, float]:
     return ds, dl
 
 
+ITER = 1520  # transitions per walker iteration (22.8M frames / 15000 iterations)
+MB = 16
+
+
+class Floor:
+    """The step's GEMMs and one RMSprop pass on flat buffers, each alone, preallocated."""
+
+    def __init__(self, P: int, gen: torch.Generator):
+        sizes = [(80, OBS), (80,), (80, 80), (80,), (P, 80), (P,)]
+        n = sum(torch.Size(z).numel() for z in sizes)
+        self.n = n
+        self.flat = torch.randn(n, generator=gen) * 0.05
+        self.grad = torch.randn(n, generator=gen) * 1e-3
+        self.sa = torch.rand(n, generator=gen) * 1e-6
+        self.denom = torch.empty(n)
+        views, o = [], 0
+        for z in sizes:
+            k = torch.Size(z).numel()
+            views.append((self.flat[o:o + k].view(z), self.grad[o:o + k].view(z)))
+            o += k
+        (self.W1, self.g1), (self.b1, _), (self.W2, self.g2), (self.b2, _), (self.W3, self.g3), (self.b3, _) = views
+        self.X = torch.randn(2 * MB, OBS, generator=gen)
+        self.h1, self.h2, self.out = torch.empty(2 * MB, 80), torch.empty(2 * MB, 80), torch.empty(2 * MB, P)
+        self.D = torch.randn(MB, P, generator=gen) * 1e-2
+        self.dh2, self.dh1 = torch.empty(MB, 80), torch.empty(MB, 80)
+        self.flops = 2 * (2 * MB * (OBS * 80 + 80 * 80 + 80 * P)) + 2 * MB * (80 * P + P * 80 + 80 * 80 + 80 * 80 + 80 * OBS)
+
+    def gemms(self) -> None:
+        B = MB
+        torch.addmm(self.b1, self.X, self.W1.t(), out=self.h1)
+        torch.addmm(self.b2, self.h1, self.W2.t(), out=self.h2)
+        torch.addmm(self.b3, self.h2, self.W3.t(), out=self.out)
+        torch.mm(self.D.t(), self.h2[B:], out=self.g3)
+        torch.mm(self.D, self.W3, out=self.dh2)
+        torch.mm(self.dh2.t(), self.h1[B:], out=self.g2)
+        torch.mm(self.dh2, self.W2, out=self.dh1)
+        torch.mm(self.dh1.t(), self.X[B:], out=self.g1)
+
+    def rmsprop(self) -> None:
+        self.sa.mul_(0.99).addcmul_(self.grad, self.grad, value=0.01)
+        torch.sqrt(self.sa, out=self.denom)
+        self.denom.add_(1e-8)
+        self.flat.addcdiv_(self.grad, self.denom, value=-1e-4)
+
+
+def _rmsprop_fused(flat, grad, sa, lr: float):
+    sa.mul_(0.99).addcmul_(grad, grad, value=0.01)
+    flat.addcdiv_(grad, sa.sqrt().add_(1e-8), value=-lr)
+
+
+def check_flat_agreement(actor64, P: int) -> float:
+    """Max weight difference of FlatMLPTD and MinibatchTD + RMSprop after 3 iterations, float64."""
+    fs, ups = [], []
+    for flat in (False, True):
+        torch.manual_seed(5)
+        f = make_mlp_grad_net(OBS, P, hidden=(80, 80), input_norm=True, zero_last=False).to(torch.float64)
+        loss = StateDistGradLoss(f, actor64)
+        ups.append(FlatMLPTD(loss, lr=1e-4, minibatch=MB) if flat else
+                   MinibatchTD(loss, torch.optim.RMSprop(loss.parameters(), lr=1e-4), minibatch=MB))
+        fs.append(f)
+    batch = torch.cat(make_batches(5, 37, torch.Generator().manual_seed(4))).to(torch.float64)
+    for _ in range(3):
+        for u in ups:
+            u(batch)
+            u.end_iteration()
+    return max((p - q).abs().max().item() for p, q in zip(*(f.parameters() for f in fs)))
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--quick", action="store_true", help="fewer steps and repeats")
     p.add_argument("--threads", type=int, default=1)
     p.add_argument("--repeats", type=int, default=None)
+    p.add_argument("--no-compile", action="store_true", help="skip the torch.compile variants")
     args = p.parse_args()
     torch.set_num_threads(args.threads)
     repeats = args.repeats or (3 if args.quick else 7)
+    compile_ok = not args.no_compile and (shutil.which("g++") or shutil.which("cc")) is not None
+    print(machine_line())
+    print(f"command: python benchmarks/bench_td_neural.py {' '.join(sys.argv[1:])}")
     torch.manual_seed(0)
     gen = torch.Generator().manual_seed(0)
 
@@ -148,30 +239,83 @@ def main() -> None:
     net = next(m for m in actor.modules() if isinstance(m, GaussianMLP))
     P = num_parameters(actor)
     ds, dl = check_agreement(actor, net, P)
-    print(f"agreement check: max score difference {ds:.1e}, loss difference {dl:.1e} (ours vs plain torch)")
-    if not (ds < 1e-3 and dl < 1e-3 * 10):
-        raise SystemExit("ours and the reference disagree: the timings below would be meaningless")
+    dflat = check_flat_agreement(copy.deepcopy(actor).to(torch.float64), P)
+    print(f"agreement: max score difference {ds:.1e}, loss difference {dl:.1e} (ours vs plain torch); "
+          f"FlatMLPTD vs MinibatchTD + RMSprop after 3 iterations at float64: max weight difference {dflat:.1e}")
+    if not (ds < 1e-3 and dl < 1e-3 * 10 and dflat < 1e-10):
+        raise SystemExit("the variants disagree: the timings below would be meaningless")
     print(f"|theta| = {P}, f: {OBS}-80-80-{P} ({sum(q.numel() for q in make_mlp_grad_net(OBS, P).parameters()):,} weights); "
           f"{torch.get_num_threads()} torch thread(s); median of {repeats} alternated repeats")
 
-    opts = {"RMSprop": {}, "RMSprop(foreach)": {"foreach": True}}
-    for batch in (16, 256):
-        steps = (50 if batch == 16 else 10) * (1 if args.quick else 4)
-        batches = make_batches(steps, batch, gen)
-        variants = {}
-        for oname, okw in opts.items():
-            for label, cls in (("plain torch", PlainTD), ("ours", OursTD)):
-                runner = (cls(net, P, okw) if cls is PlainTD else cls(actor, P, okw))
+    # ------------------------------------------------------------- the floor
+    floor = Floor(P, gen)
+    k = 100 if args.quick else 300
 
-                def run(runner=runner):
-                    for b in batches:
-                        runner.step(b)
-                    return steps * batch
+    def loop(fn):
+        def run():
+            for _ in range(k):
+                fn()
+            return k
+        return run
 
-                variants[f"{label}, {oname}"] = run
-        rates = interleaved(variants, repeats)
-        print_table(f"TD step (scores + loss + backward + optimiser step), batch {batch}",
-                    rates, "plain torch, RMSprop", "transitions/s")
+    parts = {"GEMMs (2 forwards + backward)": loop(floor.gemms), "RMSprop pass, flat eager (4 ops)": loop(floor.rmsprop)}
+    if compile_ok:
+        fused = torch.compile(_rmsprop_fused, fullgraph=True, dynamic=False)
+        parts["RMSprop pass, torch.compile (one loop)"] = loop(lambda: fused(floor.flat, floor.grad, floor.sa, 1e-4))
+    rates = interleaved(parts, repeats)
+    ms = {n: 1e3 / median(v) for n, v in rates.items()}
+    opt_ms = min(v for n, v in ms.items() if n.startswith("RMSprop"))
+    floor_ms = ms["GEMMs (2 forwards + backward)"] + opt_ms
+    print(f"\nfloor of one TD step at minibatch {MB} (each part alone)")
+    for n, v in ms.items():
+        extra = f"   {floor.flops / 1e6:.1f} MFLOP, {floor.flops / v / 1e6:.1f} GFLOP/s" if n.startswith("GEMMs") else \
+            f"   {floor.n:,} weights"
+        print(f"  {n:<42}{v:8.3f} ms{extra}")
+    print(f"  {'floor = GEMMs + fastest optimiser pass':<42}{floor_ms:8.3f} ms  = {MB / floor_ms * 1e3:,.0f} transitions/s")
+
+    # ------------------------------------------------------------- the steps
+    per_mb = 40 if args.quick else 120
+    batches = make_batches(per_mb, MB, gen)
+    iteration = torch.cat(make_batches(ITER // MB, MB, gen))
+    variants = {}
+    for label, okw in (("plain torch (autograd), RMSprop", {}), ("README path: StateDistGradLoss + RMSprop", {}),
+                       ("README path: StateDistGradLoss + RMSprop(foreach)", {"foreach": True})):
+        runner = PlainTD(net, P, okw) if label.startswith("plain") else OursTD(actor, P, okw)
+
+        def run(runner=runner):
+            for b in batches:
+                runner.step(b)
+            return per_mb * MB
+
+        variants[label] = run
+
+    def trainer_variant(make):
+        loss = StateDistGradLoss(make_mlp_grad_net(OBS, P, hidden=(80, 80), input_norm=True), actor)
+        updater = make(loss)
+        updater(iteration)
+        updater.end_iteration()
+
+        def run():
+            updater(iteration)
+            updater.end_iteration()
+            return ITER
+
+        return run
+
+    variants["trainer: FlatMLPTD (default)"] = trainer_variant(lambda loss: make_minibatch_td(loss, lr=1e-4, minibatch=MB))
+    if compile_ok:
+        variants["trainer: FlatMLPTD(compile=True)"] = trainer_variant(
+            lambda loss: FlatMLPTD(loss, lr=1e-4, minibatch=MB, compile=True))
+    variants["trainer before: MinibatchTD + RMSprop"] = trainer_variant(
+        lambda loss: MinibatchTD(loss, torch.optim.RMSprop(loss.parameters(), lr=1e-4), minibatch=MB))
+    rates = interleaved(variants, repeats)
+    med = print_table(f"TD step at minibatch {MB} (scores + forwards + backward + RMSprop)", rates,
+                      "plain torch (autograd), RMSprop", "transitions/s")
+    floor_rate = MB / floor_ms * 1e3
+    print(f"\nfraction of the floor ({floor_rate:,.0f} transitions/s = {floor_ms:.3f} ms per step):")
+    for n, r in med.items():
+        print(f"  {n:<52}{r / floor_rate:6.2f}   ({MB / r * 1e3:.2f} ms per step)")
+    print(machine_line())
 
     for batch in (16, 256):
         td = make_batches(1, batch, gen)[0]

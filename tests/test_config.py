@@ -196,7 +196,8 @@ def test_walker_policy_lr_override_reaches_the_optimiser(tmp_path, monkeypatch):
 
     def spy(self, source, step, **kw):
         seen["policy_lr"] = step.policy_optimizer.param_groups[0]["lr"]
-        seen["td_lr"] = step.td_updater.optimizer.param_groups[0]["lr"]
+        seen["td_lr"] = step.td_updater.lr
+        seen["td_updater"] = type(step.td_updater).__name__
         seen["minibatch"] = step.td_updater.minibatch
         seen["policy_start"] = kw["policy_start_episodes"]
         real_init(self, source, step, **kw)
@@ -207,7 +208,12 @@ def test_walker_policy_lr_override_reaches_the_optimiser(tmp_path, monkeypatch):
                 "trainer.checkpoint_interval=0", "domain.collector=local", "domain.num_envs=1", *QUIET)
     run_experiment(cfg, str(tmp_path), logger=None)
     assert seen == {"policy_lr": pytest.approx(1e-5), "td_lr": pytest.approx(1e-4), "minibatch": 16,
-                    "policy_start": 1000}
+                    "policy_start": 1000, "td_updater": "FlatMLPTD"}
+    seen.clear()
+    run_experiment(typed(*WALKER_SMALL, "algo=sail", "algo.td_impl=autograd", "trainer.eval_interval=0",
+                         "trainer.checkpoint_interval=0", "domain.collector=local", "domain.num_envs=1", *QUIET),
+                   str(tmp_path / "autograd"), logger=None)
+    assert seen["td_updater"] == "MinibatchTD" and seen["td_lr"] == pytest.approx(1e-4)
     assert os.path.exists(tmp_path / "sail_policy.pt")
 
 

@@ -92,7 +92,7 @@ class _SAILBase(Algorithm):
     def train(self, demos, supervised, results: dict) -> None:
         from .objectives import SAILObjective, StateDistGradLoss
         from .trainer import SAILStep
-        from .updaters import MinibatchTD, SequentialTabularTD, StateDistMean
+        from .updaters import SequentialTabularTD, StateDistMean, make_minibatch_td
 
         o, d = self.opts, self.domain
         self.device = torch.device(str(o.device))
@@ -107,8 +107,8 @@ class _SAILBase(Algorithm):
         if d.tabular:
             td = SequentialTabularTD(td_loss, lr=float(o.td_lr), lr_decay=float(o.td_lr_decay))
         else:
-            td = MinibatchTD(td_loss, torch.optim.RMSprop(td_loss.parameters(), lr=float(o.td_lr)),
-                             minibatch=o.td_minibatch, lr_decay=float(o.td_lr_decay))
+            td = make_minibatch_td(td_loss, lr=float(o.td_lr), minibatch=o.td_minibatch, lr_decay=float(o.td_lr_decay),
+                                   implementation=str(o.td_impl or "auto"), compile=bool(o.td_compile))
         policy_opt = torch.optim.RMSprop(objective.parameters(), lr=float(o.policy_lr))
         source = self.make_source(actor, td_loss)
         step = SAILStep(td, objective, policy_opt, demos, grad_net=f, demo_batch_size=o.demo_batch_size,

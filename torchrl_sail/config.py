@@ -260,6 +260,9 @@ class SailCommon(Options):
     td_lr: float = _opt(0.1, gt=0.0, doc="f_w's learning rate (tabular: SGD per transition; neural: RMSprop)")
     td_lr_decay: float = _opt(1.0, gt=0.0, doc="multiply td_lr by this every iteration")
     td_minibatch: Optional[int] = _opt(None, ge=1, doc="neural f_w: transitions per optimiser step")
+    td_impl: Optional[str] = _opt(None, choices=("auto", "flat", "autograd"),
+                                  doc="neural f_w: auto (FlatMLPTD where f is an MLP) | flat | autograd (MinibatchTD)")
+    td_compile: Optional[bool] = _opt(None, doc="neural f_w: torch.compile FlatMLPTD's step (needs a C++ compiler)")
     policy_lr: float = _opt(0.01, gt=0.0, doc="RMSprop for the policy")
     demo_batch_size: Optional[int] = _opt(None, ge=1, doc="demonstrated pairs per policy step (null: all)")
     state_coef: float = 1.0

@@ -70,7 +70,7 @@ class ScoreFunction:
     def __call__(self, tensordict: TensorDictBase) -> torch.Tensor:
         batch = tensordict.batch_size
         flat = tensordict.reshape(-1) if len(batch) != 1 else tensordict
-        if self.action_key not in flat.keys(include_nested=True):
+        if flat.get(self.action_key, default=None) is None:
             raise KeyError(f"score function: input is missing the action key {self.action_key!r}")
         with torch.no_grad():
             out = self._flat(flat)
@@ -194,6 +194,17 @@ class GaussianMLPScore(ScoreFunction):
         self.gmlp = net
         self.observation_key = [k for k in actor.in_keys if k != action_key][0]
 
+    def _columns(self) -> dict[int, int]:
+        """Column offset of every trainable parameter, in ``parameters()`` order (cached per layout)."""
+        layout = tuple((id(p), p.numel()) for p in self.actor.parameters() if p.requires_grad)
+        if layout != getattr(self, "_layout", None):
+            col, off = {}, 0
+            for pid, n in layout:
+                col[pid] = off
+                off += n
+            self._layout, self._col = layout, col
+        return self._col
+
     def _flat(self, td: TensorDictBase) -> torch.Tensor:
         x = self.gmlp.standardize(td.get(self.observation_key))
         a = td.get(self.action_key)
@@ -209,12 +220,7 @@ class GaussianMLPScore(ScoreFunction):
         inv_var = torch.exp(-2 * self.gmlp.log_std)
         z = a - loc
         out = torch.empty(B, self.num_params, dtype=loc.dtype, device=loc.device)
-        # column offset of every parameter, in parameters() order
-        col, off = {}, 0
-        for p in self.actor.parameters():
-            if p.requires_grad:
-                col[id(p)] = off
-                off += p.numel()
+        col = self._columns()
         delta = z * inv_var  # d logp / d loc
         for i in range(len(layers) - 1, -1, -1):
             layer = layers[i]

@@ -6,7 +6,7 @@ from dataclasses import dataclass
 import torch
 from tensordict import TensorDict, TensorDictBase, TensorDictParams
 from tensordict.nn import TensorDictModule, dispatch
-from tensordict.utils import NestedKey
+from tensordict.utils import NestedKey, unravel_key
 from torch import nn
 from torchrl.objectives.common import LossModule
 from torchrl.objectives.utils import _reduce
@@ -179,7 +179,13 @@ class StateDistGradLoss(LossModule):
         return v
 
     def _f(self, td: TensorDictBase) -> torch.Tensor:
-        out = self.grad_net(td.select(*self.grad_net.in_keys).copy()).get(self.tensor_keys.state_dist_grad)
+        net = self.grad_net
+        if type(net) is TensorDictModule and list(net.out_keys) == [unravel_key(self.tensor_keys.state_dist_grad)]:
+            # a plain TensorDictModule: call its module on the tensors (what it does itself, without
+            # building and merging output TensorDicts: that costs more than a walker-sized f's GEMMs)
+            out = net.module(*(td.get(k) for k in net.in_keys))
+        else:
+            out = net(td.select(*net.in_keys).copy()).get(self.tensor_keys.state_dist_grad)
         if out.shape[-1] != self.num_params:
             raise ValueError(
                 f"{type(self).__name__}: grad_net output has {out.shape[-1]} entries, "

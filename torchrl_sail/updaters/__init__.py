@@ -6,8 +6,9 @@ state, learning-rate schedules, the running mean ``mu``. Each has
 ``state_dict`` / ``load_state_dict``.
 """
 from .divergence import TDDivergenceError
+from .flat_mlp_td import FlatMLPTD, flat_mlp_support, make_minibatch_td
 from .minibatch_td import MinibatchTD
 from .state_dist_mean import StateDistMean
 from .tabular_td import SequentialTabularTD
 
-__all__ = ["MinibatchTD", "SequentialTabularTD", "StateDistMean", "TDDivergenceError"]
+__all__ = ["FlatMLPTD", "flat_mlp_support", "make_minibatch_td", "MinibatchTD", "SequentialTabularTD", "StateDistMean", "TDDivergenceError"]

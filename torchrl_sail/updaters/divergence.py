@@ -6,7 +6,7 @@ from tensordict import TensorDictBase
 
 from .._validation import next_key, require_finite
 
-__all__ = ["TDDivergenceError", "raise_nonfinite"]
+__all__ = ["TDDivergenceError", "raise_nonfinite", "check_iteration"]
 
 
 class TDDivergenceError(FloatingPointError):
@@ -37,3 +37,22 @@ def check_weights(owner: str, key, weights: torch.Tensor) -> None:
     require_finite(weights, key, owner)
     if bool((weights < 0).any()):
         raise ValueError(f"{owner}: weight {key!r} holds negative values")
+
+
+def check_iteration(owner: str, td_loss, errors: list[torch.Tensor], inputs: list[TensorDictBase]) -> float:
+    """One host sync for an iteration of minibatch steps: the mean of ``errors``, or the error that names
+    what went wrong (a non-finite input key, a negative weight, or divergence of ``f_w``)."""
+    errs = torch.stack([e.reshape(()) for e in errors]) if errors[0].ndim == 0 else torch.cat(errors)
+    weight_key = td_loss.tensor_keys.weight
+    bad_weights = False
+    if weight_key is not None:
+        w = torch.cat([t.get(weight_key).reshape(-1) for t in inputs])
+        bad_weights = bool(((w < 0) | ~torch.isfinite(w)).any())
+    if bad_weights or not bool(torch.isfinite(errs).all()):
+        for flat in inputs[:-1]:
+            try:
+                raise_nonfinite(owner, td_loss, flat)
+            except TDDivergenceError:
+                continue  # this part's inputs are fine
+        raise_nonfinite(owner, td_loss, inputs[-1])
+    return float(errs.mean())

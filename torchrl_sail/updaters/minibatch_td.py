@@ -4,7 +4,7 @@ from __future__ import annotations
 import torch
 from tensordict import TensorDictBase
 
-from .divergence import TDDivergenceError, raise_nonfinite
+from .divergence import check_iteration
 
 __all__ = ["MinibatchTD"]
 
@@ -66,26 +66,17 @@ class MinibatchTD:
         self._inputs.append(flat)
         return {"td_steps": steps}
 
+    @property
+    def lr(self) -> float:
+        """The optimiser's current learning rate (its first parameter group's)."""
+        return float(self.optimizer.param_groups[0]["lr"])
+
     def end_iteration(self) -> dict:
         """One host sync: check the iteration's TD errors, decay the learning rate."""
         metrics = {}
         if self._errors:
-            errs = torch.stack(self._errors)
-            inputs, self._errors, self._inputs = self._inputs, [], []
-            weight_key = self.td_loss.tensor_keys.weight
-            if weight_key is not None:
-                w = torch.cat([t.get(weight_key).reshape(-1) for t in inputs])
-                bad_weights = bool(((w < 0) | ~torch.isfinite(w)).any())
-            else:
-                bad_weights = False
-            if bad_weights or not bool(torch.isfinite(errs).all()):
-                for flat in inputs[:-1]:
-                    try:
-                        raise_nonfinite(type(self).__name__, self.td_loss, flat)
-                    except TDDivergenceError:
-                        continue  # this part's inputs are fine
-                raise_nonfinite(type(self).__name__, self.td_loss, inputs[-1])
-            metrics["td_error"] = float(errs.mean())
+            errors, inputs, self._errors, self._inputs = self._errors, self._inputs, [], []
+            metrics["td_error"] = check_iteration(type(self).__name__, self.td_loss, errors, inputs)
         if self.lr_decay != 1.0:
             for group in self.optimizer.param_groups:
                 group["lr"] *= self.lr_decay

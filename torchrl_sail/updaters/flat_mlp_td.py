@@ -1,0 +1,439 @@
+"""The minibatch TD update of an MLP ``f_w`` with RMSprop, written by hand on flat buffers.
+
+:class:`MinibatchTD` with ``torch.optim.RMSprop`` spends most of a walker TD step
+in Python, autograd and allocator overhead: the arithmetic of one step at
+minibatch 16 (two forwards, one backward, one optimiser pass) is about 1.5 ms on a
+2 GHz core, the autograd step several times that. :class:`FlatMLPTD` computes the
+same update with a fixed, short list of tensor operations:
+
+* ``f``'s weights, their gradients and RMSprop's running averages each live in one
+  flat buffer (``f``'s parameters become views of it), so the optimiser is four
+  in-place operations over all weights;
+* the forwards of ``s`` and ``s'`` are one stacked forward; the backward is
+  written out (one GEMM per weight matrix, one per hidden layer's input
+  gradient) and only the ``s'`` half is back-propagated, as the semi-gradient
+  rule asks;
+* the scores ``g(s, a)`` and the per-transition weights of a whole call are
+  computed once (the policy does not change inside a TD phase), the minibatches
+  are views of pre-arranged inputs, and nothing synchronises with the host until
+  :meth:`FlatMLPTD.end_iteration`.
+
+It supports the networks :func:`~torchrl_sail.modules.make_mlp_grad_net` builds
+(an optional :class:`~torchrl_sail.modules.Standardize`, then ``Linear`` layers
+with ``ReLU``/``Tanh`` between them); :func:`flat_mlp_support` says why another
+network is not supported, and :func:`make_minibatch_td` falls back to
+:class:`MinibatchTD` for it.
+"""
+from __future__ import annotations
+
+import torch
+from tensordict import TensorDictBase
+from tensordict.nn import TensorDictModule
+from torch import nn
+
+from .._validation import next_key, require_key
+from ..modules.standardize import Standardize
+from .divergence import check_iteration
+from .minibatch_td import MinibatchTD
+
+__all__ = ["FlatMLPTD", "flat_mlp_support", "make_minibatch_td"]
+
+_ACTIVATIONS = (nn.ReLU, nn.Tanh)
+
+
+def _leaf_layers(td_loss) -> tuple[list[tuple[str, nn.Module]], str | None]:
+    """``[(name, leaf module), ...]`` of the loss's ``f`` in call order, or ``([], why not)``."""
+    net = td_loss.grad_net
+    if type(net) is not TensorDictModule:
+        return [], f"grad_net is a {type(net).__name__}, not a plain TensorDictModule"
+    if len(net.in_keys) != 1 or len(net.out_keys) != 1:
+        return [], "grad_net must read one observation key and write one output"
+    leaves = []
+    for name, m in net.named_modules():
+        if next(m.children(), None) is not None:
+            if not isinstance(m, (nn.Sequential, TensorDictModule)):
+                return [], f"{type(m).__name__} is not a Sequential"
+            continue
+        leaves.append((name, m))
+    return leaves, None
+
+
+def flat_mlp_support(td_loss) -> str | None:
+    """None when :class:`FlatMLPTD` can run ``td_loss``, else the reason it cannot."""
+    if td_loss.reduction not in ("mean", "sum"):
+        return f"reduction {td_loss.reduction!r} (an optimiser step needs 'mean' or 'sum')"
+    leaves, why = _leaf_layers(td_loss)
+    if why:
+        return why
+    kinds = [m for _, m in leaves if not isinstance(m, nn.Identity)]
+    if kinds and isinstance(kinds[0], Standardize):
+        kinds = kinds[1:]
+    if not kinds or not isinstance(kinds[-1], nn.Linear):
+        return "f must end with a Linear layer"
+    prev_linear = False
+    for m in kinds:
+        if isinstance(m, nn.Linear):
+            if prev_linear:
+                return "two Linear layers without an activation between them"
+            if m.bias is None:
+                return "Linear layers without bias are not supported"
+            prev_linear = True
+        elif isinstance(m, _ACTIVATIONS):
+            if not prev_linear:
+                return f"{type(m).__name__} must follow a Linear layer"
+            prev_linear = False
+        else:
+            return f"layer {type(m).__name__} is not supported (Standardize, Linear, ReLU, Tanh)"
+    params = [p for p in td_loss.grad_net_params.values(True, True) if isinstance(p, nn.Parameter)]
+    if any(not p.requires_grad for p in params):
+        return "f has frozen parameters"
+    if len({(p.dtype, p.device) for p in params}) != 1:
+        return "f's parameters do not share one dtype and device"
+    return None
+
+
+class FlatMLPTD:
+    """:class:`MinibatchTD` with ``torch.optim.RMSprop`` for an MLP ``f_w``, at the machine's floor.
+
+    The update is the one ``MinibatchTD(td_loss, torch.optim.RMSprop(td_loss.parameters(), lr,
+    alpha=alpha, eps=eps), minibatch=minibatch, lr_decay=lr_decay)`` makes: sequential
+    minibatches in collection order, the semi-gradient loss of
+    :class:`~torchrl_sail.objectives.StateDistGradLoss` (its ``gamma``, ``weight``,
+    ``mask`` and ``reduction``), RMSprop without momentum. ``tests/test_flat_mlp_td.py``
+    checks the two agree at float64 precision; ``benchmarks/bench_td_neural.py``
+    measures both against the floor of the step's arithmetic.
+
+    ``f``'s parameters become views of one flat buffer when this is built (their
+    values do not change). Build it after ``f`` is on its device; moving ``f``
+    afterwards, or replacing its parameters, unlinks them and the next call
+    raises. ``state_dict`` has the layout of ``torch.optim.RMSprop``'s, so a
+    checkpoint of either updater resumes the other.
+
+    Args:
+        td_loss: a :class:`~torchrl_sail.objectives.StateDistGradLoss` whose ``f``
+            :func:`flat_mlp_support` accepts.
+
+    Keyword Args:
+        lr (float): RMSprop's learning rate.
+        alpha (float): RMSprop's smoothing constant. Default 0.99 (torch's).
+        eps (float): RMSprop's epsilon. Default 1e-8 (torch's).
+        minibatch (int, optional): transitions per step (None: one step per call).
+        lr_decay (float): multiplies ``lr`` after every iteration.
+        compile (bool): run each full minibatch's step as one ``torch.compile``-d
+            graph (``fullgraph=True, dynamic=False``): the element-wise work and the
+            optimiser fuse into a few loops. It needs a C++ compiler on the CPU,
+            takes seconds to compile once per process, and agrees with the eager
+            step to rounding (not bit for bit: fused arithmetic rounds differently).
+            Default False.
+
+    Examples:
+        >>> import torch
+        >>> from tensordict import TensorDict
+        >>> from torchrl_sail.modules import make_gaussian_actor, make_mlp_grad_net
+        >>> from torchrl_sail.objectives import StateDistGradLoss
+        >>> from torchrl_sail.updaters import FlatMLPTD
+        >>> actor = make_gaussian_actor(3, 2, hidden=(8,))
+        >>> loss = StateDistGradLoss(make_mlp_grad_net(3, 50, (16,)), actor)
+        >>> td = FlatMLPTD(loss, lr=1e-3, minibatch=4)
+        >>> batch = TensorDict({"observation": torch.randn(10, 3), "action": torch.randn(10, 2),
+        ...                     "next": {"observation": torch.randn(10, 3)}}, [10])
+        >>> td(batch)["td_steps"]  # 4 + 4 + 2
+        3
+        >>> sorted(td.end_iteration())
+        ['td_error']
+    """
+
+    def __init__(self, td_loss, *, lr: float, alpha: float = 0.99, eps: float = 1e-8,
+                 minibatch: int | None = None, lr_decay: float = 1.0, compile: bool = False) -> None:
+        why = flat_mlp_support(td_loss)
+        if why:
+            raise TypeError(f"FlatMLPTD cannot run this TD loss: {why}; use MinibatchTD")
+        if minibatch is not None and minibatch < 1:
+            raise ValueError(f"minibatch must be >= 1 or None, got {minibatch}")
+        if lr <= 0 or lr_decay <= 0 or not 0.0 <= alpha < 1.0 or eps < 0:
+            raise ValueError(f"FlatMLPTD needs lr > 0, lr_decay > 0, 0 <= alpha < 1, eps >= 0; got "
+                             f"lr={lr}, lr_decay={lr_decay}, alpha={alpha}, eps={eps}")
+        self.td_loss = td_loss
+        self.lr, self.alpha, self.eps = float(lr), float(alpha), float(eps)
+        self.minibatch, self.lr_decay = minibatch, float(lr_decay)
+        self.steps = 0
+        params = td_loss.grad_net_params
+        leaves, _ = _leaf_layers(td_loss)
+        self._standardize = None  # (loc, scale) tensors of f's Standardize
+        self._layers: list[tuple[torch.Tensor, torch.Tensor, type | None]] = []  # (weight, bias, activation)
+        for name, m in leaves:
+            key = tuple(name.split("."))
+            if isinstance(m, Standardize):
+                self._standardize = (params.get((*key, "loc")), params.get((*key, "scale")))
+            elif isinstance(m, nn.Linear):
+                self._layers.append([params.get((*key, "weight")), params.get((*key, "bias")), None])
+            elif isinstance(m, _ACTIVATIONS):
+                self._layers[-1][2] = type(m)
+        # the order of td_loss.parameters(): the optimiser-state layout torch.optim.RMSprop would use
+        self._params = [p for p in td_loss.parameters()]
+        first = self._params[0]
+        self._flat = torch.empty(sum(p.numel() for p in self._params), dtype=first.dtype, device=first.device)
+        self._grad = torch.zeros_like(self._flat)
+        self._square_avg = torch.zeros_like(self._flat)
+        self._denom = torch.empty_like(self._flat)
+        self._grads: dict[int, torch.Tensor] = {}
+        offset = 0
+        with torch.no_grad():
+            for p in self._params:
+                n = p.numel()
+                view = self._flat[offset:offset + n].view_as(p)
+                view.copy_(p)
+                p.data = view  # same Parameter object, now backed by the flat buffer
+                self._grads[id(p)] = self._grad[offset:offset + n].view_as(p)
+                offset += n
+        self._ptrs = [p.data_ptr() for p in self._params]
+        self._weight_grads = [(self._grads[id(w)], self._grads[id(b)]) for w, b, _ in self._layers]
+        self._buffers: dict[int, list[torch.Tensor]] = {}
+        self._errors: list[torch.Tensor] = []
+        self._inputs: list[TensorDictBase] = []
+        self.compile = bool(compile)
+        self._compiled = None
+        if self.compile:
+            self._lr_tensor = torch.tensor(self.lr, dtype=self._flat.dtype, device=self._flat.device)
+            self._compiled = torch.compile(self._functional_step, fullgraph=True, dynamic=False)
+
+    # ---------------------------------------------------------------- helpers
+    def _check_linked(self) -> None:
+        if any(p.data_ptr() != q for p, q in zip(self._params, self._ptrs)):
+            raise RuntimeError("FlatMLPTD: f's parameters were moved or replaced after the updater was built; "
+                               "build the updater again after moving f")
+
+    def _activations(self, rows: int) -> list[torch.Tensor]:
+        """Preallocated outputs of every layer for a stacked batch of ``rows`` (``[s; s']``)."""
+        bufs = self._buffers.get(rows)
+        if bufs is None:
+            ref = self._flat
+            bufs = [torch.empty(rows, w.shape[0], dtype=ref.dtype, device=ref.device) for w, _, _ in self._layers]
+            self._buffers[rows] = bufs
+        return bufs
+
+    def _scales(self, flat: TensorDictBase, n: int, mb: int) -> tuple[torch.Tensor | None, torch.Tensor | None]:
+        """Per-transition factors of d loss / d f(s') (None: 1/b of each minibatch) and the td_error mask."""
+        loss = self.td_loss
+        owner = type(self).__name__
+        w = None if loss.tensor_keys.weight is None else require_key(flat, loss.tensor_keys.weight, owner)
+        m = None if loss.tensor_keys.mask is None else require_key(flat, loss.tensor_keys.mask, owner)
+        if w is None and m is None:
+            return None, None
+        dtype = self._flat.dtype
+        w = None if w is None else w.reshape(n).to(dtype)
+        m = None if m is None else m.reshape(n).to(dtype)
+        c = w if m is None else (m if w is None else w * m)
+        if loss.reduction == "mean":
+            counts = torch.ones(n, dtype=dtype, device=c.device) if m is None else m
+            full = (n // mb) * mb
+            per = torch.empty(n, dtype=dtype, device=c.device)
+            if full:
+                per[:full] = counts[:full].view(-1, mb).sum(1, keepdim=True).expand(-1, mb).reshape(-1)
+            if full < n:
+                per[full:] = counts[full:].sum()
+            c = c / per.clamp_min(1.0)
+        return c, m
+
+    # ------------------------------------------------------------------ update
+    def __call__(self, transitions: TensorDictBase) -> dict:
+        flat = transitions.reshape(-1)
+        n = flat.batch_size.numel()
+        if n == 0:
+            return {"td_steps": 0}
+        self._check_linked()
+        loss, owner = self.td_loss, type(self).__name__
+        key = loss.grad_net.in_keys[0]
+        ref = self._flat
+        x = require_key(flat, key, owner).to(ref.dtype)
+        xn = require_key(flat, next_key(key), owner, "a transition needs its ('next', ...) state").to(ref.dtype)
+        in_features = self._layers[0][0].shape[1]
+        if x.shape != (n, in_features) or xn.shape != (n, in_features):
+            raise ValueError(f"{owner}: {key!r} and its next state must have shape [{n}, {in_features}], "
+                             f"got {list(x.shape)} and {list(xn.shape)}")
+        g = loss.scores(flat).to(ref.dtype)
+        if self._standardize is not None:
+            loc, scale = self._standardize
+            x, xn = (x - loc) / scale, (xn - loc) / scale
+        mb = min(self.minibatch or n, n)
+        c, m = self._scales(flat, n, mb)
+        full = n // mb
+        errs = torch.empty(n, dtype=ref.dtype, device=ref.device)
+        if full:
+            stacked = torch.stack([x[:full * mb].view(full, mb, -1), xn[:full * mb].view(full, mb, -1)], 1)
+            stacked = stacked.view(full, 2 * mb, -1)
+            step = self._step if self._compiled is None else self._run_compiled
+            for k in range(full):
+                a = k * mb
+                step(stacked[k], g[a:a + mb], None if c is None else c[a:a + mb], errs[a:a + mb], mb)
+        if full * mb < n:
+            a = full * mb
+            self._step(torch.cat([x[a:], xn[a:]]), g[a:], None if c is None else c[a:], errs[a:], n - a)
+        # the per-minibatch mean TD-error norm, as MinibatchTD reports it
+        if m is None:
+            means = [errs[:full * mb].view(full, mb).mean(1)] if full else []
+            if full * mb < n:
+                means.append(errs[full * mb:].mean().reshape(1))
+        else:
+            em = errs * m
+            means = []
+            if full:
+                means.append(em[:full * mb].view(full, mb).sum(1) / m[:full * mb].view(full, mb).sum(1))
+            if full * mb < n:
+                means.append((em[full * mb:].sum() / m[full * mb:].sum()).reshape(1))
+        self._errors.extend(means)
+        self._inputs.append(flat)
+        return {"td_steps": full + int(full * mb < n)}
+
+    @torch.no_grad()
+    def _step(self, stacked: torch.Tensor, g: torch.Tensor, c: torch.Tensor | None, err_out: torch.Tensor,
+              b: int) -> None:
+        """One RMSprop step on the minibatch whose ``[s; s']`` inputs are ``stacked`` (``2b`` rows)."""
+        acts = self._activations(2 * b)
+        h = stacked
+        for (w, bias, act), out in zip(self._layers, acts):
+            torch.addmm(bias, h, w.t(), out=out)
+            if act is nn.ReLU:
+                out.relu_()
+            elif act is nn.Tanh:
+                out.tanh_()
+            h = out
+        # d loss / d f(s') = c * (f(s') - gamma f(s) - g), c = w / b (mean) or w (sum)
+        d = torch.sub(h[b:], h[:b], alpha=self.td_loss.gamma)
+        d.sub_(g)
+        torch.linalg.vector_norm(d, dim=1, out=err_out)
+        if c is None:
+            d.mul_(1.0 / b if self.td_loss.reduction == "mean" else 1.0)
+        else:
+            d.mul_(c.unsqueeze(1))
+        for i in range(len(self._layers) - 1, -1, -1):
+            w, _, _ = self._layers[i]
+            gw, gb = self._weight_grads[i]
+            below = stacked[b:] if i == 0 else acts[i - 1][b:]
+            torch.mm(d.t(), below, out=gw)
+            torch.sum(d, 0, out=gb)
+            if i:
+                d = d @ w
+                act = self._layers[i - 1][2]
+                if act is nn.ReLU:
+                    d = torch.ops.aten.threshold_backward(d, below, 0.0)
+                elif act is nn.Tanh:
+                    d = torch.ops.aten.tanh_backward(d, below)
+        # RMSprop (torch.optim.RMSprop's arithmetic, in the same order)
+        sa = self._square_avg
+        sa.mul_(self.alpha).addcmul_(self._grad, self._grad, value=1.0 - self.alpha)
+        torch.sqrt(sa, out=self._denom)
+        self._denom.add_(self.eps)
+        self._flat.addcdiv_(self._grad, self._denom, value=-self.lr)
+        self.steps += 1
+
+    def _functional_step(self, stacked: torch.Tensor, g: torch.Tensor, c: torch.Tensor | None, flat: torch.Tensor,
+                         square_avg: torch.Tensor, lr: torch.Tensor, b: int) -> torch.Tensor:
+        """:meth:`_step` as one traceable function (for ``torch.compile``); returns the TD-error norms."""
+        views, offset = [], 0
+        for p in self._params:
+            views.append(flat.narrow(0, offset, p.numel()).view(p.shape))
+            offset += p.numel()
+        index = {id(p): i for i, p in enumerate(self._params)}
+        layers = [(views[index[id(w)]], views[index[id(bias)]], act) for w, bias, act in self._layers]
+        hs, h = [], stacked
+        for w, bias, act in layers:
+            h = torch.addmm(bias, h, w.t())
+            h = torch.relu(h) if act is nn.ReLU else (torch.tanh(h) if act is nn.Tanh else h)
+            hs.append(h)
+        d = torch.sub(h[b:], h[:b], alpha=self.td_loss.gamma) - g
+        err = torch.linalg.vector_norm(d, dim=1)
+        d = d * (1.0 / b if self.td_loss.reduction == "mean" else 1.0) if c is None else d * c.unsqueeze(1)
+        grads = {}
+        for i in range(len(layers) - 1, -1, -1):
+            w, bias, _ = layers[i]
+            below = stacked[b:] if i == 0 else hs[i - 1][b:]
+            grads[id(self._layers[i][0])] = d.t() @ below
+            grads[id(self._layers[i][1])] = d.sum(0)
+            if i:
+                d = d @ w
+                act = layers[i - 1][2]
+                if act is nn.ReLU:
+                    d = torch.ops.aten.threshold_backward(d, below, 0.0)
+                elif act is nn.Tanh:
+                    d = torch.ops.aten.tanh_backward(d, below)
+        grad = torch.cat([grads[id(p)].reshape(-1) for p in self._params])
+        square_avg.mul_(self.alpha).addcmul_(grad, grad, value=1.0 - self.alpha)
+        flat.sub_(lr * grad / (square_avg.sqrt() + self.eps))
+        return err
+
+    def _run_compiled(self, stacked, g, c, err_out, b) -> None:
+        err_out.copy_(self._compiled(stacked, g, c, self._flat, self._square_avg, self._lr_tensor, b))
+        self.steps += 1
+
+    def end_iteration(self) -> dict:
+        """One host sync: check the iteration's TD errors, decay the learning rate."""
+        metrics = {}
+        if self._errors:
+            errors, inputs, self._errors, self._inputs = self._errors, self._inputs, [], []
+            metrics["td_error"] = check_iteration(type(self).__name__, self.td_loss, errors, inputs)
+        self.lr *= self.lr_decay
+        if self._compiled is not None:
+            self._lr_tensor.fill_(self.lr)
+        return metrics
+
+    # ------------------------------------------------------------------- state
+    def state_dict(self) -> dict:
+        """RMSprop's state in ``torch.optim.RMSprop.state_dict()``'s layout."""
+        state, offset = {}, 0
+        for i, p in enumerate(self._params):
+            n = p.numel()
+            state[i] = {"step": torch.tensor(float(self.steps)),
+                        "square_avg": self._square_avg[offset:offset + n].view_as(p).clone()}
+            offset += n
+        group = {"lr": self.lr, "alpha": self.alpha, "eps": self.eps, "weight_decay": 0, "momentum": 0,
+                 "centered": False, "params": list(range(len(self._params)))}
+        return {"optimizer": {"state": state, "param_groups": [group]}}
+
+    def load_state_dict(self, state: dict) -> None:
+        opt = state["optimizer"]
+        group = opt["param_groups"][0]
+        if len(opt["param_groups"]) != 1 or len(group["params"]) != len(self._params):
+            raise ValueError(f"FlatMLPTD.load_state_dict: the saved optimiser has {len(group['params'])} "
+                             f"parameters in {len(opt['param_groups'])} group(s), this f has {len(self._params)} in 1")
+        for name in ("momentum", "weight_decay"):
+            if group.get(name, 0):
+                raise ValueError(f"FlatMLPTD.load_state_dict: the saved RMSprop uses {name}={group[name]}")
+        if group.get("centered", False):
+            raise ValueError("FlatMLPTD.load_state_dict: the saved RMSprop is centered")
+        self.lr, self.alpha, self.eps = float(group["lr"]), float(group["alpha"]), float(group["eps"])
+        if self._compiled is not None:
+            self._lr_tensor.fill_(self.lr)
+        offset, steps = 0, 0
+        with torch.no_grad():
+            for i, p in enumerate(self._params):
+                n = p.numel()
+                s = opt["state"].get(i)
+                view = self._square_avg[offset:offset + n]
+                if s is None:
+                    view.zero_()
+                else:
+                    view.copy_(s["square_avg"].reshape(-1))
+                    steps = int(float(s["step"]))
+                offset += n
+        self.steps = steps
+
+
+def make_minibatch_td(td_loss, *, lr: float, minibatch: int | None = None, lr_decay: float = 1.0,
+                      implementation: str = "auto", compile: bool = False):
+    """The RMSprop TD updater of a neural ``f``: :class:`FlatMLPTD` where it applies, else :class:`MinibatchTD`.
+
+    ``implementation``: ``"auto"`` (flat where supported), ``"flat"`` (an error
+    naming the reason where not) or ``"autograd"`` (``MinibatchTD`` with
+    ``torch.optim.RMSprop``). ``compile`` is :class:`FlatMLPTD`'s option (an error with
+    ``"autograd"``).
+    """
+    if implementation not in ("auto", "flat", "autograd"):
+        raise ValueError(f"implementation must be 'auto', 'flat' or 'autograd', got {implementation!r}")
+    if implementation == "flat" or (implementation == "auto" and flat_mlp_support(td_loss) is None):
+        return FlatMLPTD(td_loss, lr=lr, minibatch=minibatch, lr_decay=lr_decay, compile=compile)
+    if compile:
+        raise ValueError(f"compile=True needs the flat implementation; this TD loss runs on autograd "
+                         f"({flat_mlp_support(td_loss) or 'implementation=autograd'})")
+    return MinibatchTD(td_loss, torch.optim.RMSprop(td_loss.parameters(), lr=lr), minibatch=minibatch,
+                       lr_decay=lr_decay)
