@@ -13,6 +13,8 @@ resetting fallen walkers, and count environment frames per second:
 * ``trainer_async``: ``domain.collector=async`` (the default), the same collector in a
   second process (``MultiAsyncCollector``, one worker); the trainer's process only waits
   for batches, so this is the rate collection can feed the learner at.
+* ``trainer_sync2``: ``domain.collector=sync``, two worker processes of 8 walkers each
+  (``MultiSyncCollector``), both cores stepping walkers while the learner waits.
 
 Then the trainer itself (``trainer_e2e_*``): ``SAILTrainer`` iterations with the neural
 ``f`` (TD minibatches of 16, RMSprop, the default ``FlatMLPTD``) on top of each collector, frames per second of wall
@@ -78,8 +80,12 @@ def raw_gymnasium(num_envs: int, frames: int, actor, seed: int = 0) -> int:
     return done_frames
 
 
+_STREAMS: dict = {}
+
+
 def collector_frames(collector, batches: int) -> int:
-    it = iter(collector)
+    """Frames of the next ``batches`` batches of the collector's one stream (as the trainer reads it)."""
+    it = _STREAMS.setdefault(id(collector), iter(collector))
     frames = 0
     for _ in range(batches):
         frames += next(it).batch_size.numel()
@@ -93,17 +99,21 @@ def main() -> None:
     p.add_argument("--no-trainer", action="store_true", help="skip the end-to-end trainer rows")
     args = p.parse_args()
     torch.set_num_threads(1)
+    torch.multiprocessing.set_sharing_strategy("file_system")  # as the sail app does (see make_walker_collector)
     actor = make_walker_policy(std=STD)
     batches = max(1, args.frames // 800)
     local = make_walker_collector(make_exploration_policy(actor, HOLD, seed=0), 16, seed=0, steps_per_batch=50)
     asyn = make_walker_collector(make_exploration_policy(actor, HOLD, seed=0), 16, asynchronous=True, seed=0,
                                  steps_per_batch=50)
+    sync2 = make_walker_collector(make_exploration_policy(actor, HOLD, seed=0), 16, workers=2, seed=0,
+                                  steps_per_batch=50)
     torch.set_num_threads(1)
     variants = {
         "raw_gymnasium_1env": functools.partial(raw_gymnasium, 1, args.frames, actor),
         "raw_gymnasium_vec16": functools.partial(raw_gymnasium, 16, args.frames, actor),
         "trainer_local": functools.partial(collector_frames, local, batches),
         "trainer_async": functools.partial(collector_frames, asyn, batches),
+        "trainer_sync2": functools.partial(collector_frames, sync2, batches),
     }
     rates = interleaved(variants, args.repeats)
     print(machine_line())
@@ -111,6 +121,7 @@ def main() -> None:
                 rates, "raw_gymnasium_1env", "frames/s")
     local.shutdown()
     asyn.shutdown()
+    sync2.shutdown()
     torch.set_num_threads(1)
     if args.no_trainer:
         return
@@ -123,13 +134,14 @@ def main() -> None:
     from torchrl_sail.updaters import make_minibatch_td
 
     e2e = {}
-    for name, asynchronous in (("trainer_e2e_local", False), ("trainer_e2e_async", True)):
+    for name, asynchronous, workers in (("trainer_e2e_local", False, 1), ("trainer_e2e_async", True, 1),
+                                        ("trainer_e2e_sync2", False, 2)):
         actor = make_walker_policy(std=STD)
         f = make_mlp_grad_net(24, num_parameters(actor), (80, 80), input_norm=True)
         td_loss, objective = StateDistGradLoss(f, actor), SAILObjective(actor, f)
         demos = TensorDict({"observation": torch.randn(1000, 24), "action": torch.rand(1000, 4) * 2 - 1}, [1000])
         coll = make_walker_collector(make_exploration_policy(actor, HOLD, seed=0), 16, asynchronous=asynchronous,
-                                     seed=0, steps_per_batch=50)
+                                     workers=workers, seed=0, steps_per_batch=50)
         torch.set_num_threads(1)
         step = SAILStep(make_minibatch_td(td_loss, lr=1e-4, minibatch=16), objective, torch.optim.RMSprop(objective.parameters(), lr=1e-6), demos, grad_net=f)
         trainer = SAILTrainer(OnPolicySource(coll), step, iterations=batches)

@@ -224,7 +224,13 @@ class WalkerOptions(Options):
     f_hidden: Optional[List[int]] = _opt(None, each_ge=1, doc="f_w's hidden sizes")
     num_envs: Optional[int] = _opt(None, ge=1, doc="walkers of the SAIL collector")
     steps_per_batch: Optional[int] = _opt(None, ge=1)
-    collector: Optional[str] = _opt(None, choices=("async", "local"))
+    collector: Optional[str] = _opt(None, choices=("async", "local", "sync", "ray"),
+                                    doc="async: one collector process beside the learner | local: in the learner | "
+                                        "sync: collector_workers processes, stacked in order | ray: the same on Ray actors")
+    collector_workers: Optional[int] = _opt(None, ge=1, doc="collector processes / Ray actors (sync, ray); "
+                                                            "they split num_envs")
+    ray_address: Optional[str] = _opt(None, doc="collector=ray: null starts a local Ray with collector_workers CPUs; "
+                                                "'auto' or 'ray://host:10001' joins a cluster")
     train_eval_episodes: Optional[int] = _opt(None, ge=1, doc="traversals per evaluation during training")
 
 

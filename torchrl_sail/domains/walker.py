@@ -145,7 +145,8 @@ def load_walker_policy(path: str):
 
 # ----------------------------------------------------------------- evaluation
 def make_walker_collector(policy, num_envs: int, *, workers: int = 1, asynchronous: bool = False, seed: int = 0,
-                          noise_std: float = 0.1, noise_hold: int = 5, steps_per_batch: int = 50, **kwargs):
+                          noise_std: float = 0.1, noise_hold: int = 5, steps_per_batch: int = 50,
+                          backend: str = "process", ray_init_config: dict | None = None, **kwargs):
     """A TorchRL collector over ``num_envs`` noisy walkers (gymnasium ``SyncVectorEnv`` inside).
 
     * ``workers=1, asynchronous=False``: a ``Collector`` in this process.
@@ -155,6 +156,12 @@ def make_walker_collector(policy, num_envs: int, *, workers: int = 1, asynchrono
     * ``asynchronous=True`` (one worker): a ``MultiAsyncCollector`` whose process collects
       the next batch while this one learns from the last, so the two cores overlap; the
       batch is one policy update behind (``update_policy_weights_`` sends the new weights).
+    * ``backend="ray"``: TorchRL's ``Collector(backend="ray", sync=True)`` over ``W`` Ray
+      actors of ``num_envs // W`` walkers each (the optional ``[ray]`` extra). Sync mode
+      stacks one batch per actor in a fixed order, ``[W, num_envs // W, T]``, seeded like
+      ``MultiSyncCollector``'s workers, so the restart link sees each env's frames in
+      order. ``ray_init_config`` goes to ``ray.init`` (None: TorchRL's default, a local Ray;
+      ``{"address": "auto"}`` joins a running cluster).
 
     The multi-process kinds move tensors between processes: where the default file-descriptor
     sharing fails ("unable to resize file"), the program (not this function) sets the
@@ -165,14 +172,27 @@ def make_walker_collector(policy, num_envs: int, *, workers: int = 1, asynchrono
         raise ValueError(f"workers must be >= 1 and divide num_envs={num_envs}, got {workers}")
     if asynchronous and workers != 1:
         raise ValueError("asynchronous collection takes one worker (SAIL links each env's consecutive batches)")
+    if backend not in ("process", "ray"):
+        raise ValueError(f"backend must be 'process' or 'ray', got {backend!r}")
     frames = num_envs * int(steps_per_batch)
+    factories = [functools.partial(make_walker_env, num_envs // workers, noise_std=noise_std,
+                                   noise_hold=noise_hold, seed=seed + 1000 * w) for w in range(workers)]
+    if backend == "ray":
+        if asynchronous:
+            raise ValueError("the Ray collector runs in sync mode (SAIL links each env's consecutive batches)")
+        try:
+            import ray  # noqa: F401
+        except ImportError as err:
+            raise ImportError("domain.collector=ray needs Ray: pip install 'torchrl-sail[ray]'") from err
+        # TorchRL 0.14.1's RayCollector reads total_frames=-1 literally (its loop runs while
+        # collected < total_frames), so it would yield nothing: "endless" is a very large count here
+        return Collector(factories, policy, frames_per_batch=frames, total_frames=2**62, backend="ray",
+                         num_collectors=workers, sync=True, ray_init_config=ray_init_config, **kwargs)
     if workers == 1 and not asynchronous:
         env = make_walker_env(num_envs, noise_std=noise_std, noise_hold=noise_hold, seed=seed)
         return Collector(env, policy, frames_per_batch=frames, total_frames=-1, **kwargs)
     from torchrl.collectors import MultiAsyncCollector, MultiSyncCollector
 
-    factories = [functools.partial(make_walker_env, num_envs // workers, noise_std=noise_std,
-                                   noise_hold=noise_hold, seed=seed + 1000 * w) for w in range(workers)]
     cls = MultiAsyncCollector if asynchronous else MultiSyncCollector
     return cls(factories, policy, frames_per_batch=frames, total_frames=-1, **kwargs)
 
@@ -360,10 +380,20 @@ class WalkerDomain(Domain):
         o = self.opts
         policy = make_exploration_policy(actor, int(o.exploration_hold), seed=self.seed + 7)
         with preserve_num_threads():
+            kind, workers = str(o.collector), int(o.collector_workers or 1)
+            ray_address = o.ray_address
+            if kind in ("local", "async"):
+                workers = 1
+            ray_init = None
+            if kind == "ray":
+                ray_init = {"address": ray_address} if ray_address else {"num_cpus": workers,
+                                                                         "include_dashboard": False}
             return make_walker_collector(policy, int(o.num_envs if num_envs is None else num_envs),
-                                         asynchronous=str(o.collector) == "async", seed=self.seed,
+                                         workers=workers, asynchronous=kind == "async", seed=self.seed,
                                          noise_std=float(o.noise_std), noise_hold=int(o.noise_hold),
-                                         steps_per_batch=int(o.steps_per_batch), **devices)
+                                         steps_per_batch=int(o.steps_per_batch),
+                                         backend="ray" if kind == "ray" else "process",
+                                         ray_init_config=ray_init, **devices)
 
     def training_eval(self, actor):
         n = int(self.opts.train_eval_episodes)

@@ -14,7 +14,9 @@ domain:
   f_hidden: [80, 80]          # f_w: 24-80-80-|theta| (ReLU)
   num_envs: 16                # walkers per collector batch
   steps_per_batch: 50
-  collector: async            # async: collect in a second process while learning (both cores) | local
+  collector: sync             # sync: collector_workers processes (both cores) | async: one process beside the learner | local | ray
+  collector_workers: 2        # sync / ray: processes or Ray actors, each stepping num_envs / collector_workers walkers
+  ray_address: null           # ray: null = a local Ray with collector_workers CPUs; 'auto' or 'ray://host:10001' = a cluster
   train_eval_episodes: 100    # traversals per evaluation during training (fig3.png)
 trainer:
   iterations: 15000
