@@ -15,12 +15,14 @@ resetting fallen walkers, and count environment frames per second:
   for batches, so this is the rate collection can feed the learner at.
 * ``trainer_sync2``: ``domain.collector=sync``, two worker processes of 8 walkers each
   (``MultiSyncCollector``), both cores stepping walkers while the learner waits.
+* ``trainer_ray1`` / ``trainer_ray2`` (``--ray``): ``domain.collector=ray``, TorchRL's
+  ``RayCollector`` in sync mode over 1 or 2 local Ray actors (``ray.init(num_cpus=2)``).
 
 Then the trainer itself (``trainer_e2e_*``): ``SAILTrainer`` iterations with the neural
 ``f`` (TD minibatches of 16, RMSprop, the default ``FlatMLPTD``) on top of each collector, frames per second of wall
 time, to show how much of the run collection costs.
 
-Run: ``python benchmarks/bench_collect_walker.py [--frames 16000] [--repeats 3]``.
+Run: ``python benchmarks/bench_collect_walker.py [--frames 16000] [--repeats 3] [--no-trainer] [--ray]``.
 Figures compare only within one run (shared, noisy machine).
 """
 from __future__ import annotations
@@ -97,6 +99,7 @@ def main() -> None:
     p.add_argument("--frames", type=int, default=16000, help="frames per measurement")
     p.add_argument("--repeats", type=int, default=3)
     p.add_argument("--no-trainer", action="store_true", help="skip the end-to-end trainer rows")
+    p.add_argument("--ray", action="store_true", help="add domain.collector=ray with 1 and 2 local Ray actors")
     args = p.parse_args()
     torch.set_num_threads(1)
     torch.multiprocessing.set_sharing_strategy("file_system")  # as the sail app does (see make_walker_collector)
@@ -107,6 +110,12 @@ def main() -> None:
                                  steps_per_batch=50)
     sync2 = make_walker_collector(make_exploration_policy(actor, HOLD, seed=0), 16, workers=2, seed=0,
                                   steps_per_batch=50)
+    rays = []
+    if args.ray:
+        for w in (1, 2):
+            rays.append((f"trainer_ray{w}", make_walker_collector(
+                make_exploration_policy(actor, HOLD, seed=0), 16, workers=w, backend="ray", seed=0,
+                steps_per_batch=50, ray_init_config={"num_cpus": 2, "include_dashboard": False})))
     torch.set_num_threads(1)
     variants = {
         "raw_gymnasium_1env": functools.partial(raw_gymnasium, 1, args.frames, actor),
@@ -114,6 +123,7 @@ def main() -> None:
         "trainer_local": functools.partial(collector_frames, local, batches),
         "trainer_async": functools.partial(collector_frames, asyn, batches),
         "trainer_sync2": functools.partial(collector_frames, sync2, batches),
+        **{name: functools.partial(collector_frames, c, batches) for name, c in rays},
     }
     rates = interleaved(variants, args.repeats)
     print(machine_line())
@@ -122,6 +132,8 @@ def main() -> None:
     local.shutdown()
     asyn.shutdown()
     sync2.shutdown()
+    for _, c in rays:
+        c.shutdown()
     torch.set_num_threads(1)
     if args.no_trainer:
         return
