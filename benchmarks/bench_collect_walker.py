@@ -16,7 +16,8 @@ resetting fallen walkers, and count environment frames per second:
 * ``trainer_sync2``: ``domain.collector=sync``, two worker processes of 8 walkers each
   (``MultiSyncCollector``), both cores stepping walkers while the learner waits.
 * ``trainer_ray1`` / ``trainer_ray2`` (``--ray``): ``domain.collector=ray``, TorchRL's
-  ``RayCollector`` in sync mode over 1 or 2 local Ray actors (``ray.init(num_cpus=2)``).
+  ``RayCollector`` in sync mode over 1 or 2 local Ray actors (``ray.init(num_cpus=3)``: both
+  collectors exist at once).
 
 Then the trainer itself (``trainer_e2e_*``): ``SAILTrainer`` iterations with the neural
 ``f`` (TD minibatches of 16, RMSprop, the default ``FlatMLPTD``) on top of each collector, frames per second of wall
@@ -115,7 +116,9 @@ def main() -> None:
         for w in (1, 2):
             rays.append((f"trainer_ray{w}", make_walker_collector(
                 make_exploration_policy(actor, HOLD, seed=0), 16, workers=w, backend="ray", seed=0,
-                steps_per_batch=50, ray_init_config={"num_cpus": 2, "include_dashboard": False})))
+                # both Ray collectors live at once (1 + 2 actors of 1 CPU each): Ray's CPU count is a
+                # scheduling resource, so 3 logical CPUs on this 2-core machine
+                steps_per_batch=50, ray_init_config={"num_cpus": 3, "include_dashboard": False})))
     torch.set_num_threads(1)
     variants = {
         "raw_gymnasium_1env": functools.partial(raw_gymnasium, 1, args.frames, actor),

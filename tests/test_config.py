@@ -251,3 +251,16 @@ def test_track_options_mirror_the_racetrack_config():
     assert sorted(ours) == sorted(theirs)
     for name, value in theirs.items():
         assert (list(value) if isinstance(value, tuple) else value) == ours[name], name
+
+
+def test_eval_seed_defaults_to_training_seed_plus_10000_and_can_be_fixed(tmp_path):
+    """eval.seed: null replays the training run's own evaluation (seed + 10000); a number fixes it for every
+    training seed (the walker's common unseen set is 20000), and the walker records it in its results."""
+    from torchrl_sail.domains import make_domain
+
+    assert make_domain(typed("domain=walker", "algo=bc", "seed=3"), str(tmp_path)).eval_seed() == 10003
+    assert make_domain(typed("domain=walker", "algo=bc", "seed=3", "eval.seed=20000"), str(tmp_path)).eval_seed() == 20000
+    with pytest.raises(ConfigError, match="eval.seed"):
+        typed("domain=racetrack", "eval.seed=-1")
+    results = run_experiment(typed(*WALKER_SMALL, "algo=bc", "seed=2", "eval.seed=20000", *QUIET), str(tmp_path))
+    assert results["policies"]["bc"]["eval_seed"] == 20000

@@ -134,6 +134,8 @@ class DemosOptions(Options):
 @dataclass
 class EvalOptions(Options):
     episodes: int = _opt(1000, ge=1, doc="evaluation episodes per policy")
+    seed: Optional[int] = _opt(None, ge=0, doc="seed of the final evaluation (null: the training seed + 10000; "
+                                                "the walker's common unseen set: 20000)")
 
 
 @dataclass

@@ -24,6 +24,7 @@ demos:
 
 eval:
   episodes: 1000       # evaluation episodes per policy
+  seed: null           # evaluation seed (null: seed + 10000, the training run's own episodes; e.g. 20000: a common unseen set)
 
 trainer:
   progress: true       # progress bars

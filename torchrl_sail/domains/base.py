@@ -57,6 +57,12 @@ class Domain:
         self.seed = int(cfg.seed)
         self.progress = bool(cfg.trainer.progress)
 
+    def eval_seed(self) -> int:
+        """The seed of the final evaluation: ``eval.seed``, or the training seed + 10000 when it is null
+        (so a training run's own evaluation and ``mode=eval seed=S`` replay the same episodes)."""
+        chosen = self.cfg.eval.seed
+        return self.seed + 10_000 if chosen is None else int(chosen)
+
     # --------------------------------------------------------------- data
     def demonstrations(self) -> TensorDictBase:
         """The flat demonstrations ``[N]`` (``observation``, ``action``); may build the domain first."""

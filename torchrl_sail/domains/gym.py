@@ -138,4 +138,4 @@ class GymDomain(Domain):
 
     # ---------------------------------------------------------- evaluation
     def evaluate(self, policy) -> dict:
-        return evaluate_return(self.eval_env, policy, int(self.cfg.eval.episodes), self.seed + 10_000)
+        return evaluate_return(self.eval_env, policy, int(self.cfg.eval.episodes), self.eval_seed())

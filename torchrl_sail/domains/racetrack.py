@@ -227,7 +227,7 @@ class RacetrackDomain(Domain):
     # ---------------------------------------------------------- evaluation
     def evaluate(self, policy) -> dict:
         return evaluate_policy(self.rt, _probs(policy), self.oracle_actions, episodes=int(self.cfg.eval.episodes),
-                               seed=self.seed + 10_000)
+                               seed=self.eval_seed())
 
     def plot(self, results: dict, path: str) -> None:
         from ..plots import plot_fig1

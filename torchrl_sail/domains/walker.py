@@ -332,9 +332,11 @@ class WalkerDomain(Domain):
     baseline_key = "bc"
     figure = "fig3.png"
 
-    def _eval_kwargs(self, seed_offset: int = 0) -> dict:
+    def _eval_kwargs(self, training: bool = False) -> dict:
         o = self.opts
-        return {"seed": self.seed + 10_000 + seed_offset, "num_envs": int(o.eval_num_envs),
+        # the final evaluation replays eval.seed's traversals; those during training use seed + 10001
+        seed = self.seed + 10_001 if training else self.eval_seed()
+        return {"seed": seed, "num_envs": int(o.eval_num_envs),
                 "workers": int(o.eval_workers), "noise_std": float(o.noise_std), "noise_hold": int(o.noise_hold)}
 
     # --------------------------------------------------------------- data
@@ -399,7 +401,7 @@ class WalkerDomain(Domain):
         n = int(self.opts.train_eval_episodes)
 
         def fn(iteration: int) -> dict:
-            out = evaluate_failure_rate(actor, n, **self._eval_kwargs(seed_offset=1))
+            out = evaluate_failure_rate(actor, n, **self._eval_kwargs(training=True))
             meta = {"seed": self.seed, "iteration": iteration, "failure_rate_train_eval": out["failure_rate"],
                     "success_rate_train_eval": out["success_rate"]}
             save_walker_policy(actor, os.path.join(self.run_dir, "sail_policy.pt"), **meta)
@@ -416,7 +418,8 @@ class WalkerDomain(Domain):
     # ---------------------------------------------------------- evaluation
     def evaluate(self, policy) -> dict:
         n = int(self.cfg.eval.episodes)
-        res = evaluate_failure_rate(policy, n, **self._eval_kwargs())
+        kwargs = self._eval_kwargs()
+        res = dict(evaluate_failure_rate(policy, n, **kwargs), eval_seed=kwargs["seed"])
         log.info("failure rate %.3f (%d of %d)", res["failure_rate"], res["falls"], res["episodes"])
         return res
 
