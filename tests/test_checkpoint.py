@@ -47,3 +47,25 @@ def test_resume_errors_are_clear(tmp_path):
     os.replace(tmp_path / "a" / "checkpoint.pt", tmp_path / "b" / "checkpoint.pt")
     with pytest.raises(CheckpointError, match="does not match this run"):  # 3 envs, not 4
         app(tmp_path / "b", *QUICK, "trainer.iterations=4", "domain.num_envs=3", "resume=true")
+
+
+def test_walker_resume_continues_f_and_its_optimiser(tmp_path):
+    """A walker run (FlatMLPTD) stopped after 2 iterations and resumed to 3 continues from the saved f
+    and RMSprop state: the resumed f differs from a fresh 1-iteration run's and the step count adds up."""
+    import torch
+
+    walker = ["domain=walker", "domain.bc_epochs=1", "eval.episodes=1", "domain.eval_num_envs=1",
+              "domain.eval_workers=1", "algo=sail", "algo.policy_start_episodes=0",
+              "algo.episodes_per_iteration=null", "domain.num_envs=2", "domain.collector=local",
+              "domain.steps_per_batch=8", "trainer.eval_interval=0", "trainer.checkpoint_interval=1",
+              "trainer.progress=false", "logger.backend=none"]
+    run_dir = tmp_path / "run"
+    app(run_dir, *walker, "trainer.iterations=2")
+    first = torch.load(run_dir / "checkpoint.pt", weights_only=True)
+    resumed = app(run_dir, *walker, "trainer.iterations=3", "resume=true")
+    second = torch.load(run_dir / "checkpoint.pt", weights_only=True)
+    assert resumed["timings"]["iterations"] == 3
+    steps = [c["step"]["td_updater"]["optimizer"]["state"][0]["step"].item() for c in (first, second)]
+    assert steps == [2, 3]  # 16 transitions per iteration: one minibatch of 16 each
+    w = [c["step"]["grad_net"]["module.1.4.weight"] for c in (first, second)]
+    assert not torch.equal(w[0], w[1]) and float(w[0].abs().sum()) > 0
