@@ -212,3 +212,17 @@ def test_compiled_step_agrees_with_the_eager_one(actor):
         assert m[1] == pytest.approx(m[0], rel=1e-10)
     assert tds[1].lr == tds[0].lr == pytest.approx(0.0025)
     assert max_diff(*fs) < 1e-10
+
+
+def test_strided_inputs_give_the_same_update(actor):
+    """Observations, weights and masks that are views with strides (a column slice, a transpose) work."""
+    (f1, ref), (f2, flat) = pair(actor, {"weight": "w", "mask": "valid"}, input_norm=False)
+    batch = transitions(21)
+    wide = torch.randn(21, 2 * OBS, dtype=DT)
+    batch["observation"] = wide[:, ::2]
+    batch["next", "observation"] = torch.randn(OBS, 21, dtype=DT).t()
+    batch["w"] = torch.rand(21, 2, dtype=DT)[:, 0]
+    assert not batch["observation"].is_contiguous() and not batch["w"].is_contiguous()
+    ref(batch), flat(batch)
+    ref.end_iteration(), flat.end_iteration()
+    assert max_diff(f1, f2) < 1e-12

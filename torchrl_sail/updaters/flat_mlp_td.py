@@ -229,7 +229,7 @@ class FlatMLPTD:
             full = (n // mb) * mb
             per = torch.empty(n, dtype=dtype, device=c.device)
             if full:
-                per[:full] = counts[:full].view(-1, mb).sum(1, keepdim=True).expand(-1, mb).reshape(-1)
+                per[:full] = counts[:full].reshape(-1, mb).sum(1, keepdim=True).expand(-1, mb).reshape(-1)
             if full < n:
                 per[full:] = counts[full:].sum()
             c = c / per.clamp_min(1.0)
@@ -260,7 +260,7 @@ class FlatMLPTD:
         full = n // mb
         errs = torch.empty(n, dtype=ref.dtype, device=ref.device)
         if full:
-            stacked = torch.stack([x[:full * mb].view(full, mb, -1), xn[:full * mb].view(full, mb, -1)], 1)
+            stacked = torch.stack([x[:full * mb].reshape(full, mb, -1), xn[:full * mb].reshape(full, mb, -1)], 1)
             stacked = stacked.view(full, 2 * mb, -1)
             step = self._step if self._compiled is None else self._run_compiled
             for k in range(full):
@@ -271,14 +271,14 @@ class FlatMLPTD:
             self._step(torch.cat([x[a:], xn[a:]]), g[a:], None if c is None else c[a:], errs[a:], n - a)
         # the per-minibatch mean TD-error norm, as MinibatchTD reports it
         if m is None:
-            means = [errs[:full * mb].view(full, mb).mean(1)] if full else []
+            means = [errs[:full * mb].reshape(full, mb).mean(1)] if full else []
             if full * mb < n:
                 means.append(errs[full * mb:].mean().reshape(1))
         else:
             em = errs * m
             means = []
             if full:
-                means.append(em[:full * mb].view(full, mb).sum(1) / m[:full * mb].view(full, mb).sum(1))
+                means.append(em[:full * mb].reshape(full, mb).sum(1) / m[:full * mb].reshape(full, mb).sum(1))
             if full * mb < n:
                 means.append((em[full * mb:].sum() / m[full * mb:].sum()).reshape(1))
         self._errors.extend(means)
