@@ -175,6 +175,9 @@ def make_walker_collector(policy, num_envs: int, *, workers: int = 1, asynchrono
     if backend not in ("process", "ray"):
         raise ValueError(f"backend must be 'process' or 'ray', got {backend!r}")
     frames = num_envs * int(steps_per_batch)
+    if workers == 1 and not asynchronous and backend == "process":
+        env = make_walker_env(num_envs, noise_std=noise_std, noise_hold=noise_hold, seed=seed)
+        return Collector(env, policy, frames_per_batch=frames, total_frames=-1, **kwargs)
     factories = [functools.partial(make_walker_env, num_envs // workers, noise_std=noise_std,
                                    noise_hold=noise_hold, seed=seed + 1000 * w) for w in range(workers)]
     if backend == "ray":
@@ -188,9 +191,6 @@ def make_walker_collector(policy, num_envs: int, *, workers: int = 1, asynchrono
         # collected < total_frames), so it would yield nothing: "endless" is a very large count here
         return Collector(factories, policy, frames_per_batch=frames, total_frames=2**62, backend="ray",
                          num_collectors=workers, sync=True, ray_init_config=ray_init_config, **kwargs)
-    if workers == 1 and not asynchronous:
-        env = make_walker_env(num_envs, noise_std=noise_std, noise_hold=noise_hold, seed=seed)
-        return Collector(env, policy, frames_per_batch=frames, total_frames=-1, **kwargs)
     from torchrl.collectors import MultiAsyncCollector, MultiSyncCollector
 
     cls = MultiAsyncCollector if asynchronous else MultiSyncCollector

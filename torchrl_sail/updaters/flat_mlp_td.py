@@ -224,15 +224,15 @@ class FlatMLPTD:
         w = None if w is None else w.reshape(n).to(dtype)
         m = None if m is None else m.reshape(n).to(dtype)
         c = w if m is None else (m if w is None else w * m)
-        if loss.reduction == "mean":
-            counts = torch.ones(n, dtype=dtype, device=c.device) if m is None else m
+        if loss.reduction == "mean":  # divide by each minibatch's count of (valid) transitions
             full = (n // mb) * mb
-            per = torch.empty(n, dtype=dtype, device=c.device)
-            if full:
-                per[:full] = counts[:full].reshape(-1, mb).sum(1, keepdim=True).expand(-1, mb).reshape(-1)
-            if full < n:
-                per[full:] = counts[full:].sum()
-            c = c / per.clamp_min(1.0)
+            c = c.clone()
+            if m is None:  # the counts are the minibatch sizes
+                c[:full] /= mb
+                c[full:] /= max(n - full, 1)
+            else:
+                c[:full] /= m[:full].reshape(-1, mb).sum(1, keepdim=True).clamp_min(1.0).expand(-1, mb).reshape(-1)
+                c[full:] /= m[full:].sum().clamp_min(1.0)
         return c, m
 
     # ------------------------------------------------------------------ update
