@@ -194,6 +194,9 @@ class RacetrackOptions(Options):
                                                               "demonstrated action")
     num_envs: Optional[int] = _opt(None, ge=1, doc="parallel envs of the on-policy collector")
     steps_per_batch: Optional[int] = _opt(None, ge=1, doc="env steps per env per collector batch")
+    collector: Optional[str] = _opt(None, choices=("model", "torchrl"),
+                                    doc="model: TabularModelCollector, the same batches stepped on the MDP's arrays | "
+                                        "torchrl: torchrl's Collector over TabularEnv + StepCounter")
 
 
 @dataclass

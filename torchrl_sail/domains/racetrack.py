@@ -209,9 +209,15 @@ class RacetrackDomain(Domain):
         from ..trainer import ResumableCollector
 
         n = int(self.opts.num_envs if num_envs is None else num_envs)
+        frames = n * int(self.opts.steps_per_batch)
+        if self.opts.collector == "model":
+            from ..tabular.collector import TabularModelCollector
+
+            return TabularModelCollector(self.rt.mdp, actor, num_envs=n, frames_per_batch=frames,
+                                         max_steps=self.rt.config.max_steps, seed=self.seed,
+                                         storing_device=devices.get("storing_device"))
         env = self.rt.make_env(num_envs=n, seed=self.seed)
-        return ResumableCollector(env, actor, frames_per_batch=n * int(self.opts.steps_per_batch), total_frames=-1,
-                                  **devices)
+        return ResumableCollector(env, actor, frames_per_batch=frames, total_frames=-1, **devices)
 
     def uniform_episodes(self, episodes: int, seed: int) -> list:
         return uniform_episodes(self.rt, episodes, seed)

@@ -6,7 +6,7 @@ from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
-from .mdp import TabularMDP
+from .mdp import ModelSampler, TabularMDP
 
 __all__ = ["TabularEnv"]
 
@@ -38,12 +38,7 @@ class TabularEnv(EnvBase):
         super().__init__(batch_size=torch.Size([num_envs]))
         self.mdp = mdp
         S, A = mdp.num_states, mdp.num_actions
-        self._cdf = mdp.probs.to(torch.float32).cumsum(-1)
-        self._cdf[..., -1] = 1.0 + 1e-6  # round-off never leaves a row unsampled
-        self._successors = mdp.successors.long()
-        self._rewards = mdp.rewards.to(torch.float32)
-        self._terminal = mdp.terminal
-        self._initial_cdf = mdp.initial.to(torch.float64).cumsum(0)
+        self._model = ModelSampler(mdp)
         self._gen = torch.Generator()
         self._state = torch.zeros(num_envs, dtype=torch.long)
         n = (num_envs,)
@@ -56,8 +51,7 @@ class TabularEnv(EnvBase):
             self.set_seed(seed)
 
     def _sample_initial(self, n: int) -> torch.Tensor:
-        u = torch.rand(n, generator=self._gen, dtype=torch.float64) * self._initial_cdf[-1]
-        return torch.searchsorted(self._initial_cdf, u, right=True).clamp_max(self.mdp.num_states - 1)
+        return self._model.initial(n, self._gen)
 
     def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
         mask = None
@@ -78,10 +72,9 @@ class TabularEnv(EnvBase):
         s = tensordict.get("observation")
         a = tensordict.get("action").long()
         u = torch.rand(s.shape, generator=self._gen)
-        k = (u[:, None] >= self._cdf[s, a]).sum(-1)
-        nxt = self._successors[s, a, k]
-        reward = self._rewards[s, a, k].unsqueeze(-1)
-        terminated = self._terminal[nxt].unsqueeze(-1)
+        nxt, k = self._model.successors_of(s, a, u)
+        reward = self._model.rewards[s, a, k].unsqueeze(-1)
+        terminated = self._model.terminal[nxt].unsqueeze(-1)
         self._state = nxt
         return TensorDict(
             {

@@ -17,7 +17,7 @@ from dataclasses import dataclass
 
 import torch
 
-__all__ = ["TabularMDP", "MDPValidationError"]
+__all__ = ["TabularMDP", "MDPValidationError", "ModelSampler"]
 
 
 class MDPValidationError(ValueError):
@@ -175,3 +175,40 @@ class TabularMDP:
     def expected_reward(self) -> torch.Tensor:
         """``[S, A]`` expected immediate reward."""
         return (self.probs * self.rewards).sum(-1)
+
+
+class ModelSampler:
+    """Draws initial states and successors of a :class:`TabularMDP` by inverse CDF (float32 tables).
+
+    Shared by :class:`~torchrl_sail.tabular.TabularEnv` and
+    :class:`~torchrl_sail.tabular.collector.TabularModelCollector`, so both step
+    the model the same way.
+
+    Examples:
+        >>> import torch
+        >>> from torchrl_sail.tabular.mdp import ModelSampler, TabularMDP
+        >>> P = torch.zeros(2, 1, 2); P[0, 0, 1] = 1; P[1, 0, 1] = 1
+        >>> sampler = ModelSampler(TabularMDP.from_dense(P, torch.tensor([1.0, 0.0])))
+        >>> nxt, k = sampler.successors_of(torch.tensor([0]), torch.tensor([0]), torch.tensor([0.5]))
+        >>> nxt.tolist(), sampler.initial(2, torch.Generator()).tolist()
+        ([1], [0, 0])
+    """
+
+    def __init__(self, mdp: TabularMDP) -> None:
+        self.num_states = mdp.num_states
+        self.cdf = mdp.probs.to(torch.float32).cumsum(-1)
+        self.cdf[..., -1] = 1.0 + 1e-6  # round-off never leaves a row unsampled
+        self.successors = mdp.successors.long()
+        self.rewards = mdp.rewards.to(torch.float32)
+        self.terminal = mdp.terminal
+        self.initial_cdf = mdp.initial.to(torch.float64).cumsum(0)
+
+    def initial(self, n: int, generator: torch.Generator) -> torch.Tensor:
+        """``n`` initial states."""
+        u = torch.rand(n, generator=generator, dtype=torch.float64) * self.initial_cdf[-1]
+        return torch.searchsorted(self.initial_cdf, u, right=True).clamp_max(self.num_states - 1)
+
+    def successors_of(self, s: torch.Tensor, a: torch.Tensor, u: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """``(s', k)``: the successor of each ``(s, a)`` for uniforms ``u`` and its slot ``k``."""
+        k = (u.unsqueeze(-1) >= self.cdf[s, a]).sum(-1)
+        return self.successors[s, a, k], k

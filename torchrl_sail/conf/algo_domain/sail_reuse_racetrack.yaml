@@ -3,3 +3,4 @@
 domain:
   init_logit_scale: 10.0
   steps_per_batch: 5
+  collector: model         # model: TabularModelCollector (the MDP's arrays) | torchrl: Collector over TabularEnv
