@@ -338,3 +338,23 @@ def test_tabular_env_initial_distribution_and_terminal():
     # after a termination the env restarts from the initial distribution
     after = r["observation"][:, 1:][term[:, :-1]]
     assert after.numel() > 100 and set(after.unique().tolist()) <= {0, 2}
+
+
+def test_finite_horizon_return_matches_dense_dynamic_programming():
+    """The sparse policy-chain DP against the textbook dense recursion over (s, a, s')."""
+    from torchrl_sail.tabular import TabularMDP, finite_horizon_return
+
+    g = torch.Generator().manual_seed(4)
+    S, A = 7, 3
+    P = torch.softmax(2 * torch.randn(S, A, S, generator=g, dtype=torch.float64), -1)
+    terminal = torch.tensor([False] * 5 + [True, True])
+    initial = torch.tensor([0.4, 0.3, 0.3, 0.0, 0.0, 0.0, 0.0], dtype=torch.float64)
+    reward = torch.randn(S, A, generator=g, dtype=torch.float64)
+    mdp = TabularMDP.from_dense(P, initial, reward=reward, terminal=terminal)
+    pi = torch.softmax(torch.randn(S, A, generator=g, dtype=torch.float64), -1)
+    for horizon in (1, 4, 30):
+        V = torch.zeros(S, dtype=torch.float64)
+        for _ in range(horizon):
+            Q = mdp.expected_reward().double() + torch.einsum("sat,t->sa", P, V * ~terminal)
+            V = torch.where(terminal, 0.0, (pi * Q).sum(-1))
+        assert finite_horizon_return(mdp, pi, horizon) == pytest.approx(float(initial @ V), rel=1e-12, abs=1e-12)

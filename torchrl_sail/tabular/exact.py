@@ -170,13 +170,21 @@ def _continuation_matrix(mdp: TabularMDP) -> torch.Tensor:
 
 
 def finite_horizon_return(mdp: TabularMDP, policy_probs: torch.Tensor, horizon: int) -> float:
-    """Exact expected undiscounted return from ``initial`` within ``horizon`` steps."""
-    S, A = mdp.num_states, mdp.num_actions
+    """Exact expected undiscounted return from ``initial`` within ``horizon`` steps.
+
+    Backward dynamic programming on the policy's own chain: ``P_pi[s, s'] =
+    sum_a pi(a|s) P(s'|s, a)`` over non-terminal states (a terminal state's value
+    is 0), built once per call, then ``horizon`` sparse products ``V <- R_pi + P_pi V``.
+    """
+    S, A, K = mdp.successors.shape
     pi = policy_probs.to(torch.float64)
-    P = _continuation_matrix(mdp)
-    R = (pi * mdp.expected_reward().to(torch.float64)).sum(-1)
+    live = ~mdp.terminal
+    weights = pi.unsqueeze(-1) * mdp.probs.to(torch.float64) * live[mdp.successors] * live[:, None, None]
+    rows = torch.arange(S).repeat_interleave(A * K)
+    P_pi = torch.sparse_coo_tensor(torch.stack([rows, mdp.successors.reshape(-1).long()]), weights.reshape(-1),
+                                   (S, S)).coalesce().to_sparse_csr()
+    R = (pi * mdp.expected_reward().to(torch.float64)).sum(-1) * live
     V = torch.zeros(S, dtype=torch.float64)
     for _ in range(horizon):
-        V = R + (pi * (P @ V).view(S, A)).sum(-1)
-        V[mdp.terminal] = 0.0
+        V = R + P_pi @ V
     return float(mdp.initial.to(torch.float64) @ V)
