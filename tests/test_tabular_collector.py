@@ -147,3 +147,20 @@ def test_bad_input_is_named():
     other = TabularModelCollector(mdp, actor_with(LOGITS), num_envs=3, frames_per_batch=6, max_steps=5)
     with pytest.raises(ValueError, match="for \\[3\\] envs"):
         c.load_state_dict(other.state_dict())
+
+
+def test_without_a_step_limit_episodes_end_only_in_terminal_states_and_postproc_runs():
+    seen = []
+
+    def postproc(batch):
+        seen.append(batch.shape)
+        return batch.set("marked", torch.ones(batch.shape))
+
+    collector = TabularModelCollector(small_mdp(), actor_with(LOGITS), num_envs=N, frames_per_batch=25 * N,
+                                      max_steps=None, total_frames=100 * N, postproc=postproc)
+    batches = list(collector)
+    batch = torch.cat(batches, 1)
+    assert len(batches) == 4 and seen == [torch.Size([N, 25])] * 4 and (batch["marked"] == 1).all()
+    assert not batch["next", "truncated"].any()
+    assert torch.equal(batch["next", "done"], batch["next", "terminated"])
+    assert (batch["next", "step_count"] > MAX_STEPS).any()  # no limit: some episodes run past 6 steps

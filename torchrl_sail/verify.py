@@ -9,9 +9,9 @@ Usage::
 row sums to 1), ``initial [S]`` and ``logits [S, A]`` (the policy), and optionally
 ``terminal [S]`` (bool: an episode ends on entering such a state and restarts
 from ``initial``; the estimate and the reference are those of that restart
-chain, 0 on terminal states); other keys are ignored. Transitions are collected on-policy by a TorchRL ``Collector``
-over :class:`~torchrl_sail.tabular.TabularEnv` with the package's tabular
-actor, and fed to :class:`~torchrl_sail.objectives.StateDistGradLoss`
+chain, 0 on terminal states); other keys are ignored. Transitions are collected on-policy by
+:class:`~torchrl_sail.tabular.collector.TabularModelCollector` (a TorchRL collector that
+steps the model's arrays) with the package's tabular actor, and fed to :class:`~torchrl_sail.objectives.StateDistGradLoss`
 (per-transition SGD through the trainer's source and updater, then Polyak
 averaging of ``f`` over the second half, centred by the trainer's ``mu`` estimator).
 The centred estimate (``f`` minus its mean over the sampled states) is written
@@ -33,7 +33,7 @@ import torch
 
 from .modules import make_tabular_actor, make_tabular_grad_net
 from .objectives import StateDistGradLoss
-from .tabular import ChainError, MDPValidationError, TabularEnv, TabularMDP, grad_log_stationary, td_fixed_point
+from .tabular import ChainError, MDPValidationError, TabularMDP, grad_log_stationary, td_fixed_point
 
 __all__ = ["VerifyInputError", "load_mdp_file", "estimate_state_dist_grad", "verify", "main"]
 
@@ -115,8 +115,10 @@ def estimate_state_dist_grad(
 ) -> Estimate:
     """Learn ``f`` on-policy with the trainer's pieces and return it centred.
 
-    The transitions come from a TorchRL ``Collector`` over
-    :class:`~torchrl_sail.tabular.TabularEnv` through the trainer's
+    The transitions come from a
+    :class:`~torchrl_sail.tabular.collector.TabularModelCollector` (the batches of a
+    TorchRL ``Collector`` over :class:`~torchrl_sail.tabular.TabularEnv`, stepped on the
+    model's arrays) through the trainer's
     :class:`~torchrl_sail.trainer.OnPolicySource` (restart-linked, so MDPs
     with terminal states are handled as the restart chain), in batches of
     ``average_every`` steps of each of the ``num_envs`` envs; each batch is one
@@ -142,13 +144,11 @@ def estimate_state_dist_grad(
 
 def _estimate(mdp, logits, gamma, transitions, seed, num_envs, lr, average_from, average_every, behavior_logits,
               weighting) -> Estimate:
-    from torchrl.collectors import Collector
-
+    from .tabular.collector import TabularModelCollector
     from .trainer import OnPolicySource
     from .updaters import SequentialTabularTD, StateDistMean
 
     S, A = mdp.num_states, mdp.num_actions
-    env = TabularEnv(mdp, num_envs=num_envs, seed=seed)
     actor = make_tabular_actor(S, A, logits)
     f = make_tabular_grad_net(S, S * A)
     loss = StateDistGradLoss(f, actor, gamma=gamma)
@@ -167,8 +167,9 @@ def _estimate(mdp, logits, gamma, transitions, seed, num_envs, lr, average_from,
     avg = torch.zeros_like(table, dtype=torch.float64)
     states, weights = [], []
     t0 = time.perf_counter()
-    collector = Collector(env, behavior, frames_per_batch=frames_per_batch, total_frames=n_batches * frames_per_batch,
-                          postproc=weigher)
+    collector = TabularModelCollector(mdp, behavior, num_envs=num_envs, frames_per_batch=frames_per_batch,
+                                      max_steps=None, total_frames=n_batches * frames_per_batch, seed=seed,
+                                      postproc=weigher)
     source = OnPolicySource(collector, episodes_per_iteration=None, first_state="restart")
     try:
         for i in range(n_batches):

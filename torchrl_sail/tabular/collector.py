@@ -50,11 +50,13 @@ class TabularModelCollector(BaseCollector):
 
     Keyword Args:
         num_envs (int): episodes side by side. frames_per_batch (int): a multiple of it.
-        max_steps (int): truncation (StepCounter's ``max_steps``).
+        max_steps (int, optional): truncation (StepCounter's ``max_steps``); None: episodes
+            end only in terminal states (``truncated`` is then always False).
         total_frames (int): -1 for an endless stream.
         seed (int, optional): the generator's seed (default 0).
         storing_device (optional): where the batches go (the model is stepped on the CPU,
             wherever the actor is; its table is copied from there once per batch).
+        postproc (callable, optional): applied to each batch, as ``Collector``'s ``postproc``.
 
     Examples:
         >>> import torch
@@ -70,11 +72,11 @@ class TabularModelCollector(BaseCollector):
         (torch.Size([3, 4]), torch.int64)
     """
 
-    def __init__(self, mdp: TabularMDP, actor, *, num_envs: int, frames_per_batch: int, max_steps: int,
+    def __init__(self, mdp: TabularMDP, actor, *, num_envs: int, frames_per_batch: int, max_steps: int | None,
                  total_frames: int = -1, seed: int | None = None,
-                 storing_device: torch.device | str | None = None) -> None:
+                 storing_device: torch.device | str | None = None, postproc=None) -> None:
         super().__init__()
-        if num_envs < 1 or frames_per_batch < 1 or max_steps < 1:
+        if num_envs < 1 or frames_per_batch < 1 or (max_steps is not None and max_steps < 1):
             raise ValueError(f"num_envs, frames_per_batch and max_steps must be >= 1, got {num_envs}, "
                              f"{frames_per_batch}, {max_steps}")
         if frames_per_batch % num_envs:
@@ -87,7 +89,9 @@ class TabularModelCollector(BaseCollector):
                              f"{mdp.num_states} states x {mdp.num_actions} actions")
         self.num_envs, self.steps = int(num_envs), frames_per_batch // num_envs
         self.frames_per_batch, self.total_frames = int(frames_per_batch), int(total_frames)
-        self.max_steps = int(max_steps)
+        self.requested_frames_per_batch = self.frames_per_batch  # BaseCollector.__len__ reads it
+        self.max_steps = None if max_steps is None else int(max_steps)
+        self.postproc = postproc
         self.storing_device = None if storing_device is None else torch.device(storing_device)
         self._model = ModelSampler(mdp)
         self._gen = torch.Generator()
@@ -117,7 +121,8 @@ class TabularModelCollector(BaseCollector):
             a = (u[:, :1] >= policy_cdf).sum(-1)
             nxt, k = self._model.successors_of(state, a, u[:, 1])
             term = self._model.terminal[nxt]
-            trunc = count + 1 >= self.max_steps  # StepCounter's rule (a terminal step can be truncated too)
+            # StepCounter's rule (a terminal step can be truncated too)
+            trunc = torch.zeros_like(term) if self.max_steps is None else count + 1 >= self.max_steps
             for name, v in zip(cols, (state, a, k, nxt, term, trunc, count, ids)):
                 cols[name].append(v)
             done = term | trunc
@@ -157,7 +162,9 @@ class TabularModelCollector(BaseCollector):
                 "done": term | trunc,
             }, [N, T]),
         }, [N, T])
-        return batch if self.storing_device is None else batch.to(self.storing_device)
+        if self.storing_device is not None:
+            batch = batch.to(self.storing_device)
+        return batch if self.postproc is None else self.postproc(batch)
 
     def iterator(self) -> Iterator[TensorDictBase]:
         while self.total_frames < 0 or self._frames < self.total_frames:
