@@ -217,9 +217,28 @@ def test_a_non_finite_row_anywhere_is_caught():
     # 0 -> 1 spreads the inf into row 1; the last row written (4) stays finite
     td = TensorDict({"observation": torch.tensor([0, 2]), "action": torch.tensor([0, 1]),
                      "next": {"observation": torch.tensor([1, 4])}}, [2])
+    before = f.module.table.detach().clone()
     with pytest.raises(TDDivergenceError, match="non-finite"):
         SequentialTabularTD(StateDistGradLoss(f, actor), lr=0.1)(td)
-    assert torch.isfinite(f.module.table[4]).all() and not torch.isfinite(f.module.table[1]).all()
+    # caught before anything was written: row 1 did not receive the inf
+    assert torch.equal(f.module.table.detach().isfinite(), before.isfinite())
+    assert torch.isfinite(f.module.table[1]).all()
+
+
+def test_a_gain_above_one_is_checked_after_every_call():
+    """With max_gain > 1 an update can overflow a finite table: each call checks the rows it wrote."""
+    S, A = 3, 2
+    actor = make_tabular_actor(S, A)
+    f = make_tabular_grad_net(S, S * A)
+    with torch.no_grad():
+        f.module.table.fill_(1e37)
+    # c = 5: 0 -> 1 gives f[1] = -4e37 + 5e37 (finite); 2 -> 0 gives f[0] = -4e37 + 5 * (-8e37) = -4.4e38: -inf
+    td = TensorDict({"observation": torch.tensor([0, 2]), "action": torch.tensor([0, 1]),
+                     "next": {"observation": torch.tensor([1, 0])}}, [2])
+    f.module.table.data[2] = -8e37
+    updater = SequentialTabularTD(StateDistGradLoss(f, actor), lr=5.0, max_gain=5.0)
+    with pytest.raises(TDDivergenceError, match="diverged"):
+        updater(td)
 
 
 def test_td_lr_decay_per_iteration():

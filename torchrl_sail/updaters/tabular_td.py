@@ -9,7 +9,7 @@ from tensordict import TensorDictBase
 from .._validation import next_key, require_key
 from ..modules.grad_nets import find_tabular_grad_net
 from ..scores import TabularSoftmaxScore
-from .divergence import check_weights, raise_nonfinite
+from .divergence import TDDivergenceError, check_weights, raise_nonfinite
 
 __all__ = ["SequentialTabularTD"]
 
@@ -27,9 +27,14 @@ class SequentialTabularTD:
     ``lr * w`` so one large weight cannot overshoot the target.
 
     The learning rate is ``lr * lr_decay ** k`` after ``k`` calls of
-    :meth:`end_iteration`. After each call every row written is checked: a
-    non-finite ``f`` raises :class:`~torchrl_sail.updaters.TDDivergenceError`
-    (or a ``ValueError`` naming a non-finite input).
+    :meth:`end_iteration`. A non-finite ``f`` raises
+    :class:`~torchrl_sail.updaters.TDDivergenceError` (or a ``ValueError`` naming a
+    non-finite input): each row of ``f`` is checked the first time an update reads or
+    writes it, before anything is written; after that, with every gain ``c <= 1`` (``max_gain <= 1``,
+    the default) each update is a convex combination of finite rows plus ``c g``
+    with ``g`` finite (checked every call; a softmax table's entries lie in [-1, 1]),
+    so a finite table stays finite short of float overflow and no further check is
+    needed; with ``max_gain > 1`` every row written is checked after each call.
 
     Args:
         td_loss: the :class:`~torchrl_sail.objectives.StateDistGradLoss` whose
@@ -63,6 +68,7 @@ class SequentialTabularTD:
         self.table_net = table_net
         self.base_lr, self.lr_decay, self.max_gain = float(lr), float(lr_decay), float(max_gain)
         self.iterations = 0
+        self._checked_rows: set[int] = set()
 
     @property
     def lr(self) -> float:
@@ -78,6 +84,7 @@ class SequentialTabularTD:
 
     def load_state_dict(self, state: dict) -> None:
         self.iterations = int(state["iterations"])
+        self._checked_rows = set()  # f was probably loaded too: check its rows again as they are used
 
     @torch.no_grad()
     def __call__(self, transitions: TensorDictBase) -> dict:
@@ -146,6 +153,13 @@ class SequentialTabularTD:
 
         score_fn = loss.score_fn
         s_list, sn_list, gain_list = s.tolist(), sn.tolist(), gains.tolist()
+        # every row is checked the first time an update reads or writes it, before anything is written
+        unchecked = set(s_list).union(sn_list).difference(self._checked_rows)
+        for i in unchecked:
+            if not all(bool(torch.isfinite(piece).all()) for piece in pieces_of(i)):  # once per row: exact
+                raise TDDivergenceError(f"{owner}: f_w row {i} holds NaN or inf before this update: it was set or "
+                                        f"loaded non-finite; nothing was written")
+        self._checked_rows.update(unchecked)
         if loss.tensor_keys.score not in td.keys(True) and isinstance(score_fn, TabularSoftmaxScore):
             bs, vals = score_fn.blocks(td)
             A = vals.shape[-1]
@@ -155,9 +169,16 @@ class SequentialTabularTD:
             if table.is_contiguous():  # block s of row s' as one slice of the flat table
                 flat = table.view(-1)
                 offsets = (sn * P + bs * A).tolist()
-                for si, ni, c, o, v in zip(s_list, sn_list, gain_list, offsets, scaled):
-                    bootstrap(si, ni, c)
-                    flat[o : o + A].add_(v)
+                if n_pieces == 1 and gamma == 1.0:  # the common case, inlined (a call per transition shows)
+                    get = rows.get
+                    for si, ni, c, o, v in zip(s_list, sn_list, gain_list, offsets, scaled):
+                        if si != ni:
+                            (get(ni) or pieces_of(ni))[0].lerp_((get(si) or pieces_of(si))[0], c)
+                        flat[o : o + A].add_(v)
+                else:
+                    for si, ni, c, o, v in zip(s_list, sn_list, gain_list, offsets, scaled):
+                        bootstrap(si, ni, c)
+                        flat[o : o + A].add_(v)
             else:
                 for si, ni, c, lo, v in zip(s_list, sn_list, gain_list, (bs * A).tolist(), scaled):
                     bootstrap(si, ni, c)
@@ -169,11 +190,12 @@ class SequentialTabularTD:
             for si, ni, c, gi in zip(s_list, sn_list, gain_list, g.unbind(0)):
                 for d, (a, b) in zip(bootstrap(si, ni, c), bounds):
                     d.add_(gi[a:b] if n_pieces > 1 else gi, alpha=c)
-        # every row written, each once, through the cached row views: a row's sum is finite exactly
-        # when the row is (NaN and inf propagate; a finite row overflows its float32 sum only far past
-        # any value TD reaches before diverging), and one reduction costs a fifth of torch.isfinite
-        for ni in set(sn_list):
-            for piece in pieces_of(ni):
-                if not math.isfinite(piece.sum().item()):
-                    raise_nonfinite(owner, loss, td)
+        if self.max_gain > 1.0:
+            # a gain above 1 can grow f geometrically: every row written, each once, through the cached
+            # row views (a row's sum is finite exactly when the row is: NaN and inf propagate; a finite row
+            # overflows its float32 sum only far past any value TD reaches before diverging)
+            for ni in set(sn_list):
+                for piece in pieces_of(ni):
+                    if not math.isfinite(piece.sum().item()):
+                        raise_nonfinite(owner, loss, td)
         return {"td_transitions": len(s_list)}
