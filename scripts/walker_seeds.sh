@@ -1,0 +1,54 @@
+#!/usr/bin/env bash
+# The walker's training seeds at the paper's settings (issue 12, part 4), across working sessions.
+#
+#   scripts/walker_seeds.sh run  [SEEDS]   train each seed in turn (default "0 2 3 4"; seed 1 is the
+#                                          shipped run), resuming from its kept checkpoint if there is one
+#   scripts/walker_seeds.sh keep [SEEDS]   copy each run's small files (checkpoint.pt about 2 MB, the BC
+#                                          and SAIL policies, the config, the logs) into checkpoints/walker5/
+#                                          so a later session, on a fresh checkout, resumes from them
+#   scripts/walker_seeds.sh eval [SEEDS]   1000 noisy traversals of each finished seed's BC and SAIL
+#                                          policies, at evaluation seeds S + 10000 and 20000
+#
+# One seed is about 22.8M frames: 3-5 h on a 2-core machine (Box2D bounds it). runs/ is ignored by git;
+# checkpoints/walker5/ is committed. A finished run is marked by its results.json.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+cmd=${1:-run}
+seeds=${2:-0 2 3 4}
+train_args="domain=walker algo=sail eval.episodes=50 domain.train_eval_episodes=50 trainer.eval_interval=500 trainer.checkpoint_interval=250"
+
+for s in $seeds; do
+  run=runs/walker5/seed$s
+  kept=checkpoints/walker5/seed$s
+  case $cmd in
+    run)
+      if [ -f "$run/results.json" ]; then echo "seed $s: finished ($run/results.json)"; continue; fi
+      mkdir -p "$run"
+      if [ ! -f "$run/checkpoint.pt" ] && [ -f "$kept/checkpoint.pt" ]; then cp -r "$kept/." "$run/"; fi
+      resume=false
+      [ -f "$run/checkpoint.pt" ] && resume=true
+      echo "seed $s: $( [ $resume = true ] && echo resuming || echo starting ) in $run"
+      sail $train_args seed="$s" hydra.run.dir="$run" resume=$resume
+      ;;
+    keep)
+      [ -d "$run" ] || { echo "seed $s: no run in $run"; continue; }
+      mkdir -p "$kept"
+      for f in checkpoint.pt bc_policy.pt sail_policy.pt results.json app.log; do
+        if [ -f "$run/$f" ]; then cp "$run/$f" "$kept/$f.tmp" && mv "$kept/$f.tmp" "$kept/$f"; fi
+      done
+      for d in .hydra logs policies; do
+        if [ -d "$run/$d" ]; then rm -rf "$kept/$d" && cp -r "$run/$d" "$kept/$d"; fi
+      done
+      echo "seed $s: kept in $kept ($(du -sh "$kept" | cut -f1))"
+      ;;
+    eval)
+      [ -f "$run/results.json" ] || { echo "seed $s: not finished"; continue; }
+      for eseed in $((s + 10000)) 20000; do
+        sail domain=walker algo=sail mode=eval seed="$s" eval.episodes=1000 eval.seed=$eseed \
+          domain.checkpoints.bc="$PWD/$run/bc_policy.pt" domain.checkpoints.sail="$PWD/$run/sail_policy.pt" \
+          hydra.run.dir="runs/walker5/eval_seed${s}_eval${eseed}"
+      done
+      ;;
+    *) echo "usage: $0 run|keep|eval [SEEDS]" >&2; exit 2 ;;
+  esac
+done
