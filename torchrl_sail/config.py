@@ -220,6 +220,11 @@ class WalkerOptions(Options):
     bc_epochs: int = _opt(3000, ge=1)
     bc_batch_size: int = _opt(128, ge=1)
     bc_lr: float = _opt(1e-3, gt=0.0)
+    bc_weight_decay: float = _opt(0.0, ge=0.0, doc="BC: RMSprop's L2 weight decay (the tuned-BC baseline)")
+    bc_holdout: float = _opt(0.0, ge=0.0, lt=1.0, doc="BC: fraction of the demonstration (its last steps) held out; "
+                                                   "the best held-out epoch's weights are kept")
+    bc_patience: Optional[int] = _opt(None, ge=1, doc="BC: stop after this many epochs without a better held-out "
+                                                      "loss (needs bc_holdout > 0)")
     eval_num_envs: int = _opt(16, ge=1)
     eval_workers: int = _opt(2, ge=1)
     eval_policies: List[str] = _opt(["bc", "sail", "oracle"], each_choice=("bc", "sail", "oracle"))
@@ -250,6 +255,11 @@ class GymOptions(Options):
     policy_std: float = _opt(0.3, gt=0.0, doc="continuous actions: the Gaussian policy's fixed std")
     bc_epochs: int = _opt(300, ge=1)
     bc_lr: float = _opt(1e-3, gt=0.0)
+    bc_weight_decay: float = _opt(0.0, ge=0.0, doc="BC: RMSprop's L2 weight decay (the tuned-BC baseline)")
+    bc_holdout: float = _opt(0.0, ge=0.0, lt=1.0, doc="BC: fraction of the demonstration (its last steps) held out; "
+                                                   "the best held-out epoch's weights are kept")
+    bc_patience: Optional[int] = _opt(None, ge=1, doc="BC: stop after this many epochs without a better held-out "
+                                                      "loss (needs bc_holdout > 0)")
     # SAIL on gym (conf/algo_domain/sail_gym.yaml)
     f_hidden: Optional[List[int]] = _opt(None, each_ge=1)
     num_envs: Optional[int] = _opt(None, ge=1)

@@ -1,5 +1,5 @@
 """Baselines SAIL is compared with."""
-from .bc import behaviour_cloning
+from .bc import BCHistory, behaviour_cloning
 from .relent_irl import (
     relent_irl_policy,
     relent_irl_reward,
@@ -9,6 +9,7 @@ from .relent_irl import (
 from .supervised import tabular_supervised_logits, tabular_supervised_policy
 
 __all__ = [
+    "BCHistory",
     "behaviour_cloning",
     "tabular_supervised_logits",
     "tabular_supervised_policy",

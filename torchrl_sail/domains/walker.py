@@ -350,19 +350,26 @@ class WalkerDomain(Domain):
     def supervised(self, demos):
         """Behaviour cloning (the paper: RMSprop, batch 128); writes ``bc_policy.pt``."""
         from ..baselines import behaviour_cloning
+        from ..baselines.bc import bc_record
 
         o = self.opts
         actor = make_walker_policy(tuple(o.hidden), std=float(o.exploration_std), activation=str(o.activation),
                                    demonstrations=demos)
         t0 = time.perf_counter()
         losses = behaviour_cloning(actor, demos, epochs=int(o.bc_epochs), batch_size=int(o.bc_batch_size),
-                                   lr=float(o.bc_lr), seed=self.seed, progress=self.progress)
-        extra = {"bc_seconds": time.perf_counter() - t0, "bc_final_nll": losses[-1]}
+                                   lr=float(o.bc_lr), seed=self.seed, progress=self.progress,
+                                   weight_decay=float(o.bc_weight_decay), holdout=float(o.bc_holdout),
+                                   patience=None if o.bc_patience is None else int(o.bc_patience))
+        extra = {"bc_seconds": time.perf_counter() - t0, "bc_final_nll": losses[-1], **bc_record(losses)}
         with torch.no_grad():
             loc = gaussian_mlp(actor)(demos.get("observation"))[0]
         extra["bc_final_mse"] = float(((loc - demos.get("action")) ** 2).mean())
+        tuned = {}  # recorded only when used, so an untuned BC file stays byte for byte what it was
+        if float(o.bc_weight_decay) or float(o.bc_holdout):
+            tuned = {"bc_weight_decay": float(o.bc_weight_decay), "bc_holdout": float(o.bc_holdout),
+                     "bc_best_epoch": losses.best_epoch}
         save_walker_policy(actor, os.path.join(self.run_dir, "bc_policy.pt"), seed=self.seed,
-                           bc_epochs=int(o.bc_epochs), bc_lr=float(o.bc_lr))
+                           bc_epochs=int(o.bc_epochs), bc_lr=float(o.bc_lr), **tuned)
         return actor, extra
 
     def sail_start(self, demos, supervised_policy):

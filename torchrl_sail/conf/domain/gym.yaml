@@ -9,6 +9,9 @@ domain:
   policy_std: 0.3         # continuous actions: the Gaussian policy's fixed std
   bc_epochs: 300          # behaviour cloning (the supervised baseline and SAIL's start)
   bc_lr: 1.0e-3
+  bc_weight_decay: 0.0      # tuned BC: RMSprop's L2 weight decay
+  bc_holdout: 0.0           # tuned BC: fraction of the demonstration (its last steps) held out; best held-out epoch kept
+  bc_patience: null         # tuned BC: stop after this many epochs without a better held-out loss (needs bc_holdout > 0)
 demos:
   path: null              # required: demos.path=DIR
 eval:

@@ -14,6 +14,9 @@ domain:
   bc_epochs: 3000           # behaviour cloning: RMSprop, batch 128 (paper) ...
   bc_batch_size: 128
   bc_lr: 1.0e-3             # ... lr 1e-3 on standardised inputs (the paper's 1e-5 underfit in a trial: 99-100% falls)
+  bc_weight_decay: 0.0      # tuned BC: RMSprop's L2 weight decay
+  bc_holdout: 0.0           # tuned BC: fraction of the demonstration (its last steps) held out; best held-out epoch kept
+  bc_patience: null         # tuned BC: stop after this many epochs without a better held-out loss (needs bc_holdout > 0)
   eval_num_envs: 16
   eval_workers: 2           # processes stepping the evaluation walkers
   eval_policies: [bc, sail, oracle]   # mode=eval: which checkpoints, e.g. domain.eval_policies=[bc]
