@@ -7,7 +7,9 @@
 #                                          and SAIL policies, the config, the logs) into checkpoints/walker5/
 #                                          so a later session, on a fresh checkout, resumes from them
 #   scripts/walker_seeds.sh eval [SEEDS]   1000 noisy traversals of each finished seed's BC and SAIL
-#                                          policies, at evaluation seeds S + 10000 and 20000
+#                                          policies, at evaluation seeds S + 10000 and 20000; then
+#                                          python -m torchrl_sail.aggregate runs/walker5 --walker
+#                                          prints the table per seed and the mean +- 95% CI over seeds
 #
 # One seed is about 22.8M frames: 3-5 h on a 2-core machine (Box2D bounds it). runs/ is ignored by git;
 # checkpoints/walker5/ is committed. A finished run is marked by its results.json.

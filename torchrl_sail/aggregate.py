@@ -3,6 +3,7 @@
 Usage::
 
     python -m torchrl_sail.aggregate MULTIRUN_DIR [--metric return_exact] [--fig2 fig2.png]
+    python -m torchrl_sail.aggregate RUNS_DIR --walker [--min-episodes 1000]
 
 Reads every ``results.json`` below ``MULTIRUN_DIR``, groups runs whose resolved
 configs differ only in ``seed`` (and output paths), and prints (and writes
@@ -10,7 +11,12 @@ configs differ only in ``seed`` (and output paths), and prints (and writes
 the metric of each evaluated policy, mean +- the 95% confidence half-width of
 the mean (Student t over seeds; blank with one seed). ``--fig2`` also draws
 the paper's Fig. 2 (return against unsupervised sample episodes) from runs that
-carry ``sample_episodes``. Results written before the racetrack's metric was called a
+carry ``sample_episodes``. ``--walker`` instead tabulates walker evaluations (``mode=eval`` or
+training runs) per training seed and evaluation seed, for BC and SAIL: falls, successes,
+timeouts and mean return, then the mean +- 95% CI over training seeds of each, separately for
+each seed's own traversals (evaluation seed = training seed + 10000) and each common set
+(the same evaluation seed for every training seed, e.g. 20000); it writes
+``walker_seeds.md`` / ``walker_seeds.json``. Results written before the racetrack's metric was called a
 return (``score_exact``, ``score_mean``, ...) are read under the new names.
 """
 from __future__ import annotations
@@ -24,7 +30,7 @@ from collections import defaultdict
 
 from .utils.io import atomic_json_dump, atomic_write_bytes
 
-__all__ = ["collect_runs", "aggregate", "main"]
+__all__ = ["collect_runs", "aggregate", "walker_seed_table", "main"]
 
 _T95 = {1: 12.706, 2: 4.303, 3: 3.182, 4: 2.776, 5: 2.571, 6: 2.447, 7: 2.365, 8: 2.306, 9: 2.262, 10: 2.228}
 
@@ -158,11 +164,66 @@ def plot_fig2(rows: list[dict], path: str) -> None:
     atomic_write_bytes(path, buf.getvalue())
 
 
+_WALKER_METRICS = ("failure_rate", "success_rate", "timeouts", "return_mean")
+
+
+def walker_seed_table(runs: list[dict], min_episodes: int = 1000) -> dict:
+    """Walker evaluations per (training seed, evaluation set, policy) and their mean +- CI over training seeds.
+
+    Only BC and SAIL evaluations of at least ``min_episodes`` traversals count; a
+    repeated (training seed, evaluation seed, policy) keeps the last one read.
+    Returns ``{"rows": [...], "summary": [...]}``; an evaluation set is ``"own"`` when its
+    seed is the training seed + 10000, else its seed.
+    """
+    cells: dict[tuple, dict] = {}
+    for run in runs:
+        if OLD_NAMES.get(run.get("domain"), run.get("domain")) != "walker":
+            continue
+        seed = run.get("config", {}).get("seed")
+        for name, pol in run.get("policies", {}).items():
+            if name not in ("bc", "sail") or int(pol.get("episodes", 0)) < min_episodes or seed is None:
+                continue
+            eval_seed = pol.get("eval_seed")
+            if eval_seed is None:
+                continue
+            cells[(int(seed), int(eval_seed), name)] = {k: pol.get(k) for k in (*_WALKER_METRICS, "falls",
+                                                                                "reached_end", "episodes")}
+    rows = [{"seed": s, "eval_seed": e, "eval_set": "own" if e == s + 10000 else str(e), "policy": p, **v}
+            for (s, e, p), v in sorted(cells.items())]
+    groups: dict[tuple, list[dict]] = defaultdict(list)
+    for r in rows:
+        groups[(r["eval_set"], r["policy"])].append(r)
+    summary = []
+    for (eval_set, policy), members in sorted(groups.items(), key=lambda kv: (kv[0][0] != "own", kv[0])):
+        summary.append({"eval_set": eval_set, "policy": policy, "seeds": [m["seed"] for m in members],
+                        **{k: _ci([float(m[k]) for m in members]) for k in _WALKER_METRICS}})
+    return {"rows": rows, "summary": summary}
+
+
+def walker_markdown(table: dict) -> str:
+    lines = ["| training seed | evaluation seed | policy | falls (failure rate) | reached the end (success rate) "
+             "| timeouts | mean return |", "|---|---|---|---|---|---|---|"]
+    for r in table["rows"]:
+        lines.append(f"| {r['seed']} | {r['eval_seed']} | {r['policy'].upper() if r['policy'] == 'bc' else 'SAIL'} "
+                     f"| {r['falls']} / {r['episodes']} ({r['failure_rate']:.3f}) | {r['reached_end']} "
+                     f"({r['success_rate']:.3f}) | {r['timeouts']} | {r['return_mean']:.1f} |")
+    lines += ["", "| evaluation set | policy | training seeds | failure rate | success rate | timeouts | mean return |",
+              "|---|---|---|---|---|---|---|"]
+    for r in table["summary"]:
+        label = "each seed's own (seed + 10000)" if r["eval_set"] == "own" else f"common, seed {r['eval_set']}"
+        lines.append(f"| {label} | {r['policy'].upper() if r['policy'] == 'bc' else 'SAIL'} | "
+                     f"{','.join(map(str, r['seeds']))} | {_fmt(*r['failure_rate'])} | {_fmt(*r['success_rate'])} | "
+                     f"{_fmt(*r['timeouts'])} | {_fmt(*r['return_mean'])} |")
+    return "\n".join(lines) + "\n"
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m torchrl_sail.aggregate", description=__doc__.split("\n")[1])
     parser.add_argument("root", help="a Hydra multirun directory (or any folder of runs)")
     parser.add_argument("--metric", default="return_exact")
     parser.add_argument("--fig2", default=None, help="also draw Fig. 2 to this PNG")
+    parser.add_argument("--walker", action="store_true", help="the walker's per-seed table and mean +- CI")
+    parser.add_argument("--min-episodes", type=int, default=1000, help="--walker: evaluations this long or longer")
     args = parser.parse_args(argv)
     if not os.path.isdir(args.root):
         print(f"error: {args.root} is not a directory", file=sys.stderr)
@@ -171,6 +232,16 @@ def main(argv: list[str] | None = None) -> int:
     if not runs:
         print(f"error: no results.json below {args.root}", file=sys.stderr)
         return 2
+    if args.walker:
+        table = walker_seed_table(runs, args.min_episodes)
+        if not table["rows"]:
+            print(f"error: no walker evaluation of >= {args.min_episodes} traversals below {args.root}", file=sys.stderr)
+            return 2
+        md = walker_markdown(table)
+        print(md, end="")
+        atomic_write_bytes(os.path.join(args.root, "walker_seeds.md"), md.encode())
+        atomic_json_dump(table, os.path.join(args.root, "walker_seeds.json"))
+        return 0
     metric = OLD_METRICS.get(args.metric, args.metric)
     rows = aggregate(runs, metric)
     md = to_markdown(rows, metric)
