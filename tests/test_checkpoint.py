@@ -17,9 +17,12 @@ QUICK = TINY + ["domain.num_envs=4", "algo.episodes_per_iteration=4", "trainer.e
 
 def test_killed_run_resumes_to_the_same_result(tmp_path):
     """SIGKILL mid-run (no cleanup at all), then resume=true: the same result as an uninterrupted run."""
-    full = app(tmp_path / "full", *QUICK, "trainer.iterations=40")
+    # long enough after the first checkpoint that the kill lands mid-run on a busy machine: with the model
+    # collector, 40 iterations could finish within a polling interval of the first checkpoint (seen in CI)
+    long = ["trainer.iterations=120", "trainer.checkpoint_interval=10"]
+    full = app(tmp_path / "full", *QUICK, *long)
     run_dir = tmp_path / "killed"
-    cmd = [sys.executable, "-m", "torchrl_sail", *QUICK, "trainer.iterations=40", f"hydra.run.dir={run_dir}"]
+    cmd = [sys.executable, "-m", "torchrl_sail", *QUICK, *long, f"hydra.run.dir={run_dir}"]
     proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     ckpt = run_dir / "checkpoint.pt"
     deadline = time.time() + 300
@@ -29,7 +32,7 @@ def test_killed_run_resumes_to_the_same_result(tmp_path):
     proc.wait()
     assert ckpt.exists(), "no checkpoint was written before the kill"
     assert not (run_dir / "results.json").exists()
-    resumed = app(run_dir, *QUICK, "trainer.iterations=40", "resume=true")
+    resumed = app(run_dir, *QUICK, *long, "resume=true")
     assert resumed["policies"]["sail"] == full["policies"]["sail"]
     assert resumed["timings"]["frames"] == full["timings"]["frames"]
     assert not [p for p in os.listdir(run_dir) if p.startswith(".tmp")]
