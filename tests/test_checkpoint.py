@@ -17,9 +17,8 @@ QUICK = TINY + ["domain.num_envs=4", "algo.episodes_per_iteration=4", "trainer.e
 
 def test_killed_run_resumes_to_the_same_result(tmp_path):
     """SIGKILL mid-run (no cleanup at all), then resume=true: the same result as an uninterrupted run."""
-    # long enough after the first checkpoint that the kill lands mid-run on a busy machine: with the model
-    # collector, 40 iterations could finish within a polling interval of the first checkpoint (seen in CI)
-    long = ["trainer.iterations=120", "trainer.checkpoint_interval=10"]
+    # a checkpoint every 2 iterations: the kill often lands inside a save, whose temporary file resuming removes
+    long = ["trainer.iterations=40"]
     full = app(tmp_path / "full", *QUICK, *long)
     run_dir = tmp_path / "killed"
     cmd = [sys.executable, "-m", "torchrl_sail", *QUICK, *long, f"hydra.run.dir={run_dir}"]
@@ -72,3 +71,16 @@ def test_walker_resume_continues_f_and_its_optimiser(tmp_path):
     assert steps == [2, 3]  # 16 transitions per iteration: one minibatch of 16 each
     w = [c["step"]["grad_net"]["module.1.4.weight"] for c in (first, second)]
     assert not torch.equal(w[0], w[1]) and float(w[0].abs().sum()) > 0
+
+
+def test_resume_removes_the_temporary_file_of_a_save_killed_midway(tmp_path):
+    """SIGKILL inside an atomic save leaves '.tmp-*checkpoint.pt' beside the intact checkpoint; resuming clears it."""
+    from torchrl_sail.utils.io import atomic_torch_save, remove_stale_temporaries
+
+    target = tmp_path / "checkpoint.pt"
+    atomic_torch_save({"x": 1}, str(target))
+    (tmp_path / ".tmp-abc123checkpoint.pt").write_bytes(b"half a checkpoint")
+    (tmp_path / ".tmp-zzzresults.json").write_bytes(b"another file's")
+    assert remove_stale_temporaries(str(target)) == [".tmp-abc123checkpoint.pt"]
+    assert sorted(os.listdir(tmp_path)) == [".tmp-zzzresults.json", "checkpoint.pt"]
+    assert remove_stale_temporaries(str(tmp_path / "missing" / "checkpoint.pt")) == []

@@ -16,7 +16,7 @@ from collections.abc import Callable
 
 import torch
 
-from ..utils.io import atomic_torch_save
+from ..utils.io import atomic_torch_save, remove_stale_temporaries
 from .loop import CHECKPOINT_FORMAT
 
 __all__ = ["EvaluationHook", "LoggingHook", "ProgressHook", "CheckpointHook", "CheckpointError"]
@@ -175,6 +175,7 @@ class CheckpointHook:
         """Restore ``trainer`` from :attr:`path`; raises :class:`CheckpointError` naming the problem."""
         if not os.path.exists(self.path):
             raise CheckpointError(f"no checkpoint at {self.path} to resume from")
+        remove_stale_temporaries(self.path)  # a run killed mid-save leaves its temporary file; the checkpoint is whole
         try:
             state = torch.load(self.path, map_location="cpu", weights_only=True)
         except Exception as err:  # noqa: BLE001 - a corrupt or unsafe file of any kind

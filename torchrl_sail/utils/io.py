@@ -8,14 +8,17 @@ from typing import Any
 
 import torch
 
-__all__ = ["atomic_write_bytes", "atomic_torch_save", "atomic_json_dump"]
+__all__ = ["atomic_write_bytes", "atomic_torch_save", "atomic_json_dump", "remove_stale_temporaries"]
+
+
+_TMP_PREFIX = ".tmp-"
 
 
 def _atomic(path: str, write) -> None:
     path = os.fspath(path)
     directory = os.path.dirname(os.path.abspath(path))
     os.makedirs(directory, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=directory, prefix=".tmp-", suffix=os.path.basename(path))
+    fd, tmp = tempfile.mkstemp(dir=directory, prefix=_TMP_PREFIX, suffix=os.path.basename(path))
     try:
         with os.fdopen(fd, "wb") as fh:
             write(fh)
@@ -44,3 +47,20 @@ def atomic_torch_save(obj: Any, path: str) -> None:
 def atomic_json_dump(obj: Any, path: str) -> None:
     """``json.dump`` (indented) that is atomic on POSIX filesystems."""
     atomic_write_bytes(path, (json.dumps(obj, indent=2, sort_keys=True) + "\n").encode())
+
+
+def remove_stale_temporaries(path: str) -> list[str]:
+    """Delete the temporary files a killed writer of ``path`` left beside it; returns their names.
+
+    A process killed (SIGKILL, power loss) inside an atomic write leaves its
+    ``.tmp-*<name>`` file behind; ``path`` itself is intact. Call this only when no
+    other process writes ``path`` (for example when a run resumes from it).
+    """
+    path = os.fspath(path)
+    directory, name = os.path.split(os.path.abspath(path))
+    if not os.path.isdir(directory):
+        return []
+    stale = [f for f in os.listdir(directory) if f.startswith(_TMP_PREFIX) and f.endswith(name)]
+    for f in stale:
+        os.unlink(os.path.join(directory, f))
+    return stale
