@@ -31,6 +31,12 @@ def bc_record(history: BCHistory) -> dict:
             "bc_best_holdout_nll": history.holdout[history.best_epoch]}
 
 
+def tuned_bc_kwargs(opts) -> dict:
+    """:func:`behaviour_cloning`'s regularisation arguments from a domain's ``bc_*`` options."""
+    return {"weight_decay": float(opts.bc_weight_decay), "holdout": float(opts.bc_holdout),
+            "patience": None if opts.bc_patience is None else int(opts.bc_patience)}
+
+
 def _nll(actor, demos: TensorDictBase, action_key) -> torch.Tensor:
     lp = actor.get_dist(demos.copy()).log_prob(demos.get(action_key))
     return -lp.reshape(demos.batch_size.numel(), -1).sum(-1).mean()

@@ -104,14 +104,12 @@ class GymDomain(Domain):
     def supervised(self, demos):
         """Behaviour cloning: the supervised baseline and SAIL's start."""
         from ..baselines import behaviour_cloning
-        from ..baselines.bc import bc_record
+        from ..baselines.bc import bc_record, tuned_bc_kwargs
 
         o = self.opts
         actor = self._actor()
         losses = behaviour_cloning(actor, demos, epochs=int(o.bc_epochs), lr=float(o.bc_lr), seed=self.seed,
-                                   progress=self.progress, weight_decay=float(o.bc_weight_decay),
-                                   holdout=float(o.bc_holdout),
-                                   patience=None if o.bc_patience is None else int(o.bc_patience))
+                                   progress=self.progress, **tuned_bc_kwargs(o))
         return actor, {"bc_final_loss": losses[-1], **bc_record(losses)}
 
     def sail_start(self, demos, supervised_policy):

@@ -350,7 +350,7 @@ class WalkerDomain(Domain):
     def supervised(self, demos):
         """Behaviour cloning (the paper: RMSprop, batch 128); writes ``bc_policy.pt``."""
         from ..baselines import behaviour_cloning
-        from ..baselines.bc import bc_record
+        from ..baselines.bc import bc_record, tuned_bc_kwargs
 
         o = self.opts
         actor = make_walker_policy(tuple(o.hidden), std=float(o.exploration_std), activation=str(o.activation),
@@ -358,8 +358,7 @@ class WalkerDomain(Domain):
         t0 = time.perf_counter()
         losses = behaviour_cloning(actor, demos, epochs=int(o.bc_epochs), batch_size=int(o.bc_batch_size),
                                    lr=float(o.bc_lr), seed=self.seed, progress=self.progress,
-                                   weight_decay=float(o.bc_weight_decay), holdout=float(o.bc_holdout),
-                                   patience=None if o.bc_patience is None else int(o.bc_patience))
+                                   **tuned_bc_kwargs(o))
         extra = {"bc_seconds": time.perf_counter() - t0, "bc_final_nll": losses[-1], **bc_record(losses)}
         with torch.no_grad():
             loc = gaussian_mlp(actor)(demos.get("observation"))[0]
