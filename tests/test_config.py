@@ -45,10 +45,16 @@ def test_bad_values_are_one_line_errors_naming_the_key(override, message):
 
 
 def test_unsupported_pair_names_the_allowed_algorithms():
-    with pytest.raises(ConfigError, match=r"algo=relent_irl is not available on domain=walker \(choose one of: bc, sail\)"):
+    with pytest.raises(ConfigError, match=r"algo=relent_irl is not available on domain=walker \(choose one of: bc, sail, gail, sqil\)"):
         typed("domain=walker", "algo=relent_irl")
     with pytest.raises(ConfigError, match="not available on domain=gym"):
         typed("domain=gym", "algo=sail_reuse")
+    with pytest.raises(ConfigError, match=r"algo=sqil is not available on domain=racetrack"):
+        typed("domain=racetrack", "algo=sqil")
+    with pytest.raises(ConfigError, match=r"algo.reward='positive' is not one of: logit, survival"):
+        typed("domain=racetrack", "algo=gail", "algo.reward=positive")
+    with pytest.raises(ConfigError, match=r"unknown key 'algo.disc_step': algo=gail takes name, start, reward"):
+        typed("domain=racetrack", "algo=gail", "+algo.disc_step=3")
 
 
 def test_typed_values_and_defaults():
@@ -137,6 +143,23 @@ PAIRS = {
         "algo=sail", "algo.policy_start_episodes=0", "algo.episodes_per_iteration=null", "domain.num_envs=2",
         "domain.collector=local", "domain.steps_per_batch=10", "domain.train_eval_episodes=1"],
         WALKER_SMALL + ["algo=sail", "mode=eval"]],
+    ("racetrack", "gail"): [RACETRACK_SMALL + LOOP_SMALL + [
+        "algo=gail", "trainer.iterations=2", "domain.num_envs=2", "domain.steps_per_batch=10", "algo.disc_batch=8",
+        "algo.ppo_minibatch=8"]],
+    ("walker", "gail"): [WALKER_SMALL + LOOP_SMALL + [
+        "algo=gail", "trainer.iterations=2", "domain.num_envs=2", "domain.collector=local", "domain.steps_per_batch=10",
+        "domain.train_eval_episodes=1", "algo.disc_batch=8", "algo.ppo_minibatch=8", "algo.disc_steps=2"],
+        WALKER_SMALL + ["algo=gail", "mode=eval"]],
+    ("gym", "gail"): [["domain=gym", "algo=gail", "domain.bc_epochs=1", "eval.episodes=1", "demos.path=DEMOS",
+                       "domain.num_envs=2", "domain.steps_per_batch=5", "algo.disc_batch=8", "algo.ppo_minibatch=8",
+                       "trainer.iterations=2"] + LOOP_SMALL],
+    ("walker", "sqil"): [WALKER_SMALL + LOOP_SMALL + [
+        "algo=sqil", "trainer.iterations=2", "domain.num_envs=2", "domain.collector=local", "domain.steps_per_batch=4",
+        "domain.train_eval_episodes=1", "algo.batch_size=8", "algo.updates_per_round=2", "algo.buffer_capacity=100"],
+        WALKER_SMALL + ["algo=sqil", "mode=eval"]],
+    ("gym", "sqil"): [["domain=gym", "algo=sqil", "domain.bc_epochs=1", "eval.episodes=1", "demos.path=DEMOS",
+                       "domain.num_envs=2", "domain.steps_per_batch=4", "algo.batch_size=8", "algo.updates_per_round=2",
+                       "trainer.iterations=2"] + LOOP_SMALL],
     ("gym", "bc"): [["domain=gym", "algo=bc", "domain.bc_epochs=1", "eval.episodes=1", "demos.path=DEMOS"]],
     ("gym", "sail"): [["domain=gym", "algo=sail", "domain.bc_epochs=1", "eval.episodes=1", "demos.path=DEMOS",
                        "domain.num_envs=2", "domain.steps_per_batch=5"] + SAIL_SMALL],

@@ -4,6 +4,7 @@ Usage::
 
     python -m torchrl_sail.aggregate MULTIRUN_DIR [--metric return_exact] [--fig2 fig2.png]
     python -m torchrl_sail.aggregate RUNS_DIR --walker [--min-episodes 1000]
+    python -m torchrl_sail.aggregate RUNS_DIR --compare [--metric failure_rate --lower-better] [--figure F.png]
 
 Reads every ``results.json`` below ``MULTIRUN_DIR``, groups runs whose resolved
 configs differ only in ``seed`` (and output paths), and prints (and writes
@@ -16,7 +17,11 @@ training runs) per training seed and evaluation seed, for BC and SAIL: falls, su
 timeouts and mean return, then the mean +- 95% CI over training seeds of each, separately for
 each seed's own traversals (evaluation seed = training seed + 10000) and each common set
 (the same evaluation seed for every training seed, e.g. 20000); it writes
-``walker_seeds.md`` / ``walker_seeds.json``. Results written before the racetrack's metric was called a
+``walker_seeds.md`` / ``walker_seeds.json``. ``--compare`` puts the methods side by side
+(:func:`compare_table`): each method's final metric, its metric at the smallest final frame
+budget of all methods and its best point, mean +- 95% CI over seeds, the frames and the wall
+time; ``--figure`` draws the curves of the metric against environment frames; it writes
+``compare.md`` / ``compare.json``. Results written before the racetrack's metric was called a
 return (``score_exact``, ``score_mean``, ...) are read under the new names.
 """
 from __future__ import annotations
@@ -30,7 +35,7 @@ from collections import defaultdict
 
 from .utils.io import atomic_json_dump, atomic_write_bytes
 
-__all__ = ["collect_runs", "aggregate", "walker_seed_table", "main"]
+__all__ = ["collect_runs", "aggregate", "walker_seed_table", "compare_table", "method_label", "main"]
 
 _T95 = {1: 12.706, 2: 4.303, 3: 3.182, 4: 2.776, 5: 2.571, 6: 2.447, 7: 2.365, 8: 2.306, 9: 2.262, 10: 2.228}
 
@@ -217,6 +222,142 @@ def walker_markdown(table: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
+# ------------------------------------------------------------- --compare
+#: The options that make two runs of one algorithm different methods in a comparison.
+METHOD_OPTIONS = {"gail": ("reward", "start"), "sqil": ("start",)}
+
+
+def method_label(run: dict) -> str:
+    """``sail``, ``gail (reward=logit, start=bc)``, ...: the algorithm and the options that set it apart."""
+    algo = run.get("config", {}).get("algo", {}) or {}
+    name = OLD_NAMES.get(algo.get("name"), algo.get("name")) or str(run.get("algo"))
+    extra = [f"{k}={algo[k]}" for k in METHOD_OPTIONS.get(name, ()) if k in algo]
+    return f"{name} ({', '.join(extra)})" if extra else name
+
+
+def _curve(run: dict, policy: str, metric: str) -> list[tuple[int, float]]:
+    frames, iterations = run.get("timings", {}).get("frames"), run.get("timings", {}).get("iterations")
+    pts = []
+    for h in run.get("history", []):
+        if metric not in h:
+            continue
+        if "frames" in h:
+            pts.append((int(h["frames"]), float(h[metric])))
+        elif frames and iterations:  # results written before the history kept frames: the run's mean rate
+            pts.append((round(int(h["iteration"]) * frames / iterations), float(h[metric])))
+    final = _policy_metrics(run, metric).get(policy)
+    if final is not None and frames is not None:
+        pts = [p for p in pts if p[0] != int(frames)] + [(int(frames), float(final))]
+    return sorted(pts)
+
+
+def _at(curve: list[tuple[int, float]], frames: int) -> float | None:
+    """The curve's value at the last evaluation at or before ``frames``."""
+    before = [v for f, v in curve if f <= frames]
+    return before[-1] if before else None
+
+
+def compare_table(runs: list[dict], metric: str = "return_exact", lower_better: bool = False) -> dict:
+    """Methods side by side: ``{"metric", "budget", "rows": [...], "curves": {...}}``.
+
+    Each row: the method (:func:`method_label`), its seeds, mean frames and wall seconds, the
+    final metric of its trained policy, the metric at ``budget`` (the smallest final frame count
+    of all methods: SAIL's, when SAIL used the fewest) from the evaluations during training, and
+    the best point of its mean curve; all as mean +- 95% CI over seeds. The supervised baseline
+    each run starts from is a row of its own (``bc``, frames 0), taken from every run.
+    """
+    groups: dict[str, list[dict]] = defaultdict(list)
+    for run in runs:
+        if run.get("policies") and run.get("timings"):
+            groups[method_label(run)].append(run)
+    baseline: list[float] = []
+    seen_seeds: set = set()
+    for members in groups.values():
+        for run in members:
+            seed = run.get("config", {}).get("seed")
+            for name in ("bc", "supervised"):
+                v = run.get("policies", {}).get(name, {}).get(metric)
+                if v is not None and seed not in seen_seeds:
+                    baseline.append(float(v))
+                    seen_seeds.add(seed)
+    budget = min((int(r["timings"]["frames"]) for m in groups.values() for r in m), default=0)
+    best = min if lower_better else max
+    rows, curves = [], {}
+    for label, members in sorted(groups.items()):
+        algo = OLD_NAMES.get(members[0].get("algo"), members[0].get("algo"))
+        policy = "sail" if str(algo).startswith("sail") else str(algo)
+        per_seed = [_curve(r, policy, metric) for r in members]
+        finals = [c[-1][1] for c in per_seed if c]
+        at_budget = [v for v in (_at(c, budget) for c in per_seed) if v is not None]
+        grid = sorted({f for c in per_seed for f, _ in c})
+        mean_curve = []
+        for f in grid:
+            vals = [v for v in (_at(c, f) for c in per_seed) if v is not None]
+            if len(vals) == len(per_seed):
+                mean_curve.append((f, *_ci(vals)))
+        curves[label] = mean_curve
+        top = best(mean_curve, key=lambda p: p[1]) if mean_curve else None
+        rows.append({
+            "method": label, "seeds": sorted(r.get("config", {}).get("seed") for r in members),
+            "frames": sum(int(r["timings"]["frames"]) for r in members) / len(members),
+            "wall_seconds": sum(float(r.get("wall_seconds", float("nan"))) for r in members) / len(members),
+            "final": _ci(finals) if finals else None, "at_budget": _ci(at_budget) if at_budget else None,
+            "best": None if top is None else {"frames": top[0], "mean": top[1], "ci": top[2]},
+        })
+    if baseline:
+        rows.insert(0, {"method": "bc (the start)", "seeds": sorted(s for s in seen_seeds if s is not None),
+                        "frames": 0, "wall_seconds": float("nan"), "final": _ci(baseline),
+                        "at_budget": _ci(baseline), "best": None})
+    return {"metric": metric, "lower_better": lower_better, "budget": budget, "rows": rows, "curves": curves}
+
+
+def compare_markdown(table: dict) -> str:
+    m = table["metric"]
+    head = ["method", "seeds", "frames", f"final {m}", f"{m} at {table['budget'] / 1e6:.2f}M frames",
+            f"best {m} (at frames)", "wall s"]
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for r in table["rows"]:
+        best = "" if r["best"] is None else f"{_fmt(r['best']['mean'], r['best']['ci'])} ({r['best']['frames'] / 1e6:.2f}M)"
+        cells = [r["method"], ",".join(map(str, r["seeds"])), f"{r['frames'] / 1e6:.2f}M",
+                 "" if r["final"] is None else _fmt(*r["final"]),
+                 "" if r["at_budget"] is None else _fmt(*r["at_budget"]), best,
+                 "" if math.isnan(r["wall_seconds"]) else f"{r['wall_seconds']:.0f}"]
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def plot_compare(table: dict, path: str, references: dict[str, float] | None = None) -> None:
+    """Each method's mean curve (95% CI band) of the metric against environment frames."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import io
+
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(7, 4.2))
+    for label, curve in table["curves"].items():
+        if not curve:
+            continue
+        f = [p[0] / 1e6 for p in curve]
+        mean = [p[1] for p in curve]
+        ci = [0.0 if math.isnan(p[2]) else p[2] for p in curve]
+        line, = ax.plot(f, mean, label=label)
+        ax.fill_between(f, [a - b for a, b in zip(mean, ci)], [a + b for a, b in zip(mean, ci)],
+                        color=line.get_color(), alpha=0.2)
+    for name, value in (references or {}).items():
+        ax.axhline(value, ls="--", lw=1, color="grey")
+        ax.annotate(name, (0, value), fontsize=8, color="grey", va="bottom")
+    ax.set_xlabel("environment frames (millions)")
+    ax.set_ylabel(table["metric"])
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=110)
+    plt.close(fig)
+    atomic_write_bytes(path, buf.getvalue())
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m torchrl_sail.aggregate", description=__doc__.split("\n")[1])
     parser.add_argument("root", help="a Hydra multirun directory (or any folder of runs)")
@@ -224,6 +365,11 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--fig2", default=None, help="also draw Fig. 2 to this PNG")
     parser.add_argument("--walker", action="store_true", help="the walker's per-seed table and mean +- CI")
     parser.add_argument("--min-episodes", type=int, default=1000, help="--walker: evaluations this long or longer")
+    parser.add_argument("--compare", action="store_true", help="methods side by side: final, at the common frame "
+                                                                  "budget, best; curves against frames")
+    parser.add_argument("--lower-better", action="store_true", help="--compare: a smaller metric is better "
+                                                                       "(failure_rate)")
+    parser.add_argument("--figure", default=None, help="--compare: draw the curves to this PNG")
     args = parser.parse_args(argv)
     if not os.path.isdir(args.root):
         print(f"error: {args.root} is not a directory", file=sys.stderr)
@@ -243,6 +389,21 @@ def main(argv: list[str] | None = None) -> int:
         atomic_json_dump(table, os.path.join(args.root, "walker_seeds.json"))
         return 0
     metric = OLD_METRICS.get(args.metric, args.metric)
+    if args.compare:
+        table = compare_table(runs, metric, lower_better=args.lower_better)
+        md = compare_markdown(table)
+        print(md, end="")
+        atomic_write_bytes(os.path.join(args.root, "compare.md"), md.encode())
+        atomic_json_dump(table, os.path.join(args.root, "compare.json"))
+        if args.figure:
+            refs = {}
+            for run in runs:
+                opt = run.get("policies", {}).get("optimal", {}).get(metric)
+                if opt is not None:
+                    refs["optimal"] = float(opt)
+            plot_compare(table, args.figure, refs)
+            print(f"figure: {args.figure}")
+        return 0
     rows = aggregate(runs, metric)
     md = to_markdown(rows, metric)
     print(md, end="")

@@ -4,7 +4,9 @@
 * ``sail``: on-policy SAIL (Algorithm 1) from the supervised start;
 * ``sail_reuse``: off-policy SAIL reusing the last episodes of the current policy (paper 4.1.2 a);
 * ``sail_uniform``: off-policy SAIL from a fixed set of uniform-policy episodes (paper 4.1.2 b);
-* ``relent_irl``: the RelEntIRL baseline (tabular domains).
+* ``relent_irl``: the RelEntIRL baseline (tabular domains);
+* ``gail``: GAIL (TorchRL's GAILLoss and ClipPPOLoss) from the supervised start or from scratch;
+* ``sqil``: SQIL (TorchRL's SACLoss on half-demonstrated batches), continuous-action domains.
 
 Each builds the library's pieces (docs/architecture.md) from the typed ``algo`` and
 ``trainer`` options and asks the :class:`~torchrl_sail.domains.Domain` for the rest.
@@ -14,7 +16,7 @@ Which domain runs which algorithm is the domain options' ``algorithms`` (checked
 Examples:
     >>> from torchrl_sail.algorithms import ALGORITHMS
     >>> sorted(ALGORITHMS)
-    ['bc', 'relent_irl', 'sail', 'sail_reuse', 'sail_uniform']
+    ['bc', 'gail', 'relent_irl', 'sail', 'sail_reuse', 'sail_uniform', 'sqil']
 """
 from __future__ import annotations
 
@@ -31,7 +33,7 @@ from .domains import Domain
 
 log = logging.getLogger("torchrl_sail")
 
-__all__ = ["Algorithm", "BC", "SAIL", "SAILReuse", "SAILUniform", "RelEntIRL", "ALGORITHMS", "make_algorithm"]
+__all__ = ["Algorithm", "BC", "SAIL", "SAILReuse", "SAILUniform", "RelEntIRL", "GAIL", "SQIL", "ALGORITHMS", "make_algorithm"]
 
 
 class Algorithm:
@@ -61,6 +63,45 @@ class Algorithm:
 
     def train(self, demos, supervised, results: dict) -> None:
         """What the algorithm adds to the supervised baseline (nothing for ``bc``)."""
+
+    def _train_with_hooks(self, trainer, actor, results: dict, name: str, shutdown) -> None:
+        """Run ``trainer`` (a SAILTrainer or RoundTrainer) with the configured hooks, call ``shutdown``
+        (the collector's), then evaluate ``actor`` as ``results["policies"][name]``. With ``resume`` it
+        continues from ``<run dir>/checkpoint.pt``."""
+        from .trainer import CheckpointHook, EvaluationHook, LoggingHook, ProgressHook
+        from .updaters import TDDivergenceError
+
+        tr, d = self.cfg.trainer, self.domain
+        path = os.path.join(d.run_dir, "checkpoint.pt")
+        eval_hook = None
+        if int(tr.eval_interval) > 0:
+            eval_hook = EvaluationHook(d.training_eval(actor, name=name), interval=int(tr.eval_interval))
+            trainer.hooks.append(eval_hook)
+        log_interval = int(tr.log_interval)
+        if self.logger is not None:
+            trainer.hooks.append(LoggingHook(self.logger, interval=log_interval))
+        interval = int(tr.checkpoint_interval)
+        if interval > 0:
+            trainer.hooks.append(CheckpointHook(path, interval))
+        if self.cfg.trainer.progress:
+            trainer.hooks.append(ProgressHook(desc=name.upper(), interval=log_interval))
+        try:
+            if self.cfg.resume:
+                CheckpointHook(path, max(1, interval)).load(trainer)
+                log.info("resumed from %s at iteration %d", path, trainer.state.iteration)
+            trainer.train()
+        except TDDivergenceError as err:  # a safe stop: the last good checkpoint stays, results are written
+            results.update(status="diverged", error=str(err), checkpoint=path)
+            return
+        finally:
+            shutdown()
+        actor.to("cpu")  # the domains evaluate and save on the CPU, where the environments step
+        d.after_training(actor, trainer, name=name)
+        results["policies"][name] = d.evaluate(actor)
+        results["history"] = [] if eval_hook is None else eval_hook.history
+        results["timings"] = dict(trainer.timings, eval=0.0 if eval_hook is None else eval_hook.seconds,
+                                  iterations=trainer.state.iteration, frames=trainer.state.frames,
+                                  episodes=trainer.state.episodes)
 
     def _log_final(self, results: dict) -> None:
         if self.logger is None:
@@ -128,42 +169,11 @@ class _SAILBase(Algorithm):
         return None if self.device.type == "cpu" else self.device
 
     def _run_trainer(self, source, step, actor, results: dict) -> None:
-        from .trainer import CheckpointHook, EvaluationHook, LoggingHook, ProgressHook, SAILTrainer
-        from .updaters import TDDivergenceError
+        from .trainer import SAILTrainer
 
-        tr, d = self.cfg.trainer, self.domain
-        path = os.path.join(d.run_dir, "checkpoint.pt")
-        hooks, eval_hook = [], None
-        if int(tr.eval_interval) > 0:
-            eval_hook = EvaluationHook(d.training_eval(actor), interval=int(tr.eval_interval))
-            hooks.append(eval_hook)
-        log_interval = int(tr.log_interval)
-        if self.logger is not None:
-            hooks.append(LoggingHook(self.logger, interval=log_interval))
-        interval = int(tr.checkpoint_interval)
-        if interval > 0:
-            hooks.append(CheckpointHook(path, interval))
-        if self.cfg.trainer.progress:
-            hooks.append(ProgressHook(interval=log_interval))
         trainer = SAILTrainer(source, step, iterations=self.iterations(),
-                              policy_start_episodes=self.policy_start_episodes(), hooks=hooks)
-        try:
-            if self.cfg.resume:
-                CheckpointHook(path, max(1, interval)).load(trainer)
-                log.info("resumed from %s at iteration %d", path, trainer.state.iteration)
-            trainer.train()
-        except TDDivergenceError as err:  # a safe stop: the last good checkpoint stays, results are written
-            results.update(status="diverged", error=str(err), checkpoint=path)
-            return
-        finally:
-            source.shutdown()
-        actor.to("cpu")  # the domains evaluate and save on the CPU, where the environments step
-        d.after_training(actor, trainer)
-        results["policies"]["sail"] = d.evaluate(actor)
-        results["history"] = [] if eval_hook is None else eval_hook.history
-        results["timings"] = dict(trainer.timings, eval=0.0 if eval_hook is None else eval_hook.seconds,
-                                  iterations=trainer.state.iteration, frames=trainer.state.frames,
-                                  episodes=trainer.state.episodes)
+                              policy_start_episodes=self.policy_start_episodes())
+        self._train_with_hooks(trainer, actor, results, "sail", shutdown=source.shutdown)
 
 
 class SAIL(_SAILBase):
@@ -268,7 +278,70 @@ class RelEntIRL(Algorithm):
         }
 
 
-ALGORITHMS: dict[str, type[Algorithm]] = {cls.name: cls for cls in (BC, SAIL, SAILReuse, SAILUniform, RelEntIRL)}
+class GAIL(Algorithm):
+    """GAIL: TorchRL's GAILLoss for the discriminator, ClipPPOLoss with GAE for the policy.
+
+    The actor is the domain's (SAIL's architecture), from the supervised start
+    (``algo.start=bc``, what SAIL starts from) or from the domain's untrained actor
+    (``algo.start=scratch``). One iteration is one collector batch
+    (:class:`~torchrl_sail.trainer.RoundTrainer`, :class:`~torchrl_sail.baselines.GAILUpdater`).
+    """
+
+    name = "gail"
+
+    def train(self, demos, supervised, results: dict) -> None:
+        from .baselines import GAILUpdater
+        from .trainer import RoundTrainer
+
+        o, d = self.opts, self.domain
+        actor = d.sail_start(demos, supervised) if o.start == "bc" else d.fresh_actor(demos)
+        updater = GAILUpdater(actor, d.make_value_net(demos), d.make_discriminator(demos), demos,
+                              reward=str(o.reward), disc_steps=int(o.disc_steps), disc_batch=int(o.disc_batch),
+                              disc_lr=float(o.disc_lr), grad_penalty=float(o.grad_penalty),
+                              ppo_epochs=int(o.ppo_epochs), ppo_minibatch=int(o.ppo_minibatch),
+                              policy_lr=float(o.policy_lr), clip_epsilon=float(o.clip_epsilon),
+                              entropy_coef=float(o.entropy_coef), critic_coef=float(o.critic_coef),
+                              max_grad_norm=float(o.max_grad_norm), gamma=float(o.gamma), lmbda=float(o.lmbda),
+                              generator=torch.Generator().manual_seed(self.seed))
+        collector = d.make_collector(actor)
+        trainer = RoundTrainer(collector, updater, iterations=int(self.cfg.trainer.iterations))
+        results.update(gail_reward=str(o.reward), gail_start=str(o.start))
+        self._train_with_hooks(trainer, actor, results, self.name, shutdown=collector.shutdown)
+
+
+class SQIL(Algorithm):
+    """SQIL: TorchRL's SACLoss, reward 1 on demonstration transitions and 0 on the agent's, half of each batch each.
+
+    The actor is the domain's Gaussian actor with a learned scale
+    (:func:`~torchrl_sail.modules.with_learned_scale`), from the BC policy (``algo.start=bc``)
+    or untrained (``scratch``). One iteration is one collector batch and
+    ``algo.updates_per_round`` SAC steps (:class:`~torchrl_sail.baselines.SQILUpdater`).
+    """
+
+    name = "sqil"
+
+    def train(self, demos, supervised, results: dict) -> None:
+        from .baselines import SQILUpdater
+        from .modules import with_learned_scale
+        from .trainer import RoundTrainer
+
+        o, d = self.opts, self.domain
+        start = d.sail_start(demos, supervised) if o.start == "bc" else d.fresh_actor(demos)
+        try:
+            actor = with_learned_scale(start)
+        except TypeError as err:
+            raise ConfigError(f"algo=sqil on domain={d.name}: {err}") from None
+        updater = SQILUpdater(actor, d.make_qvalue_net(demos), demos, batch_size=int(o.batch_size),
+                              updates_per_round=int(o.updates_per_round), buffer_capacity=int(o.buffer_capacity),
+                              lr=float(o.lr), gamma=float(o.gamma), tau=float(o.tau), alpha_init=float(o.alpha_init),
+                              generator=torch.Generator().manual_seed(self.seed))
+        collector = d.make_collector(actor)
+        trainer = RoundTrainer(collector, updater, iterations=int(self.cfg.trainer.iterations))
+        results.update(sqil_start=str(o.start), sqil_demo_transitions=int(updater.demonstrations.shape[0]))
+        self._train_with_hooks(trainer, actor, results, self.name, shutdown=collector.shutdown)
+
+
+ALGORITHMS: dict[str, type[Algorithm]] = {cls.name: cls for cls in (BC, SAIL, SAILReuse, SAILUniform, RelEntIRL, GAIL, SQIL)}
 
 
 def make_algorithm(cfg: AppConfig, domain: Domain, logger=None) -> Algorithm:

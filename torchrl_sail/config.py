@@ -184,7 +184,7 @@ class TrackOptions(Options):
 
 @dataclass
 class RacetrackOptions(Options):
-    algorithms: ClassVar[tuple] = ("bc", "sail", "sail_reuse", "sail_uniform", "relent_irl")
+    algorithms: ClassVar[tuple] = ("bc", "sail", "sail_reuse", "sail_uniform", "relent_irl", "gail")
     modes: ClassVar[tuple] = ("train",)
 
     name: str = "racetrack"
@@ -204,11 +204,13 @@ class WalkerCheckpoints(Options):
     bc: str = ""
     sail: str = ""
     oracle: str = ""
+    gail: str = _opt("", doc="a gail_policy.pt of a GAIL run (none is shipped yet)")
+    sqil: str = _opt("", doc="a sqil_policy.pt of a SQIL run (none is shipped yet)")
 
 
 @dataclass
 class WalkerOptions(Options):
-    algorithms: ClassVar[tuple] = ("bc", "sail")
+    algorithms: ClassVar[tuple] = ("bc", "sail", "gail", "sqil")
     modes: ClassVar[tuple] = ("train", "eval")
 
     name: str = "walker"
@@ -227,7 +229,7 @@ class WalkerOptions(Options):
                                                       "loss (needs bc_holdout > 0)")
     eval_num_envs: int = _opt(16, ge=1)
     eval_workers: int = _opt(2, ge=1)
-    eval_policies: List[str] = _opt(["bc", "sail", "oracle"], each_choice=("bc", "sail", "oracle"))
+    eval_policies: List[str] = _opt(["bc", "sail", "oracle"], each_choice=("bc", "sail", "oracle", "gail", "sqil"))
     checkpoints: WalkerCheckpoints = _sub(WalkerCheckpoints)
     # SAIL on the walker (conf/algo_domain/sail_walker.yaml)
     exploration_hold: Optional[int] = _opt(None, ge=1, doc="SAIL's exploration noise is held this many frames")
@@ -242,11 +244,15 @@ class WalkerOptions(Options):
     ray_address: Optional[str] = _opt(None, doc="collector=ray: null starts a local Ray with collector_workers CPUs; "
                                                 "'auto' or 'ray://host:10001' joins a cluster")
     train_eval_episodes: Optional[int] = _opt(None, ge=1, doc="traversals per evaluation during training")
+    # GAIL on the walker (conf/algo_domain/gail_walker.yaml)
+    disc_hidden: Optional[List[int]] = _opt(None, each_ge=1, doc="GAIL: the discriminator's hidden sizes")
+    value_hidden: Optional[List[int]] = _opt(None, each_ge=1, doc="GAIL: the critic's hidden sizes")
+    qvalue_hidden: Optional[List[int]] = _opt(None, each_ge=1, doc="SQIL: the Q networks' hidden sizes")
 
 
 @dataclass
 class GymOptions(Options):
-    algorithms: ClassVar[tuple] = ("bc", "sail")
+    algorithms: ClassVar[tuple] = ("bc", "sail", "gail", "sqil")
     modes: ClassVar[tuple] = ("train",)
 
     name: str = "gym"
@@ -264,6 +270,10 @@ class GymOptions(Options):
     f_hidden: Optional[List[int]] = _opt(None, each_ge=1)
     num_envs: Optional[int] = _opt(None, ge=1)
     steps_per_batch: Optional[int] = _opt(None, ge=1)
+    # GAIL on gym (conf/algo_domain/gail_gym.yaml)
+    disc_hidden: Optional[List[int]] = _opt(None, each_ge=1, doc="GAIL: the discriminator's hidden sizes")
+    value_hidden: Optional[List[int]] = _opt(None, each_ge=1, doc="GAIL: the critic's hidden sizes")
+    qvalue_hidden: Optional[List[int]] = _opt(None, each_ge=1, doc="SQIL: the Q networks' hidden sizes")
 
 
 # --------------------------------------------------------------- algorithms
@@ -341,9 +351,50 @@ class RelEntIRLOptions(Options):
     discount: float = _opt(0.9, gt=0.0, le=1.0, doc="per-step discount of the feature counts")
 
 
+@dataclass
+class GAILOptions(Options):
+    """GAIL (conf/algo/gail.yaml; per domain: conf/algo_domain/gail_<domain>.yaml)."""
+
+    name: str = "gail"
+    start: str = _opt("bc", choices=("bc", "scratch"), doc="the policy's start: the supervised (BC) policy SAIL "
+                                                           "starts from | the domain's untrained actor")
+    reward: str = _opt("logit", choices=("logit", "survival"),
+                       doc="logit: log D - log(1 - D) | survival: -log(1 - D) (>= 0: a survival bonus)")
+    disc_steps: int = _opt(1, ge=1, doc="discriminator steps per round")
+    disc_batch: int = _opt(256, ge=1, doc="demonstrated (and as many collected) pairs per discriminator step")
+    disc_lr: float = _opt(3e-4, gt=0.0, doc="Adam for the discriminator")
+    grad_penalty: float = _opt(0.0, ge=0.0, doc="gradient-penalty weight (0: none; neural domains only)")
+    ppo_epochs: int = _opt(4, ge=1)
+    ppo_minibatch: int = _opt(256, ge=1)
+    policy_lr: float = _opt(3e-4, gt=0.0, doc="Adam for the actor and the critic")
+    clip_epsilon: float = _opt(0.2, gt=0.0)
+    entropy_coef: float = _opt(0.0, ge=0.0)
+    critic_coef: float = _opt(0.5, ge=0.0)
+    max_grad_norm: float = _opt(0.5, gt=0.0)
+    gamma: float = _opt(0.99, ge=0.0, le=1.0, doc="GAE's discount")
+    lmbda: float = _opt(0.95, ge=0.0, le=1.0, doc="GAE's lambda")
+
+
+@dataclass
+class SQILOptions(Options):
+    """SQIL (conf/algo/sqil.yaml; per domain: conf/algo_domain/sqil_<domain>.yaml)."""
+
+    name: str = "sqil"
+    start: str = _opt("bc", choices=("bc", "scratch"), doc="the actor's start (its scale is learned): the BC "
+                                                           "policy | the domain's untrained actor")
+    batch_size: int = _opt(256, ge=2, doc="transitions per SAC step: half demonstrated (reward 1), half the agent's (0)")
+    updates_per_round: int = _opt(64, ge=1, doc="SAC steps per collector batch")
+    buffer_capacity: int = _opt(1_000_000, ge=1, doc="the agent's replay buffer")
+    lr: float = _opt(3e-4, gt=0.0, doc="Adam: actor, Q networks, temperature")
+    gamma: float = _opt(0.99, ge=0.0, le=1.0)
+    tau: float = _opt(0.005, gt=0.0, le=1.0, doc="target networks' soft-update rate")
+    alpha_init: float = _opt(1.0, gt=0.0, doc="SAC's initial temperature")
+
+
 DOMAIN_OPTIONS: dict[str, type] = {"racetrack": RacetrackOptions, "walker": WalkerOptions, "gym": GymOptions}
 ALGO_OPTIONS: dict[str, type] = {"bc": BCOptions, "sail": SailOptions, "sail_reuse": SailReuseOptions,
-                                 "sail_uniform": SailUniformOptions, "relent_irl": RelEntIRLOptions}
+                                 "sail_uniform": SailUniformOptions, "relent_irl": RelEntIRLOptions,
+                                 "gail": GAILOptions, "sqil": SQILOptions}
 #: Old names that still work, with a DeprecationWarning.
 DOMAIN_ALIASES = {"bipedal": "walker"}
 ALGO_ALIASES = {"supervised": "bc"}

@@ -85,6 +85,23 @@ class Domain:
         """SAIL's actor (a TorchRL ``ProbabilisticActor``) from the supervised start (Algorithm 1, line 2)."""
         raise NotImplementedError
 
+    def fresh_actor(self, demos: TensorDictBase) -> Any:
+        """The domain's actor, untrained (GAIL's ``start=scratch``); ``demos`` may set its input scaling."""
+        raise ConfigError(f"domain={self.name} has no untrained actor")
+
+    # ------------------------------------------------------- the peers' pieces
+    def make_value_net(self, demos: TensorDictBase) -> Any:
+        """GAIL's critic: a ``TensorDictModule`` writing ``state_value``."""
+        raise ConfigError(f"domain={self.name} has no value network")
+
+    def make_discriminator(self, demos: TensorDictBase) -> Any:
+        """GAIL's ``D(s, a)`` (:mod:`torchrl_sail.modules.discriminators`)."""
+        raise ConfigError(f"domain={self.name} has no discriminator")
+
+    def make_qvalue_net(self, demos: TensorDictBase) -> Any:
+        """SQIL's ``Q(s, a)``: a ``TensorDictModule`` writing ``state_action_value``."""
+        raise ConfigError(f"domain={self.name} has no Q network")
+
     # ------------------------------------------------------- SAIL's pieces
     def make_grad_net(self, actor) -> Any:
         """``f_w``: a ``TensorDictModule`` writing ``state_dist_grad`` (``[|theta|]`` per state)."""
@@ -106,12 +123,12 @@ class Domain:
         """The exact model (``.mdp``, ``.config.max_steps``) of a tabular domain."""
         raise ConfigError(f"domain={self.name} is not tabular")
 
-    def training_eval(self, actor) -> Callable[[int], dict]:
-        """``fn(iteration) -> dict``: the evaluation during training (learning curve)."""
+    def training_eval(self, actor, *, name: str = "sail") -> Callable[[int], dict]:
+        """``fn(iteration) -> dict``: the evaluation during training (learning curve) of the policy ``name``."""
         raise NotImplementedError
 
-    def after_training(self, actor, trainer) -> None:
-        """Called once training ended (the walker writes its policy file)."""
+    def after_training(self, actor, trainer, *, name: str = "sail") -> None:
+        """Called once training ended (the walker writes ``<name>_policy.pt``)."""
 
     # ---------------------------------------------------------- evaluation
     def evaluate(self, policy) -> dict:

@@ -79,7 +79,8 @@ class GymDomain(Domain):
         env = self.eval_env
         demos = load_demonstrations(self.cfg.demos.path, action_spec=env.action_spec,
                                     observation_shapes={"observation": (self.obs_dim,)})
-        demos = demos.select("observation", "action")
+        # the transitions' successors stay where the dataset has them (SQIL reads them; BC and SAIL do not)
+        demos = demos.select("observation", "action", ("next", "observation"), ("next", "terminated"), strict=False)
         if not demos.get("observation").is_floating_point():
             raise DemonstrationError("demonstrations key 'observation' must hold float observations for a gym env")
         demos.set("observation", demos.get("observation").float())
@@ -115,6 +116,32 @@ class GymDomain(Domain):
     def sail_start(self, demos, supervised_policy):
         return supervised_policy
 
+    def fresh_actor(self, demos):
+        return self._actor()
+
+    # ------------------------------------------------------- the peers' pieces
+    def make_value_net(self, demos):
+        from ..modules import make_mlp_value
+
+        return make_mlp_value(self.obs_dim, tuple(self.opts.value_hidden), demonstrations=demos)
+
+    def make_discriminator(self, demos):
+        from ..modules import make_mlp_discriminator
+
+        spec = self.eval_env.action_spec
+        if isinstance(spec, Categorical):
+            raise ConfigError(f"algo=gail on domain=gym needs continuous actions; {self.env_id} has discrete ones")
+        return make_mlp_discriminator(self.obs_dim, spec.shape[-1], tuple(self.opts.disc_hidden),
+                                      demonstrations=demos)
+
+    def make_qvalue_net(self, demos):
+        from ..modules import make_mlp_qvalue
+
+        spec = self.eval_env.action_spec
+        if isinstance(spec, Categorical):
+            raise ConfigError(f"algo=sqil on domain=gym needs continuous actions; {self.env_id} has discrete ones")
+        return make_mlp_qvalue(self.obs_dim, spec.shape[-1], tuple(self.opts.qvalue_hidden), demonstrations=demos)
+
     # ------------------------------------------------------- SAIL's pieces
     def make_grad_net(self, actor):
         from ..modules import make_mlp_grad_net
@@ -130,7 +157,7 @@ class GymDomain(Domain):
         return ResumableCollector(env, actor, frames_per_batch=n * int(self.opts.steps_per_batch), total_frames=-1,
                                   **devices)
 
-    def training_eval(self, actor):
+    def training_eval(self, actor, *, name: str = "sail"):
         n = min(int(self.cfg.eval.episodes), TRAIN_EVAL_EPISODES)
 
         def fn(iteration: int) -> dict:

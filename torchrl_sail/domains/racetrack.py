@@ -200,6 +200,20 @@ class RacetrackDomain(Domain):
         logits = tabular_supervised_logits(demos, S, A, logit_scale=float(self.opts.init_logit_scale))
         return make_tabular_actor(S, A, logits)
 
+    def fresh_actor(self, demos):
+        return make_tabular_actor(self.rt.mdp.num_states, self.rt.num_actions)  # zero logits: uniform
+
+    # ------------------------------------------------------- the peers' pieces
+    def make_value_net(self, demos):
+        from ..modules import make_tabular_value
+
+        return make_tabular_value(self.rt.mdp.num_states)
+
+    def make_discriminator(self, demos):
+        from ..modules import make_tabular_discriminator
+
+        return make_tabular_discriminator(self.rt.mdp.num_states, self.rt.num_actions)
+
     # ------------------------------------------------------- SAIL's pieces
     def make_grad_net(self, actor):
         S, A = self.rt.mdp.num_states, self.rt.num_actions
@@ -222,7 +236,7 @@ class RacetrackDomain(Domain):
     def uniform_episodes(self, episodes: int, seed: int) -> list:
         return uniform_episodes(self.rt, episodes, seed)
 
-    def training_eval(self, actor):
+    def training_eval(self, actor, *, name: str = "sail"):
         rt = self.rt
 
         def fn(iteration: int) -> dict:

@@ -122,7 +122,7 @@ def save_walker_policy(actor, path: str, **meta) -> None:
     hidden = [m.out_features for m in net.net if isinstance(m, torch.nn.Linear)][:-1]
     activation = "tanh" if any(isinstance(m, torch.nn.Tanh) for m in net.net) else "relu"
     atomic_torch_save({"format": POLICY_FORMAT, "hidden": hidden, "activation": activation,
-                       "std": float(net.log_std.exp()[0]), "state_dict": net.state_dict(), "meta": meta}, path)
+                       "std": float(net.log_std.detach().exp()[0]), "state_dict": net.state_dict(), "meta": meta}, path)
 
 
 def load_walker_policy(path: str):
@@ -374,6 +374,27 @@ class WalkerDomain(Domain):
     def sail_start(self, demos, supervised_policy):
         return supervised_policy  # SAIL continues from the BC policy
 
+    def fresh_actor(self, demos):
+        o = self.opts
+        return make_walker_policy(tuple(o.hidden), std=float(o.exploration_std), activation=str(o.activation),
+                                  demonstrations=demos)
+
+    # ------------------------------------------------------- the peers' pieces
+    def make_value_net(self, demos):
+        from ..modules import make_mlp_value
+
+        return make_mlp_value(OBS_DIM, tuple(self.opts.value_hidden), demonstrations=demos)
+
+    def make_discriminator(self, demos):
+        from ..modules import make_mlp_discriminator
+
+        return make_mlp_discriminator(OBS_DIM, ACT_DIM, tuple(self.opts.disc_hidden), demonstrations=demos)
+
+    def make_qvalue_net(self, demos):
+        from ..modules import make_mlp_qvalue
+
+        return make_mlp_qvalue(OBS_DIM, ACT_DIM, tuple(self.opts.qvalue_hidden), demonstrations=demos)
+
     # ------------------------------------------------------- SAIL's pieces
     def make_grad_net(self, actor):
         from ..modules import make_mlp_grad_net
@@ -403,22 +424,22 @@ class WalkerDomain(Domain):
                                          backend="ray" if kind == "ray" else "process",
                                          ray_init_config=ray_init, **devices)
 
-    def training_eval(self, actor):
+    def training_eval(self, actor, *, name: str = "sail"):
         n = int(self.opts.train_eval_episodes)
 
         def fn(iteration: int) -> dict:
             out = evaluate_failure_rate(actor, n, **self._eval_kwargs(training=True))
             meta = {"seed": self.seed, "iteration": iteration, "failure_rate_train_eval": out["failure_rate"],
                     "success_rate_train_eval": out["success_rate"]}
-            save_walker_policy(actor, os.path.join(self.run_dir, "sail_policy.pt"), **meta)
-            save_walker_policy(actor, os.path.join(self.run_dir, "policies", f"sail_policy_{iteration:06d}.pt"), **meta)
+            save_walker_policy(actor, os.path.join(self.run_dir, f"{name}_policy.pt"), **meta)
+            save_walker_policy(actor, os.path.join(self.run_dir, "policies", f"{name}_policy_{iteration:06d}.pt"), **meta)
             return {k: out[k] for k in ("failure_rate", "success_rate", "falls", "reached_end", "timeouts",
                                         "return_mean")} | {"episodes_evaluated": out["episodes"]}
 
         return fn
 
-    def after_training(self, actor, trainer) -> None:
-        save_walker_policy(actor, os.path.join(self.run_dir, "sail_policy.pt"), seed=self.seed,
+    def after_training(self, actor, trainer, *, name: str = "sail") -> None:
+        save_walker_policy(actor, os.path.join(self.run_dir, f"{name}_policy.pt"), seed=self.seed,
                            iteration=trainer.state.iteration, episodes=trainer.state.episodes)
 
     # ---------------------------------------------------------- evaluation
@@ -432,9 +453,13 @@ class WalkerDomain(Domain):
     def evaluate_checkpoints(self) -> dict:
         """``mode=eval``: the failure rates of the shipped (or given) checkpoints, no training."""
         ck = self.opts.checkpoints
-        paths = {"bc": str(ck.bc), "sail": str(ck.sail), "oracle": str(ck.oracle)}
+        paths = {"bc": str(ck.bc), "sail": str(ck.sail), "oracle": str(ck.oracle), "gail": str(ck.gail),
+                 "sqil": str(ck.sqil)}
         results = {"domain": self.name, "mode": "eval", "checkpoints": {}, "policies": {}}
         for name in [str(w) for w in self.opts.eval_policies]:
+            if not paths[name]:
+                raise WalkerCheckpointError(f"domain.eval_policies has {name} but domain.checkpoints.{name} is empty: "
+                                            f"give the path of a {name}_policy.pt")
             if name == "oracle":
                 if not os.path.exists(paths[name]):
                     raise WalkerCheckpointError(f"no walker oracle at {paths[name]} (scripts/train_walker_oracle.py)")

@@ -1,11 +1,18 @@
-"""Networks: policies SAIL trains and gradient networks ``f_w``."""
+"""Networks: policies SAIL trains, gradient networks ``f_w``, and the peers' critics and discriminators."""
 from .grad_nets import TabularGradNet, find_tabular_grad_net, make_mlp_grad_net, make_tabular_grad_net
 from .exploration import HeldGaussianExploration
+from .critics import TabularValue, make_mlp_qvalue, make_mlp_value, make_tabular_value
+from .discriminators import (MLPDiscriminator, TabularDiscriminator, make_mlp_discriminator,
+                             make_tabular_discriminator)
 from .standardize import Standardize
-from .policies import GaussianMLP, TabularSoftmaxPolicy, make_categorical_mlp_actor, make_gaussian_actor, make_tabular_actor
+from .policies import (GaussianMLP, TabularSoftmaxPolicy, make_categorical_mlp_actor, make_gaussian_actor,
+                       make_tabular_actor, with_learned_scale)
 
 __all__ = [
     "GaussianMLP",
+    "MLPDiscriminator",
+    "TabularDiscriminator",
+    "TabularValue",
     "HeldGaussianExploration",
     "Standardize",
     "TabularGradNet",
@@ -13,7 +20,13 @@ __all__ = [
     "find_tabular_grad_net",
     "make_categorical_mlp_actor",
     "make_gaussian_actor",
+    "make_mlp_discriminator",
     "make_mlp_grad_net",
+    "make_mlp_qvalue",
+    "make_mlp_value",
     "make_tabular_actor",
+    "make_tabular_discriminator",
     "make_tabular_grad_net",
+    "make_tabular_value",
+    "with_learned_scale",
 ]

@@ -22,7 +22,7 @@ from torchrl.modules import MLP, IndependentNormal, ProbabilisticActor
 from .standardize import Standardize
 
 __all__ = ["TabularSoftmaxPolicy", "GaussianMLP", "make_tabular_actor", "make_gaussian_actor",
-           "make_categorical_mlp_actor"]
+           "make_categorical_mlp_actor", "with_learned_scale"]
 
 
 _ACTIVATIONS = {"tanh": nn.Tanh, "relu": nn.ReLU}
@@ -224,3 +224,32 @@ def make_categorical_mlp_actor(
               activation_class=_activation(activation))
     return _categorical_actor(TensorDictModule(net, in_keys=[observation_key], out_keys=["logits"]),
                               num_actions, action_key, device)
+
+
+def with_learned_scale(actor: ProbabilisticActor) -> ProbabilisticActor:
+    """A copy of a :class:`GaussianMLP` actor whose ``log_std`` is a parameter (SAC's actor, for SQIL).
+
+    The copy starts from the actor's weights, standardisation and scale, so a BC policy is a
+    warm start; ``actor`` itself is not changed.
+
+    Examples:
+        >>> import torch
+        >>> from torchrl_sail.modules import make_gaussian_actor, with_learned_scale
+        >>> actor = make_gaussian_actor(3, 2, (8,), std=0.1)
+        >>> sac_actor = with_learned_scale(actor)
+        >>> sum(p.numel() for p in sac_actor.parameters()) - sum(p.numel() for p in actor.parameters())
+        2
+    """
+    net = next((m for m in actor.modules() if isinstance(m, GaussianMLP)), None)
+    if net is None:
+        raise TypeError("with_learned_scale needs a Gaussian actor (a GaussianMLP inside); discrete actions "
+                        "have no scale")
+    linears = [m for m in net.net if isinstance(m, nn.Linear)]
+    activation = "tanh" if any(isinstance(m, nn.Tanh) for m in net.net) else "relu"
+    device = net.log_std.device
+    copy = make_gaussian_actor(linears[0].in_features, linears[-1].out_features,
+                               [m.out_features for m in linears[:-1]], activation=activation,
+                               std=float(net.log_std.detach().exp()[0]), learn_std=True)
+    inner = next(m for m in copy.modules() if isinstance(m, GaussianMLP))
+    inner.load_state_dict(net.state_dict())
+    return copy.to(device)

@@ -4,7 +4,7 @@ from __future__ import annotations
 import torch
 from torch import nn
 
-__all__ = ["Standardize"]
+__all__ = ["Standardize", "pair_inputs"]
 
 
 class Standardize(nn.Module):
@@ -44,5 +44,18 @@ class Standardize(nn.Module):
         self.loc.copy_(loc)
         self.scale.copy_(scale.clamp_min(min_scale))
 
+    @torch.no_grad()
+    def fit_(self, x: torch.Tensor, min_scale: float = 1e-3) -> None:
+        """Set the statistics to the mean and std of the rows of ``x`` (std 1 for a single row)."""
+        x = x.reshape(-1, self.loc.shape[0]).float()
+        self.set_(x.mean(0), x.std(0) if x.shape[0] > 1 else torch.ones(x.shape[-1]), min_scale)
+
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         return (x - self.loc) / self.scale
+
+
+def pair_inputs(td, observation_dim: int, action_dim: int, observation_key="observation",
+                action_key="action") -> torch.Tensor:
+    """``[s, a]`` rows of a TensorDict as floats: what the networks of ``(s, a)`` pairs standardise."""
+    return torch.cat([td.get(observation_key).reshape(-1, observation_dim).float(),
+                      td.get(action_key).reshape(-1, action_dim).float()], -1)

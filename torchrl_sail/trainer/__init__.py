@@ -4,12 +4,14 @@
   (:class:`OnPolicySource`, :class:`EpisodeReplaySource`);
 * :mod:`~torchrl_sail.trainer.step`: :class:`SAILStep`, the TD / ``mu`` / policy updates;
 * :mod:`~torchrl_sail.trainer.loop`: :class:`SAILTrainer`, source -> step -> hooks;
+* :mod:`~torchrl_sail.trainer.rounds`: :class:`RoundTrainer`, collector -> updater -> hooks (GAIL, SQIL);
 * :mod:`~torchrl_sail.trainer.hooks`: evaluation, logging, progress, checkpoints;
 * :mod:`~torchrl_sail.trainer.collector`: :class:`ResumableCollector`.
 """
 from .collector import ResumableCollector
 from .hooks import CheckpointError, CheckpointHook, EvaluationHook, LoggingHook, ProgressHook
 from .loop import SAILTrainer, TrainerState
+from .rounds import RoundTrainer
 from .sources import FIRST_STATE_RULES, EpisodeReplaySource, OnPolicySource, Transitions
 from .step import SAILStep
 
@@ -23,6 +25,7 @@ __all__ = [
     "OnPolicySource",
     "ProgressHook",
     "ResumableCollector",
+    "RoundTrainer",
     "SAILStep",
     "SAILTrainer",
     "TrainerState",

@@ -58,7 +58,8 @@ class EvaluationHook:
         t0 = time.perf_counter()
         out = self.fn(trainer.state.iteration)
         self.seconds += time.perf_counter() - t0
-        self.history.append({"iteration": trainer.state.iteration, "episodes": trainer.state.episodes, **out})
+        self.history.append({"iteration": trainer.state.iteration, "episodes": trainer.state.episodes,
+                             "frames": trainer.state.frames, **out})
         return out
 
     def on_train_start(self, trainer, metrics: dict) -> None:
@@ -181,8 +182,9 @@ class CheckpointHook:
         except Exception as err:  # noqa: BLE001 - a corrupt or unsafe file of any kind
             first = next((line.strip() for line in str(err).splitlines() if line.strip()), type(err).__name__)
             raise CheckpointError(f"cannot read checkpoint {self.path}: {first}") from None
-        if not isinstance(state, dict) or state.get("format") != CHECKPOINT_FORMAT:
-            raise CheckpointError(f"{self.path} is not a {CHECKPOINT_FORMAT} checkpoint (missing or other 'format')")
+        expected = getattr(trainer, "checkpoint_format", CHECKPOINT_FORMAT)
+        if not isinstance(state, dict) or state.get("format") != expected:
+            raise CheckpointError(f"{self.path} is not a {expected} checkpoint (missing or other 'format')")
         try:
             trainer.load_state_dict(state)
         except (RuntimeError, KeyError, ValueError, TypeError) as err:

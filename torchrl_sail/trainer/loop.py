@@ -8,7 +8,7 @@ import torch
 
 from .step import SAILStep
 
-__all__ = ["SAILTrainer", "TrainerState", "CHECKPOINT_FORMAT"]
+__all__ = ["SAILTrainer", "TrainerState", "CHECKPOINT_FORMAT", "run_with_hooks"]
 
 CHECKPOINT_FORMAT = "torchrl_sail.SAILTrainer/2"
 
@@ -20,6 +20,28 @@ class TrainerState:
     iteration: int = 0
     episodes: int = 0
     frames: int = 0
+
+
+def run_with_hooks(trainer) -> TrainerState:
+    """``trainer.run_iteration()`` until ``trainer.iterations``, calling ``trainer.hooks`` at the start, after
+    every iteration and at the end, and closing them also after an error. Returns ``trainer.state``."""
+    start: dict = {}  # shared like an iteration's metrics: an evaluation at the start reaches the logger
+    for hook in trainer.hooks:
+        if hasattr(hook, "on_train_start"):
+            hook.on_train_start(trainer, start)
+    try:
+        while trainer.state.iteration < trainer.iterations:
+            metrics = trainer.run_iteration()
+            for hook in trainer.hooks:
+                hook.after_iteration(trainer, metrics)
+        for hook in trainer.hooks:
+            if hasattr(hook, "on_train_end"):
+                hook.on_train_end(trainer)
+    finally:  # also after an error: release what the hooks hold (progress bars, files)
+        for hook in trainer.hooks:
+            if hasattr(hook, "close"):
+                hook.close()
+    return trainer.state
 
 
 class SAILTrainer:
@@ -125,23 +147,7 @@ class SAILTrainer:
 
     def train(self) -> TrainerState:
         """Run until ``iterations``; the hooks see the start, every iteration and the end."""
-        start: dict = {}  # shared like an iteration's metrics: an evaluation at the start reaches the logger
-        for hook in self.hooks:
-            if hasattr(hook, "on_train_start"):
-                hook.on_train_start(self, start)
-        try:
-            while self.state.iteration < self.iterations:
-                metrics = self.run_iteration()
-                for hook in self.hooks:
-                    hook.after_iteration(self, metrics)
-            for hook in self.hooks:
-                if hasattr(hook, "on_train_end"):
-                    hook.on_train_end(self)
-        finally:  # also after an error: release what the hooks hold (progress bars, files)
-            for hook in self.hooks:
-                if hasattr(hook, "close"):
-                    hook.close()
-        return self.state
+        return run_with_hooks(self)
 
     # ------------------------------------------------------------------ state
     def state_dict(self) -> dict:

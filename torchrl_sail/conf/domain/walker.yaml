@@ -25,6 +25,8 @@ domain:
     bc: ${sail_asset:walker/bc_policy.pt}
     sail: ${sail_asset:walker/sail_policy.pt}
     oracle: ${sail_asset:walker/oracle_actor.pt}
+    gail: ""                # a run's gail_policy.pt (with domain.eval_policies=[gail])
+    sqil: ""                # a run's sqil_policy.pt (with domain.eval_policies=[sqil])
 demos:
   path: null                # null: the shipped demonstration (scripts/make_walker_demo.py)
 eval:

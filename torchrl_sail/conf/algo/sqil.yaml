@@ -1,0 +1,20 @@
+# @package _global_
+# SQIL (Reddy, Dragan & Levine 2020): TorchRL's SACLoss, reward 1 on demonstration transitions
+# and 0 on the agent's own, half of each batch from each. The actor is the domain's Gaussian
+# actor with a learned scale. Per-domain defaults: algo_domain/sqil_<domain>.yaml.
+algo:
+  name: sqil
+  start: bc                # bc: from the BC policy (its scale then learned) | scratch: the untrained actor
+  batch_size: 256          # per SAC step: 128 demonstrated (reward 1) + 128 collected (reward 0)
+  updates_per_round: 64    # SAC steps per collector batch
+  buffer_capacity: 1000000 # the agent's replay buffer (TorchRL LazyTensorStorage)
+  lr: 3.0e-4               # Adam: actor, Q networks, temperature
+  gamma: 0.99
+  tau: 0.005               # target networks' soft-update rate
+  alpha_init: 1.0          # SAC's initial temperature
+resume: false
+trainer:
+  iterations: 100          # rounds: one collector batch and updates_per_round SAC steps each
+  eval_interval: 10
+  log_interval: 10
+  checkpoint_interval: 100
