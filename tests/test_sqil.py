@@ -129,3 +129,19 @@ def test_with_learned_scale_copies_the_policy_and_learns_its_scale():
 
     with pytest.raises(TypeError, match="needs a Gaussian actor"):
         with_learned_scale(make_tabular_actor(3, 2))
+
+
+def test_critic_warmup_leaves_the_actor_unchanged_and_then_trains_it():
+    actor = make_gaussian_actor(2, 1, (8,), learn_std=True)
+    sqil = _sqil(actor, updates_per_round=5, critic_warmup_steps=10)
+    start = [p.detach().clone() for p in actor.parameters()]
+    q_start = [p.detach().clone() for n, p in sqil.loss.named_parameters() if "qvalue" in n]
+    sqil(_agent_batch(actor, seed=0))
+    sqil(_agent_batch(actor, seed=1))
+    assert sqil.steps == 10
+    assert all(torch.equal(a, b) for a, b in zip(start, actor.parameters()))
+    q_now = [p for n, p in sqil.loss.named_parameters() if "qvalue" in n]
+    assert any(not torch.equal(a, b) for a, b in zip(q_start, q_now))
+    sqil(_agent_batch(actor, seed=2))
+    assert any(not torch.equal(a, b) for a, b in zip(start, actor.parameters()))
+    assert sqil.state_dict()["steps"] == 15

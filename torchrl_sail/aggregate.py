@@ -326,8 +326,10 @@ def compare_markdown(table: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
-def plot_compare(table: dict, path: str, references: dict[str, float] | None = None) -> None:
-    """Each method's mean curve (95% CI band) of the metric against environment frames."""
+def plot_compare(table: dict, path: str, references: dict[str, float] | None = None,
+                 ylim: tuple[float, float] | None = None) -> None:
+    """Each method's mean curve (95% CI band) of the metric against environment frames (``ylim``: the y range;
+    a method that leaves it is named in the legend as off the chart where it does)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -342,12 +344,15 @@ def plot_compare(table: dict, path: str, references: dict[str, float] | None = N
         f = [p[0] / 1e6 for p in curve]
         mean = [p[1] for p in curve]
         ci = [0.0 if math.isnan(p[2]) else p[2] for p in curve]
-        line, = ax.plot(f, mean, label=label)
+        outside = ylim is not None and any(not ylim[0] <= m <= ylim[1] for m in mean)
+        line, = ax.plot(f, mean, label=label + (" (partly off the chart)" if outside else ""))
         ax.fill_between(f, [a - b for a, b in zip(mean, ci)], [a + b for a, b in zip(mean, ci)],
                         color=line.get_color(), alpha=0.2)
     for name, value in (references or {}).items():
         ax.axhline(value, ls="--", lw=1, color="grey")
         ax.annotate(name, (0, value), fontsize=8, color="grey", va="bottom")
+    if ylim is not None:
+        ax.set_ylim(*ylim)
     ax.set_xlabel("environment frames (millions)")
     ax.set_ylabel(table["metric"])
     ax.legend(fontsize=8)
@@ -370,6 +375,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--lower-better", action="store_true", help="--compare: a smaller metric is better "
                                                                        "(failure_rate)")
     parser.add_argument("--figure", default=None, help="--compare: draw the curves to this PNG")
+    parser.add_argument("--ylim", type=float, nargs=2, default=None, metavar=("LO", "HI"),
+                        help="--compare: the figure's y range")
     args = parser.parse_args(argv)
     if not os.path.isdir(args.root):
         print(f"error: {args.root} is not a directory", file=sys.stderr)
@@ -401,7 +408,7 @@ def main(argv: list[str] | None = None) -> int:
                 opt = run.get("policies", {}).get("optimal", {}).get(metric)
                 if opt is not None:
                     refs["optimal"] = float(opt)
-            plot_compare(table, args.figure, refs)
+            plot_compare(table, args.figure, refs, ylim=None if args.ylim is None else tuple(args.ylim))
             print(f"figure: {args.figure}")
         return 0
     rows = aggregate(runs, metric)

@@ -334,6 +334,7 @@ class SQIL(Algorithm):
         updater = SQILUpdater(actor, d.make_qvalue_net(demos), demos, batch_size=int(o.batch_size),
                               updates_per_round=int(o.updates_per_round), buffer_capacity=int(o.buffer_capacity),
                               lr=float(o.lr), gamma=float(o.gamma), tau=float(o.tau), alpha_init=float(o.alpha_init),
+                              critic_warmup_steps=int(o.critic_warmup_steps),
                               generator=torch.Generator().manual_seed(self.seed))
         collector = d.make_collector(actor)
         trainer = RoundTrainer(collector, updater, iterations=int(self.cfg.trainer.iterations))

@@ -389,6 +389,7 @@ class SQILOptions(Options):
     gamma: float = _opt(0.99, ge=0.0, le=1.0)
     tau: float = _opt(0.005, gt=0.0, le=1.0, doc="target networks' soft-update rate")
     alpha_init: float = _opt(1.0, gt=0.0, doc="SAC's initial temperature")
+    critic_warmup_steps: int = _opt(0, ge=0, doc="the first SAC steps update only the Q networks")
 
 
 DOMAIN_OPTIONS: dict[str, type] = {"racetrack": RacetrackOptions, "walker": WalkerOptions, "gym": GymOptions}

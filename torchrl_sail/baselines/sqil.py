@@ -90,6 +90,8 @@ class SQILUpdater:
         lr (float): Adam over the actor, the Q networks and the temperature.
         gamma (float): discount; tau (float): the target networks' soft-update rate.
         alpha_init (float): SAC's initial temperature (learned toward ``-|A|`` entropy).
+        critic_warmup_steps (int): the first SAC steps update only the Q networks, so a warm-started
+            actor is not pushed around by an untrained critic.
         generator (torch.Generator, optional): draws the demonstration halves.
 
     Examples:
@@ -111,12 +113,14 @@ class SQILUpdater:
 
     def __init__(self, actor, qvalue, demonstrations: TensorDictBase, *, batch_size: int = 256,
                  updates_per_round: int = 1, buffer_capacity: int = 1_000_000, lr: float = 3e-4,
-                 gamma: float = 0.99, tau: float = 0.005, alpha_init: float = 1.0,
+                 gamma: float = 0.99, tau: float = 0.005, alpha_init: float = 1.0, critic_warmup_steps: int = 0,
                  generator: torch.Generator | None = None) -> None:
         for name, value in (("batch_size", batch_size), ("updates_per_round", updates_per_round),
                             ("buffer_capacity", buffer_capacity)):
             if int(value) < 1:
                 raise ValueError(f"{name} must be >= 1, got {value}")
+        if int(critic_warmup_steps) < 0:
+            raise ValueError(f"critic_warmup_steps must be >= 0, got {critic_warmup_steps}")
         if int(batch_size) < 2:
             raise ValueError(f"batch_size must be >= 2 (half demonstrated, half collected), got {batch_size}")
         self.actor = actor
@@ -130,6 +134,8 @@ class SQILUpdater:
         self.optimizer = torch.optim.Adam(self.loss.parameters(), lr=float(lr))
         self.replay = ReplayBuffer(storage=LazyTensorStorage(int(buffer_capacity)), sampler=RandomSampler(),
                                    batch_size=self.batch_size - self.batch_size // 2)
+        self.critic_warmup_steps = int(critic_warmup_steps)
+        self.steps = 0
         self.generator = generator if generator is not None else torch.Generator().manual_seed(0)
 
     def extend(self, batch: TensorDictBase) -> None:
@@ -158,11 +164,13 @@ class SQILUpdater:
         sums: dict = {}
         for _ in range(self.updates_per_round):
             losses = self.loss(self.sample())
-            total = sum(v for k, v in losses.items() if k.startswith("loss_"))
+            warm = self.steps < self.critic_warmup_steps
+            total = losses["loss_qvalue"] if warm else sum(v for k, v in losses.items() if k.startswith("loss_"))
             self.optimizer.zero_grad(set_to_none=True)
             total.backward()
             self.optimizer.step()
             self.target_updater.step()
+            self.steps += 1
             for k, v in losses.items():
                 if k.startswith("loss_") or k in ("alpha", "entropy"):
                     sums[k] = sums.get(k, 0.0) + v.detach()
@@ -170,10 +178,11 @@ class SQILUpdater:
 
     def state_dict(self) -> dict:
         return {"loss": self.loss.state_dict(), "optimizer": self.optimizer.state_dict(),
-                "replay": self.replay.state_dict(), "generator": self.generator.get_state()}
+                "replay": self.replay.state_dict(), "generator": self.generator.get_state(), "steps": self.steps}
 
     def load_state_dict(self, state: dict) -> None:
         self.loss.load_state_dict(state["loss"])
         self.optimizer.load_state_dict(state["optimizer"])
         self.replay.load_state_dict(state["replay"])
         self.generator.set_state(state["generator"])
+        self.steps = int(state["steps"])

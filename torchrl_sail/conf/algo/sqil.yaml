@@ -12,6 +12,7 @@ algo:
   gamma: 0.99
   tau: 0.005               # target networks' soft-update rate
   alpha_init: 1.0          # SAC's initial temperature
+  critic_warmup_steps: 0   # the first SAC steps train only the Q networks (protects a BC start)
 resume: false
 trainer:
   iterations: 100          # rounds: one collector batch and updates_per_round SAC steps each
