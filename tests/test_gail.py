@@ -174,3 +174,11 @@ def test_app_gail_from_scratch_starts_uniform(tmp_path):
               "trainer.eval_interval=1")
     assert res["gail_start"] == "scratch"
     assert res["history"][0]["return_exact"] < res["policies"]["supervised"]["return_exact"]
+
+
+def test_walker_eval_of_a_gail_policy_needs_its_path(tmp_path):
+    from torchrl_sail.domains.walker import WalkerCheckpointError
+
+    with pytest.raises(WalkerCheckpointError, match=r"domain.checkpoints.gail is empty: give the path of a gail_policy"):
+        app(tmp_path / "e", "domain=walker", "algo=gail", "mode=eval", "domain.eval_policies=[gail]", "eval.episodes=1",
+            "trainer.progress=false")

@@ -1,0 +1,64 @@
+"""aggregate --compare: methods side by side at the common frame budget, from synthetic results."""
+from __future__ import annotations
+
+import json
+import math
+
+import pytest
+
+from torchrl_sail.aggregate import compare_table, main, method_label
+
+
+def _run(algo: str, seed: int, curve: list[tuple[int, float]], final: float, extra: dict | None = None,
+         policy: str | None = None, supervised: float = 1.0) -> dict:
+    policy = policy or algo
+    return {"algo": algo, "config": {"seed": seed, "algo": {"name": algo, **(extra or {})}},
+            "policies": {"supervised": {"return_exact": supervised}, policy: {"return_exact": final}},
+            "history": [{"iteration": i, "frames": f, "return_exact": v} for i, (f, v) in enumerate(curve)],
+            "timings": {"frames": curve[-1][0], "iterations": len(curve) - 1}, "wall_seconds": 10.0 + seed}
+
+
+def _runs():
+    return [
+        _run("sail", 0, [(0, 1.0), (100, 3.0), (200, 4.0)], 4.0),
+        _run("sail", 1, [(0, 1.0), (100, 2.0), (200, 4.2)], 4.2),
+        _run("gail", 0, [(0, 1.0), (150, 2.0), (300, 5.0)], 5.0, {"reward": "logit", "start": "bc"}),
+        _run("gail", 1, [(0, 1.0), (150, 2.5), (300, 4.0)], 4.0, {"reward": "logit", "start": "bc"}),
+        _run("gail", 0, [(0, 1.0), (300, -9.0)], -9.0, {"reward": "survival", "start": "bc"}),
+    ]
+
+
+def test_method_label_names_the_options_that_make_a_method():
+    assert method_label(_runs()[0]) == "sail"
+    assert method_label(_runs()[2]) == "gail (reward=logit, start=bc)"
+
+
+def test_compare_table_reads_each_method_at_the_smallest_final_budget():
+    table = compare_table(_runs())
+    assert table["budget"] == 200  # SAIL's final frames, the smallest
+    rows = {r["method"]: r for r in table["rows"]}
+    assert rows["bc (the start)"]["final"][0] == 1.0
+    sail = rows["sail"]
+    assert sail["final"][0] == pytest.approx(4.1) and sail["at_budget"][0] == pytest.approx(4.1)
+    # t(1 dof) * sd / sqrt(2) with sd = 0.1414: the 95% half-width of two seeds
+    assert sail["final"][1] == pytest.approx(12.706 * math.sqrt(0.02) / math.sqrt(2))
+    gail = rows["gail (reward=logit, start=bc)"]
+    assert gail["final"][0] == pytest.approx(4.5)
+    assert gail["at_budget"][0] == pytest.approx(2.25)  # its last evaluation at or before 200 frames: 150
+    assert gail["best"] == {"frames": 300, "mean": pytest.approx(4.5), "ci": pytest.approx(gail["final"][1])}
+    assert rows["gail (reward=survival, start=bc)"]["best"]["frames"] == 0  # its start was its best
+    low = {r["method"]: r for r in compare_table(_runs(), lower_better=True)["rows"]}
+    assert low["gail (reward=survival, start=bc)"]["best"]["mean"] == -9.0
+
+
+def test_main_writes_the_table_and_figure(tmp_path, capsys):
+    for i, run in enumerate(_runs()):
+        d = tmp_path / f"run{i}"
+        d.mkdir()
+        (d / "results.json").write_text(json.dumps(run))
+    fig = tmp_path / "cmp.png"
+    assert main([str(tmp_path), "--compare", "--figure", str(fig), "--ylim", "0", "6"]) == 0
+    out = capsys.readouterr().out
+    assert "| sail | 0,1 | 0.00M |" in out and "gail (reward=survival, start=bc)" in out
+    assert fig.stat().st_size > 10_000
+    assert json.loads((tmp_path / "compare.json").read_text())["budget"] == 200
