@@ -140,9 +140,10 @@ class EvalOptions(Options):
 
 @dataclass
 class TrainerOptions(Options):
-    """The SAIL loop (``algo=sail``, ``sail_reuse``, ``sail_uniform``); ``progress`` for every algorithm."""
+    """The training loop (SAIL's variants, GAIL, SQIL); ``progress`` for every algorithm."""
 
-    iterations: Optional[int] = _opt(None, ge=0, doc="on-policy SAIL iterations (the replay variants: algo.*)")
+    iterations: Optional[int] = _opt(None, ge=0, doc="on-policy SAIL iterations, or GAIL / SQIL rounds (one "
+                                                     "collector batch each; SAIL's replay variants: algo.*)")
     eval_interval: Optional[int] = _opt(None, ge=0, doc="iterations between evaluations (0: none)")
     log_interval: Optional[int] = _opt(None, ge=1, doc="iterations between logged training metrics")
     checkpoint_interval: Optional[int] = _opt(None, ge=0, doc="iterations between checkpoints (0: none)")
