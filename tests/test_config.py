@@ -260,6 +260,13 @@ def test_device_options_are_checked_before_any_work_and_cuda_runs_when_present(t
     cpu = run_app(compose_config([*tiny, "algo.device=cpu"]), str(tmp_path / "cpu"))
     gpu = run_app(compose_config([*tiny, "algo.device=cuda"]), str(tmp_path / "cuda"))
     assert gpu["policies"]["sail"]["return_exact"] == pytest.approx(cpu["policies"]["sail"]["return_exact"], abs=1e-3)
+    # GAIL's actor, critic, discriminator and updates on the GPU too (the tabular collector steps on the CPU)
+    gail = [*tiny, "algo=gail", "domain.num_envs=2", "domain.steps_per_batch=10", "algo.disc_batch=8",
+            "algo.ppo_minibatch=8"]
+    g_cpu = run_app(compose_config([*gail, "algo.device=cpu"]), str(tmp_path / "gail_cpu"))
+    g_gpu = run_app(compose_config([*gail, "algo.device=cuda"]), str(tmp_path / "gail_cuda"))
+    assert g_gpu["policies"]["gail"]["return_exact"] == pytest.approx(g_cpu["policies"]["gail"]["return_exact"],
+                                                                       abs=0.05)
 
 
 def test_track_options_mirror_the_racetrack_config():

@@ -64,6 +64,20 @@ class Algorithm:
     def train(self, demos, supervised, results: dict) -> None:
         """What the algorithm adds to the supervised baseline (nothing for ``bc``)."""
 
+    def read_devices(self) -> None:
+        """``algo.device`` (the learner's modules and steps) and ``algo.collector_device`` (collected batches)."""
+        o = self.opts
+        self.device = torch.device(str(o.device))
+        self.collector_device = None if o.collector_device is None else torch.device(str(o.collector_device))
+
+    def collector_devices(self) -> dict:
+        """TorchRL collector device arguments: the policy on ``device``, batches stored on
+        ``collector_device``, the environments on the CPU (none when everything is on the CPU)."""
+        storing = self.collector_device or self.device
+        if self.device.type == "cpu" and storing.type == "cpu":
+            return {}
+        return {"policy_device": self.device, "env_device": torch.device("cpu"), "storing_device": storing}
+
     def _train_with_hooks(self, trainer, actor, results: dict, name: str, shutdown) -> None:
         """Run ``trainer`` (a SAILTrainer or RoundTrainer) with the configured hooks, call ``shutdown``
         (the collector's), then evaluate ``actor`` as ``results["policies"][name]``. With ``resume`` it
@@ -136,8 +150,7 @@ class _SAILBase(Algorithm):
         from .updaters import SequentialTabularTD, StateDistMean, make_minibatch_td
 
         o, d = self.opts, self.domain
-        self.device = torch.device(str(o.device))
-        self.collector_device = None if o.collector_device is None else torch.device(str(o.collector_device))
+        self.read_devices()
         actor = d.sail_start(demos, supervised).to(self.device)
         f = d.make_grad_net(actor).to(self.device)
         demos = demos.to(self.device)
@@ -155,14 +168,6 @@ class _SAILBase(Algorithm):
         step = SAILStep(td, objective, policy_opt, demos, grad_net=f, demo_batch_size=o.demo_batch_size,
                         generator=torch.Generator().manual_seed(self.seed))
         self._run_trainer(source, step, actor, results)
-
-    def collector_devices(self) -> dict:
-        """TorchRL collector device arguments: the policy on ``device``, batches stored on
-        ``collector_device``, the environments on the CPU (none when everything is on the CPU)."""
-        storing = self.collector_device or self.device
-        if self.device.type == "cpu" and storing.type == "cpu":
-            return {}
-        return {"policy_device": self.device, "env_device": torch.device("cpu"), "storing_device": storing}
 
     def replay_device(self):
         """Where a replay buffer keeps its episodes: on the learner's device (None on the CPU: the default)."""
@@ -294,8 +299,11 @@ class GAIL(Algorithm):
         from .trainer import RoundTrainer
 
         o, d = self.opts, self.domain
-        actor = d.sail_start(demos, supervised) if o.start == "bc" else d.fresh_actor(demos)
-        updater = GAILUpdater(actor, d.make_value_net(demos), d.make_discriminator(demos), demos,
+        self.read_devices()
+        actor = (d.sail_start(demos, supervised) if o.start == "bc" else d.fresh_actor(demos)).to(self.device)
+        critic, discriminator = d.make_value_net(demos).to(self.device), d.make_discriminator(demos).to(self.device)
+        demos = demos.to(self.device)
+        updater = GAILUpdater(actor, critic, discriminator, demos,
                               reward=str(o.reward), disc_steps=int(o.disc_steps), disc_batch=int(o.disc_batch),
                               disc_lr=float(o.disc_lr), grad_penalty=float(o.grad_penalty),
                               ppo_epochs=int(o.ppo_epochs), ppo_minibatch=int(o.ppo_minibatch),
@@ -303,7 +311,7 @@ class GAIL(Algorithm):
                               entropy_coef=float(o.entropy_coef), critic_coef=float(o.critic_coef),
                               max_grad_norm=float(o.max_grad_norm), gamma=float(o.gamma), lmbda=float(o.lmbda),
                               generator=torch.Generator().manual_seed(self.seed))
-        collector = d.make_collector(actor)
+        collector = d.make_collector(actor, **self.collector_devices())
         trainer = RoundTrainer(collector, updater, iterations=int(self.cfg.trainer.iterations))
         results.update(gail_reward=str(o.reward), gail_start=str(o.start))
         self._train_with_hooks(trainer, actor, results, self.name, shutdown=collector.shutdown)
@@ -331,18 +339,21 @@ class SQIL(Algorithm):
             actor = with_learned_scale(start)
         except TypeError as err:
             raise ConfigError(f"algo=sqil on domain={d.name}: {err}") from None
-        updater = SQILUpdater(actor, d.make_qvalue_net(demos), demos, batch_size=int(o.batch_size),
+        self.read_devices()
+        actor, qvalue, demos = actor.to(self.device), d.make_qvalue_net(demos).to(self.device), demos.to(self.device)
+        updater = SQILUpdater(actor, qvalue, demos, batch_size=int(o.batch_size),
                               updates_per_round=int(o.updates_per_round), buffer_capacity=int(o.buffer_capacity),
                               lr=float(o.lr), gamma=float(o.gamma), tau=float(o.tau), alpha_init=float(o.alpha_init),
                               critic_warmup_steps=int(o.critic_warmup_steps),
                               generator=torch.Generator().manual_seed(self.seed))
-        collector = d.make_collector(actor)
+        collector = d.make_collector(actor, **self.collector_devices())
         trainer = RoundTrainer(collector, updater, iterations=int(self.cfg.trainer.iterations))
         results.update(sqil_start=str(o.start), sqil_demo_transitions=int(updater.demonstrations.shape[0]))
         self._train_with_hooks(trainer, actor, results, self.name, shutdown=collector.shutdown)
 
 
-ALGORITHMS: dict[str, type[Algorithm]] = {cls.name: cls for cls in (BC, SAIL, SAILReuse, SAILUniform, RelEntIRL, GAIL, SQIL)}
+ALGORITHMS: dict[str, type[Algorithm]] = {
+    cls.name: cls for cls in (BC, SAIL, SAILReuse, SAILUniform, RelEntIRL, GAIL, SQIL)}
 
 
 def make_algorithm(cfg: AppConfig, domain: Domain, logger=None) -> Algorithm:

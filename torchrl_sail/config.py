@@ -374,6 +374,9 @@ class GAILOptions(Options):
     max_grad_norm: float = _opt(0.5, gt=0.0)
     gamma: float = _opt(0.99, ge=0.0, le=1.0, doc="GAE's discount")
     lmbda: float = _opt(0.95, ge=0.0, le=1.0, doc="GAE's lambda")
+    device: str = _opt("cpu", doc="where the actor, the critics and the updates run: cpu | cuda[:N]")
+    collector_device: Optional[str] = _opt(None, doc="where collected batches are stored (null: device); "
+                                                     "the environments step on the CPU")
 
 
 @dataclass
@@ -391,6 +394,9 @@ class SQILOptions(Options):
     tau: float = _opt(0.005, gt=0.0, le=1.0, doc="target networks' soft-update rate")
     alpha_init: float = _opt(1.0, gt=0.0, doc="SAC's initial temperature")
     critic_warmup_steps: int = _opt(0, ge=0, doc="the first SAC steps update only the Q networks")
+    device: str = _opt("cpu", doc="where the actor, the critics and the updates run: cpu | cuda[:N]")
+    collector_device: Optional[str] = _opt(None, doc="where collected batches are stored (null: device); "
+                                                     "the environments step on the CPU")
 
 
 DOMAIN_OPTIONS: dict[str, type] = {"racetrack": RacetrackOptions, "walker": WalkerOptions, "gym": GymOptions}

@@ -140,7 +140,8 @@ class GAILUpdater:
 
     # -------------------------------------------------------------- pieces
     def _indices(self, n: int, k: int, device) -> torch.Tensor:
-        idx = torch.randperm(n, generator=self.generator)[:k] if k <= n else torch.randint(n, (k,), generator=self.generator)
+        g = self.generator
+        idx = torch.randperm(n, generator=g)[:k] if k <= n else torch.randint(n, (k,), generator=g)
         return idx.to(device)
 
     def discriminator_step(self, agent: TensorDictBase) -> dict:

@@ -124,16 +124,17 @@ class SQILUpdater:
         if int(batch_size) < 2:
             raise ValueError(f"batch_size must be >= 2 (half demonstrated, half collected), got {batch_size}")
         self.actor = actor
-        demo = demonstration_transitions(demonstrations)
-        demo.set(("next", "reward"), torch.ones(demo.shape[0], 1))
+        device = next(actor.parameters()).device
+        demo = demonstration_transitions(demonstrations).to(device)
+        demo.set(("next", "reward"), torch.ones(demo.shape[0], 1, device=device))
         self.demonstrations = demo
         self.batch_size, self.updates_per_round = int(batch_size), int(updates_per_round)
         self.loss = SACLoss(actor, qvalue, num_qvalue_nets=2, alpha_init=float(alpha_init), loss_function="l2")
         self.loss.make_value_estimator(gamma=float(gamma))
         self.target_updater = SoftUpdate(self.loss, tau=float(tau))
         self.optimizer = torch.optim.Adam(self.loss.parameters(), lr=float(lr))
-        self.replay = ReplayBuffer(storage=LazyTensorStorage(int(buffer_capacity)), sampler=RandomSampler(),
-                                   batch_size=self.batch_size - self.batch_size // 2)
+        self.replay = ReplayBuffer(storage=LazyTensorStorage(int(buffer_capacity), device=device),
+                                   sampler=RandomSampler(), batch_size=self.batch_size - self.batch_size // 2)
         self.critic_warmup_steps = int(critic_warmup_steps)
         self.steps = 0
         self.generator = generator if generator is not None else torch.Generator().manual_seed(0)
@@ -146,7 +147,7 @@ class SQILUpdater:
         agent = flat.select(*_KEYS[:5], strict=False).clone()
         if ("next", "done") not in agent.keys(True):
             agent.set(("next", "done"), agent.get(("next", "terminated")).clone())
-        agent.set(("next", "reward"), torch.zeros(flat.shape[0], 1))
+        agent.set(("next", "reward"), torch.zeros(flat.shape[0], 1, device=agent.get("observation").device))
         agent.set("observation", agent.get("observation").float())
         agent.set(("next", "observation"), agent.get(("next", "observation")).float())
         self.replay.extend(agent)
@@ -155,7 +156,7 @@ class SQILUpdater:
         """Half a batch of demonstrated transitions (reward 1), half of the agent's (reward 0)."""
         k = self.batch_size // 2
         idx = torch.randint(self.demonstrations.shape[0], (k,), generator=self.generator)
-        expert = self.demonstrations[idx]
+        expert = self.demonstrations[idx.to(self.demonstrations.device)]
         mine = self.replay.sample()
         return torch.cat([expert.select(*_KEYS), mine.select(*_KEYS)], 0)
 

@@ -19,6 +19,8 @@ algo:
   max_grad_norm: 0.5
   gamma: 0.99           # GAE
   lmbda: 0.95
+  device: cpu           # the actor, critics and updates: cpu | cuda[:N]
+  collector_device: null  # where collected batches are stored (null: device); envs step on the CPU
 resume: false           # continue from <run dir>/checkpoint.pt (same hydra.run.dir)
 trainer:
   iterations: 100       # rounds: one collector batch each

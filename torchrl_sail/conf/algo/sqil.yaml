@@ -13,6 +13,8 @@ algo:
   tau: 0.005               # target networks' soft-update rate
   alpha_init: 1.0          # SAC's initial temperature
   critic_warmup_steps: 0   # the first SAC steps train only the Q networks (protects a BC start)
+  device: cpu           # the actor, critics and updates: cpu | cuda[:N]
+  collector_device: null  # where collected batches are stored (null: device); envs step on the CPU
 resume: false
 trainer:
   iterations: 100          # rounds: one collector batch and updates_per_round SAC steps each
