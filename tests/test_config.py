@@ -146,6 +146,8 @@ PAIRS = {
     ("racetrack", "gail"): [RACETRACK_SMALL + LOOP_SMALL + [
         "algo=gail", "trainer.iterations=2", "domain.num_envs=2", "domain.steps_per_batch=10", "algo.disc_batch=8",
         "algo.ppo_minibatch=8"]],
+    ("racetrack", "dagger"): [RACETRACK_SMALL + ["algo=dagger", "algo.rounds=3", "algo.episodes_per_round=2",
+                                                 "trainer.eval_interval=1"]],
     ("walker", "gail"): [WALKER_SMALL + LOOP_SMALL + [
         "algo=gail", "trainer.iterations=2", "domain.num_envs=2", "domain.collector=local", "domain.steps_per_batch=10",
         "domain.train_eval_episodes=1", "algo.disc_batch=8", "algo.ppo_minibatch=8", "algo.disc_steps=2"],

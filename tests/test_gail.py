@@ -182,3 +182,14 @@ def test_walker_eval_of_a_gail_policy_needs_its_path(tmp_path):
     with pytest.raises(WalkerCheckpointError, match=r"domain.checkpoints.gail is empty: give the path of a gail_policy"):
         app(tmp_path / "e", "domain=walker", "algo=gail", "mode=eval", "domain.eval_policies=[gail]", "eval.episodes=1",
             "trainer.progress=false")
+
+
+def test_dagger_with_the_oracle_reaches_the_oracle_on_a_small_track(tmp_path):
+    """DAgger is the upper reference: with the oracle labelling every visited state it matches the oracle."""
+    res = app(tmp_path / "d", *TINY, "algo=dagger", "algo.rounds=90", "algo.episodes_per_round=10",
+              "demos.episodes=2", "eval.episodes=20", "trainer.progress=false", "trainer.eval_interval=30")
+    opt, start = res["policies"]["optimal"]["return_exact"], res["history"][0]["return_exact"]
+    assert res["policies"]["dagger"]["return_exact"] == pytest.approx(opt, abs=0.02) and start < opt - 0.5
+    assert [h["iteration"] for h in res["history"]] == [0, 30, 60, 90]
+    frames = [h["frames"] for h in res["history"]]
+    assert frames == sorted(frames) and res["timings"]["frames"] == frames[-1] > 0

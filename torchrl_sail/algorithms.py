@@ -6,7 +6,8 @@
 * ``sail_uniform``: off-policy SAIL from a fixed set of uniform-policy episodes (paper 4.1.2 b);
 * ``relent_irl``: the RelEntIRL baseline (tabular domains);
 * ``gail``: GAIL (TorchRL's GAILLoss and ClipPPOLoss) from the supervised start or from scratch;
-* ``sqil``: SQIL (TorchRL's SACLoss on half-demonstrated batches), continuous-action domains.
+* ``sqil``: SQIL (TorchRL's SACLoss on half-demonstrated batches), continuous-action domains;
+* ``dagger``: DAgger with the oracle as the interactive expert (tabular domains): an upper reference.
 
 Each builds the library's pieces (docs/architecture.md) from the typed ``algo`` and
 ``trainer`` options and asks the :class:`~torchrl_sail.domains.Domain` for the rest.
@@ -16,7 +17,7 @@ Which domain runs which algorithm is the domain options' ``algorithms`` (checked
 Examples:
     >>> from torchrl_sail.algorithms import ALGORITHMS
     >>> sorted(ALGORITHMS)
-    ['bc', 'gail', 'relent_irl', 'sail', 'sail_reuse', 'sail_uniform', 'sqil']
+    ['bc', 'dagger', 'gail', 'relent_irl', 'sail', 'sail_reuse', 'sail_uniform', 'sqil']
 """
 from __future__ import annotations
 
@@ -33,7 +34,7 @@ from .domains import Domain
 
 log = logging.getLogger("torchrl_sail")
 
-__all__ = ["Algorithm", "BC", "SAIL", "SAILReuse", "SAILUniform", "RelEntIRL", "GAIL", "SQIL", "ALGORITHMS", "make_algorithm"]
+__all__ = ["Algorithm", "BC", "SAIL", "SAILReuse", "SAILUniform", "RelEntIRL", "GAIL", "SQIL", "DAgger", "ALGORITHMS", "make_algorithm"]
 
 
 class Algorithm:
@@ -352,8 +353,29 @@ class SQIL(Algorithm):
         self._train_with_hooks(trainer, actor, results, self.name, shutdown=collector.shutdown)
 
 
+class DAgger(Algorithm):
+    """DAgger with the oracle as the interactive expert: an upper reference (it uses the oracle's labels)."""
+
+    name = "dagger"
+
+    def train(self, demos, supervised, results: dict) -> None:
+        from .baselines import tabular_dagger
+
+        o, d, tr = self.opts, self.domain, self.cfg.trainer
+        rt = d.tabular_model()
+        t0 = time.perf_counter()
+        probs, history, frames = tabular_dagger(
+            rt.mdp, demos.get("observation"), demos.get("action"), d.interactive_expert(), rounds=int(o.rounds),
+            episodes_per_round=int(o.episodes_per_round), max_steps=rt.config.max_steps, seed=self.seed,
+            evaluate=lambda p: d.training_eval(p, name=self.name)(0), eval_interval=int(tr.eval_interval))
+        results["policies"]["dagger"] = d.evaluate(probs)
+        results["history"] = history
+        results["timings"] = {"update": time.perf_counter() - t0, "iterations": int(o.rounds), "frames": frames,
+                              "episodes": int(o.rounds) * int(o.episodes_per_round)}
+
+
 ALGORITHMS: dict[str, type[Algorithm]] = {
-    cls.name: cls for cls in (BC, SAIL, SAILReuse, SAILUniform, RelEntIRL, GAIL, SQIL)}
+    cls.name: cls for cls in (BC, SAIL, SAILReuse, SAILUniform, RelEntIRL, GAIL, SQIL, DAgger)}
 
 
 def make_algorithm(cfg: AppConfig, domain: Domain, logger=None) -> Algorithm:

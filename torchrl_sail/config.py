@@ -185,7 +185,7 @@ class TrackOptions(Options):
 
 @dataclass
 class RacetrackOptions(Options):
-    algorithms: ClassVar[tuple] = ("bc", "sail", "sail_reuse", "sail_uniform", "relent_irl", "gail")
+    algorithms: ClassVar[tuple] = ("bc", "sail", "sail_reuse", "sail_uniform", "relent_irl", "gail", "dagger")
     modes: ClassVar[tuple] = ("train",)
 
     name: str = "racetrack"
@@ -399,10 +399,19 @@ class SQILOptions(Options):
                                                      "the environments step on the CPU")
 
 
+@dataclass
+class DAggerOptions(Options):
+    """DAgger with the oracle as the interactive expert (tabular domains): an upper reference."""
+
+    name: str = "dagger"
+    rounds: int = _opt(5000, ge=0, doc="rounds: run the policy, label its states with the oracle, refit")
+    episodes_per_round: int = _opt(20, ge=1)
+
+
 DOMAIN_OPTIONS: dict[str, type] = {"racetrack": RacetrackOptions, "walker": WalkerOptions, "gym": GymOptions}
 ALGO_OPTIONS: dict[str, type] = {"bc": BCOptions, "sail": SailOptions, "sail_reuse": SailReuseOptions,
                                  "sail_uniform": SailUniformOptions, "relent_irl": RelEntIRLOptions,
-                                 "gail": GAILOptions, "sqil": SQILOptions}
+                                 "gail": GAILOptions, "sqil": SQILOptions, "dagger": DAggerOptions}
 #: Old names that still work, with a DeprecationWarning.
 DOMAIN_ALIASES = {"bipedal": "walker"}
 ALGO_ALIASES = {"supervised": "bc"}

@@ -1,5 +1,6 @@
-"""Baselines SAIL is compared with: BC, the tabular supervised policy, RelEntIRL, GAIL, SQIL."""
+"""Baselines SAIL is compared with: BC, the tabular supervised policy, RelEntIRL, GAIL, SQIL, and DAgger (a reference with an interactive expert)."""
 from .bc import BCHistory, behaviour_cloning
+from .dagger import tabular_dagger
 from .gail import GAIL_REWARDS, GAILUpdater, discriminator_reward
 from .sqil import SQILUpdater, demonstration_transitions
 from .relent_irl import (
@@ -17,6 +18,7 @@ __all__ = [
     "GAILUpdater",
     "discriminator_reward",
     "SQILUpdater",
+    "tabular_dagger",
     "demonstration_transitions",
     "tabular_supervised_logits",
     "tabular_supervised_policy",

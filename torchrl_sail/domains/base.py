@@ -98,6 +98,10 @@ class Domain:
         """GAIL's ``D(s, a)`` (:mod:`torchrl_sail.modules.discriminators`)."""
         raise ConfigError(f"domain={self.name} has no discriminator")
 
+    def interactive_expert(self):
+        """The expert's action in every state, ``[S]`` (DAgger's oracle; tabular domains)."""
+        raise ConfigError(f"domain={self.name} has no interactive expert")
+
     def make_qvalue_net(self, demos: TensorDictBase) -> Any:
         """SQIL's ``Q(s, a)``: a ``TensorDictModule`` writing ``state_action_value``."""
         raise ConfigError(f"domain={self.name} has no Q network")

@@ -204,6 +204,9 @@ class RacetrackDomain(Domain):
         return make_tabular_actor(self.rt.mdp.num_states, self.rt.num_actions)  # zero logits: uniform
 
     # ------------------------------------------------------- the peers' pieces
+    def interactive_expert(self):
+        return self.oracle_actions
+
     def make_value_net(self, demos):
         from ..modules import make_tabular_value
 
