@@ -14,4 +14,4 @@ quiet="trainer.progress=false"
 [ -d "$root/gail_scratch" ] || sail -m domain=racetrack algo=gail algo.start=scratch seed=0 $quiet hydra.sweep.dir="$root/gail_scratch"
 # the upper reference: DAgger asks the oracle for the action in every visited state (5000 rounds x 20 episodes)
 [ -d "$root/dagger" ] || sail -m domain=racetrack algo=dagger seed="$seeds" $quiet hydra.sweep.dir="$root/dagger"
-python -m torchrl_sail.aggregate "$root" --compare --figure docs/compare_racetrack.png --ylim 2.5 4.9
+python -m torchrl_sail.aggregate "$root" --compare --budget-method sail --figure docs/compare_racetrack.png --ylim 2.5 4.9

@@ -47,6 +47,11 @@ def test_compare_table_reads_each_method_at_the_smallest_final_budget():
     assert gail["at_budget"][0] == pytest.approx(2.25)  # its last evaluation at or before 200 frames: 150
     assert gail["best"] == {"frames": 300, "mean": pytest.approx(4.5), "ci": pytest.approx(gail["final"][1])}
     assert rows["gail (reward=survival, start=bc)"]["best"]["frames"] == 0  # its start was its best
+    at_gail = compare_table(_runs(), budget_method="gail (reward=logit, start=bc)")
+    assert at_gail["budget"] == 300
+    assert {r["method"]: r for r in at_gail["rows"]}["sail"]["at_budget"][0] == pytest.approx(4.1)
+    with pytest.raises(ValueError, match="is not one of the methods"):
+        compare_table(_runs(), budget_method="sial")
     low = {r["method"]: r for r in compare_table(_runs(), lower_better=True)["rows"]}
     assert low["gail (reward=survival, start=bc)"]["best"]["mean"] == -9.0
 

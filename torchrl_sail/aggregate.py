@@ -225,6 +225,8 @@ def walker_markdown(table: dict) -> str:
 # ------------------------------------------------------------- --compare
 #: The options that make two runs of one algorithm different methods in a comparison.
 METHOD_OPTIONS = {"gail": ("reward", "start"), "sqil": ("start",)}
+#: Methods that use information the others do not: labelled as references.
+REFERENCE_NOTES = {"dagger": "oracle as interactive expert: a reference"}
 
 
 def method_label(run: dict) -> str:
@@ -232,6 +234,8 @@ def method_label(run: dict) -> str:
     algo = run.get("config", {}).get("algo", {}) or {}
     name = OLD_NAMES.get(algo.get("name"), algo.get("name")) or str(run.get("algo"))
     extra = [f"{k}={algo[k]}" for k in METHOD_OPTIONS.get(name, ()) if k in algo]
+    if name in REFERENCE_NOTES:
+        extra.append(REFERENCE_NOTES[name])
     return f"{name} ({', '.join(extra)})" if extra else name
 
 
@@ -257,12 +261,13 @@ def _at(curve: list[tuple[int, float]], frames: int) -> float | None:
     return before[-1] if before else None
 
 
-def compare_table(runs: list[dict], metric: str = "return_exact", lower_better: bool = False) -> dict:
+def compare_table(runs: list[dict], metric: str = "return_exact", lower_better: bool = False,
+                  budget_method: str | None = None) -> dict:
     """Methods side by side: ``{"metric", "budget", "rows": [...], "curves": {...}}``.
 
     Each row: the method (:func:`method_label`), its seeds, mean frames and wall seconds, the
     final metric of its trained policy, the metric at ``budget`` (the smallest final frame count
-    of all methods: SAIL's, when SAIL used the fewest) from the evaluations during training, and
+    of all methods, or of ``budget_method``'s runs) from the evaluations during training, and
     the best point of its mean curve; all as mean +- 95% CI over seeds. The supervised baseline
     each run starts from is a row of its own (``bc``, frames 0), taken from every run.
     """
@@ -280,7 +285,10 @@ def compare_table(runs: list[dict], metric: str = "return_exact", lower_better: 
                 if v is not None and seed not in seen_seeds:
                     baseline.append(float(v))
                     seen_seeds.add(seed)
-    budget = min((int(r["timings"]["frames"]) for m in groups.values() for r in m), default=0)
+    if budget_method is not None and budget_method not in groups:
+        raise ValueError(f"--budget-method {budget_method!r} is not one of the methods: {', '.join(sorted(groups))}")
+    chosen = groups.values() if budget_method is None else [groups[budget_method]]
+    budget = min((int(r["timings"]["frames"]) for m in chosen for r in m), default=0)
     best = min if lower_better else max
     rows, curves = [], {}
     for label, members in sorted(groups.items()):
@@ -375,6 +383,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--lower-better", action="store_true", help="--compare: a smaller metric is better "
                                                                        "(failure_rate)")
     parser.add_argument("--figure", default=None, help="--compare: draw the curves to this PNG")
+    parser.add_argument("--budget-method", default=None, help="--compare: read every method at this method's final "
+                                                               "frames (default: the smallest of all)")
     parser.add_argument("--ylim", type=float, nargs=2, default=None, metavar=("LO", "HI"),
                         help="--compare: the figure's y range")
     args = parser.parse_args(argv)
@@ -397,7 +407,11 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     metric = OLD_METRICS.get(args.metric, args.metric)
     if args.compare:
-        table = compare_table(runs, metric, lower_better=args.lower_better)
+        try:
+            table = compare_table(runs, metric, lower_better=args.lower_better, budget_method=args.budget_method)
+        except ValueError as err:
+            print(f"error: {err}", file=sys.stderr)
+            return 2
         md = compare_markdown(table)
         print(md, end="")
         atomic_write_bytes(os.path.join(args.root, "compare.md"), md.encode())
