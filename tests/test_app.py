@@ -130,7 +130,8 @@ def test_bad_demonstrations_are_one_line(tmp_path):
 
 @pytest.mark.parametrize("overrides, message", [
     (["trainer.iteratons=3"], "error: unknown key 'trainer.iteratons' (trainer has: progress, iterations,"),
-    (["algo=sial"], "error: algo=sial is not one of: bc, gail, relent_irl, sail, sail_reuse, sail_uniform, sqil, supervised"),
+    (["algo=sial"], "error: algo=sial is not one of: bc, dagger, gail, relent_irl, sail, sail_reuse, sail_uniform, sqil, "
+                     "supervised"),
     (["domain=gym"], "error: domain=gym needs demos.path=DIR"),
     (["algo.mu_mode=median"], "error: algo.mu_mode='median' is not one of: batch, ema"),
     (["-m", "algo=sail,relent_irl", "domain=walker"], "error: algo=relent_irl is not available on domain=walker"),
