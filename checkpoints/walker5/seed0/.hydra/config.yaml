@@ -26,6 +26,9 @@ domain:
   bc_epochs: 3000
   bc_batch_size: 128
   bc_lr: 0.001
+  bc_weight_decay: 0.0
+  bc_holdout: 0.0
+  bc_patience: null
   eval_num_envs: 16
   eval_workers: 2
   eval_policies:
@@ -65,4 +68,4 @@ algo:
   td_impl: auto
   td_compile: false
   td_minibatch: 16
-resume: false
+resume: true

@@ -115,15 +115,16 @@ hydra:
     task:
     - domain=walker
     - algo=sail
-    - seed=0
     - eval.episodes=50
     - domain.train_eval_episodes=50
     - trainer.eval_interval=500
     - trainer.checkpoint_interval=250
+    - seed=0
+    - resume=true
   job:
     name: app
     chdir: false
-    override_dirname: algo=sail,domain.train_eval_episodes=50,domain=walker,eval.episodes=50,seed=0,trainer.checkpoint_interval=250,trainer.eval_interval=500
+    override_dirname: algo=sail,domain.train_eval_episodes=50,domain=walker,eval.episodes=50,resume=true,seed=0,trainer.checkpoint_interval=250,trainer.eval_interval=500
     id: ???
     num: ???
     config_name: config

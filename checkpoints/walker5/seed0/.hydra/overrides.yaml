@@ -1,7 +1,8 @@
 - domain=walker
 - algo=sail
-- seed=0
 - eval.episodes=50
 - domain.train_eval_episodes=50
 - trainer.eval_interval=500
 - trainer.checkpoint_interval=250
+- seed=0
+- resume=true
