@@ -371,6 +371,13 @@ def plot_compare(table: dict, path: str, references: dict[str, float] | None = N
     atomic_write_bytes(path, buf.getvalue())
 
 
+def _emit(root: str, stem: str, md: str, table) -> None:
+    """Print a table and write it atomically as ``<root>/<stem>.md`` and ``.json``."""
+    print(md, end="")
+    atomic_write_bytes(os.path.join(root, f"{stem}.md"), md.encode())
+    atomic_json_dump(table, os.path.join(root, f"{stem}.json"))
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m torchrl_sail.aggregate", description=__doc__.split("\n")[1])
     parser.add_argument("root", help="a Hydra multirun directory (or any folder of runs)")
@@ -400,10 +407,7 @@ def main(argv: list[str] | None = None) -> int:
         if not table["rows"]:
             print(f"error: no walker evaluation of >= {args.min_episodes} traversals below {args.root}", file=sys.stderr)
             return 2
-        md = walker_markdown(table)
-        print(md, end="")
-        atomic_write_bytes(os.path.join(args.root, "walker_seeds.md"), md.encode())
-        atomic_json_dump(table, os.path.join(args.root, "walker_seeds.json"))
+        _emit(args.root, "walker_seeds", walker_markdown(table), table)
         return 0
     metric = OLD_METRICS.get(args.metric, args.metric)
     if args.compare:
@@ -412,10 +416,7 @@ def main(argv: list[str] | None = None) -> int:
         except ValueError as err:
             print(f"error: {err}", file=sys.stderr)
             return 2
-        md = compare_markdown(table)
-        print(md, end="")
-        atomic_write_bytes(os.path.join(args.root, "compare.md"), md.encode())
-        atomic_json_dump(table, os.path.join(args.root, "compare.json"))
+        _emit(args.root, "compare", compare_markdown(table), table)
         if args.figure:
             refs = {}
             for run in runs:
