@@ -427,10 +427,7 @@ def main(argv: list[str] | None = None) -> int:
             print(f"figure: {args.figure}")
         return 0
     rows = aggregate(runs, metric)
-    md = to_markdown(rows, metric)
-    print(md, end="")
-    atomic_write_bytes(os.path.join(args.root, "aggregate.md"), md.encode())
-    atomic_json_dump(rows, os.path.join(args.root, "aggregate.json"))
+    _emit(args.root, "aggregate", to_markdown(rows, metric), rows)
     if args.fig2:
         plot_fig2(rows, args.fig2)
         print(f"figure: {args.fig2}")
