@@ -146,39 +146,96 @@ class _SAILBase(Algorithm):
         raise NotImplementedError
 
     def train(self, demos, supervised, results: dict) -> None:
-        from .objectives import SAILObjective, StateDistGradLoss
+        from .objectives import SAILObjective
         from .trainer import SAILStep
-        from .updaters import SequentialTabularTD, StateDistMean, make_minibatch_td
 
         o, d = self.opts, self.domain
         self.read_devices()
         actor = d.sail_start(demos, supervised).to(self.device)
-        f = d.make_grad_net(actor).to(self.device)
         demos = demos.to(self.device)
-        td_loss = StateDistGradLoss(f, actor, gamma=float(o.gamma))
-        mu = StateDistMean(f, mode=str(o.mu_mode), decay=float(o.mu_decay))
+        if self.split_half() != "off":
+            self._train_split_half(actor, demos, results)
+            return
+        f, td_loss, mu, td = self._estimator(actor)
         objective = SAILObjective(actor, f, state_dist_mean=mu, state_coef=float(o.state_coef),
                                   prior_weight=float(o.prior_weight))
+        policy_opt = torch.optim.RMSprop(objective.parameters(), lr=float(o.policy_lr))
+        source = self.make_source(actor, td_loss)
+        step = SAILStep(td, objective, policy_opt, demos, grad_net=f, demo_batch_size=o.demo_batch_size,
+                        generator=torch.Generator().manual_seed(self.seed))
+        self._run_with_diagnostics(source, step, actor, f, mu, demos, results)
+
+    def split_half(self) -> str:
+        """``"off"``, or how two half-data estimates of ``f_w`` are used (:class:`SplitHalfSAILStep`)."""
+        return "off"
+
+    def _estimator(self, actor):
+        """``f_w``, its TD loss, its ``mu`` and its TD updater, from ``algo.*``."""
+        from .objectives import StateDistGradLoss
+        from .updaters import SequentialTabularTD, StateDistMean, make_minibatch_td
+
+        o, d = self.opts, self.domain
+        f = d.make_grad_net(actor).to(self.device)
+        td_loss = StateDistGradLoss(f, actor, gamma=float(o.gamma))
+        mu = StateDistMean(f, mode=str(o.mu_mode), decay=float(o.mu_decay))
         if d.tabular:
             td = SequentialTabularTD(td_loss, lr=float(o.td_lr), lr_decay=float(o.td_lr_decay))
         else:
             td = make_minibatch_td(td_loss, lr=float(o.td_lr), minibatch=o.td_minibatch, lr_decay=float(o.td_lr_decay),
                                    implementation=str(o.td_impl or "auto"), compile=bool(o.td_compile))
+        return f, td_loss, mu, td
+
+    def _train_split_half(self, actor, demos, results: dict) -> None:
+        from .objectives import SAILObjective
+        from .trainer import SplitHalfSAILStep
+        from .trainer.split_half import AveragedStateDistMean
+
+        o = self.opts
+        halves = [self._estimator(actor) for _ in range(2)]
+        fs, losses, mus, tds = (list(x) for x in zip(*halves))
+        mean = AveragedStateDistMean(mus)
+        objective = SAILObjective(actor, fs[0], state_dist_mean=mean, state_coef=float(o.state_coef),
+                                  prior_weight=float(o.prior_weight))
         policy_opt = torch.optim.RMSprop(objective.parameters(), lr=float(o.policy_lr))
-        source = self.make_source(actor, td_loss)
-        step = SAILStep(td, objective, policy_opt, demos, grad_net=f, demo_batch_size=o.demo_batch_size,
-                        generator=torch.Generator().manual_seed(self.seed))
-        self._run_trainer(source, step, actor, results)
+        source = self.make_split_source(actor, losses)
+        step = SplitHalfSAILStep(tds, objective, policy_opt, demos, grad_nets=fs, shrink=self.split_half() == "shrink",
+                                 demo_batch_size=o.demo_batch_size, generator=torch.Generator().manual_seed(self.seed))
+        self._run_with_diagnostics(source, step, actor, fs, mean, demos, results)
+
+    def make_split_source(self, actor, td_losses):
+        raise ConfigError(f"algo.split_half is not available for algo={self.name}")
+
+    def _run_with_diagnostics(self, source, step, actor, f, mu, demos, results: dict) -> None:
+        diagnostics = self._diagnostics(actor, f, mu, demos)
+        self._run_trainer(source, step, actor, results, extra_hooks=() if diagnostics is None else (diagnostics,))
+        if diagnostics is not None:
+            results["diagnostics"] = diagnostics.history
+
+    def _diagnostics(self, actor, f, mu, demos):
+        """``trainer.diagnose_interval > 0``: a :class:`~torchrl_sail.tabular.StateTermDiagnostics` hook."""
+        tr = self.cfg.trainer
+        interval, directions = int(tr.diagnose_interval), int(tr.diagnose_directions)
+        if interval == 0:
+            return None
+        if not self.domain.tabular:
+            raise ConfigError(f"trainer.diagnose_interval needs a tabular domain with a known model, "
+                              f"not domain={self.domain.name}")
+        from .tabular.diagnostics import StateTermDiagnostics
+
+        model = self.domain.tabular_model()
+        return StateTermDiagnostics(model.mdp, actor, f, mu, demos, interval=interval,
+                                    state_coef=float(self.opts.state_coef), directions=directions,
+                                    horizon=int(model.config.max_steps), seed=self.seed)
 
     def replay_device(self):
         """Where a replay buffer keeps its episodes: on the learner's device (None on the CPU: the default)."""
         return None if self.device.type == "cpu" else self.device
 
-    def _run_trainer(self, source, step, actor, results: dict) -> None:
+    def _run_trainer(self, source, step, actor, results: dict, extra_hooks=()) -> None:
         from .trainer import SAILTrainer
 
         trainer = SAILTrainer(source, step, iterations=self.iterations(),
-                              policy_start_episodes=self.policy_start_episodes())
+                              policy_start_episodes=self.policy_start_episodes(), hooks=extra_hooks)
         self._train_with_hooks(trainer, actor, results, "sail", shutdown=source.shutdown)
 
 
@@ -248,32 +305,66 @@ class SAILUniform(_Replay):
     def iterations(self) -> int:
         return int(self.opts.iterations)
 
-    def make_source(self, actor, td_loss):
+    def split_half(self) -> str:
+        return str(self.opts.split_half)
+
+    def _fixed_source(self, actor, td_loss, episodes: list, sample_episodes: int, seed: int):
         from .data import EpisodeReplayBuffer
         from .trainer import EpisodeReplaySource
 
-        weigher = self._weigher(actor, td_loss)
+        replay = EpisodeReplayBuffer(len(episodes), self.domain.tabular_model().config.max_steps,
+                                     transform=self._weigher(actor, td_loss), seed=seed, device=self.replay_device())
+        replay.extend(episodes)
+        return EpisodeReplaySource(replay, collector=None, new_episodes=0, sample_episodes=sample_episodes)
+
+    def make_source(self, actor, td_loss):
         n = int(self.opts.sample_episodes)
-        replay = EpisodeReplayBuffer(n, self.domain.tabular_model().config.max_steps, transform=weigher,
-                                     seed=self.seed, device=self.replay_device())
-        replay.extend(self.domain.uniform_episodes(n, seed=self.seed + 777))
-        return EpisodeReplaySource(replay, collector=None, new_episodes=0,
-                                   sample_episodes=int(self.opts.replay_episodes))
+        episodes = self.domain.uniform_episodes(n, seed=uniform_sample_seed(self.seed))
+        return self._fixed_source(actor, td_loss, episodes, int(self.opts.replay_episodes), self.seed)
+
+    def make_split_source(self, actor, td_losses):
+        """The same episodes as :meth:`make_source`, split by index parity into two halves, each sampled
+        for half of ``replay_episodes`` per iteration (the same TD work as one estimate)."""
+        from .trainer import GroupedSource
+
+        n, per = int(self.opts.sample_episodes), int(self.opts.replay_episodes)
+        if n < 2 or per < 2:
+            raise ConfigError(f"algo.split_half needs algo.sample_episodes >= 2 and algo.replay_episodes >= 2, "
+                              f"got {n} and {per}")
+        episodes = self.domain.uniform_episodes(n, seed=uniform_sample_seed(self.seed))
+        return GroupedSource([self._fixed_source(actor, td_losses[k], episodes[k::2], per // 2, self.seed + k)
+                              for k in range(2)])
+
+
+def uniform_sample_seed(seed: int, trial: int = 0) -> int:
+    """Seed of the uniform-policy episodes of training seed ``seed``: ``sail_uniform`` learns from trial 0's
+    set, and RelEntIRL's trial 0 uses the same episodes (a paired comparison); trial ``j`` draws another set."""
+    return int(seed) + 777 + 1_000_003 * int(trial)
 
 
 class RelEntIRL(Algorithm):
-    """RelEntIRL (Boularias et al. 2011) from uniform-policy samples, as the paper reports it."""
+    """RelEntIRL (Boularias et al. 2011) from uniform-policy samples, as the paper reports it.
+
+    With ``algo.paired_samples`` (default) trial ``j`` learns from the uniform episodes
+    :meth:`Domain.uniform_episodes` draws at :func:`uniform_sample_seed` ``(seed, j)``: trial 0's
+    are exactly the episodes ``sail_uniform`` with the same seed learns from."""
 
     name = "relent_irl"
 
     def train(self, demos, supervised, results: dict) -> None:
         from .baselines.relent_irl import relent_irl_score
+        from .data.episodes import flat_episode_steps
 
         o, d = self.opts, self.domain
-        out = relent_irl_score(d.tabular_model(), demos, int(o.sample_episodes), trials=int(o.trials), seed=self.seed,
+        n = int(o.sample_episodes)
+        sample_fn = None
+        if bool(o.paired_samples):
+            def sample_fn(j: int):
+                return flat_episode_steps(d.uniform_episodes(n, seed=uniform_sample_seed(self.seed, j)))
+        out = relent_irl_score(d.tabular_model(), demos, n, trials=int(o.trials), seed=self.seed,
                                supervised_score=results["policies"][d.baseline_key]["return_exact"],
                                progress=bool(self.cfg.trainer.progress), epsilon=float(o.epsilon), lr=float(o.lr),
-                               iterations=int(o.iterations), discount=float(o.discount))
+                               iterations=int(o.iterations), discount=float(o.discount), sample_fn=sample_fn)
         results["relent_irl"] = out
         results["sample_episodes"] = int(o.sample_episodes)
         results["policies"]["relent_irl"] = {

@@ -148,6 +148,10 @@ class TrainerOptions(Options):
     log_interval: Optional[int] = _opt(None, ge=1, doc="iterations between logged training metrics")
     checkpoint_interval: Optional[int] = _opt(None, ge=0, doc="iterations between checkpoints (0: none)")
     progress: bool = _opt(True, doc="progress bars")
+    diagnose_interval: int = _opt(0, ge=0, doc="SAIL on a tabular domain: iterations between exact measurements of "
+                                               "the state term and f_w against the restart chain's gradient "
+                                               "(StateTermDiagnostics; 0: none; each costs a dense [S, S] LU)")
+    diagnose_directions: int = _opt(8, ge=1, doc="random directions of the state-by-state f_w error (diagnose_interval > 0)")
 
 
 @dataclass
@@ -339,6 +343,10 @@ class SailUniformOptions(SailCommon):
     replay_episodes: int = _opt(4, ge=1)
     iterations: int = _opt(600, ge=0)
     weights: OffPolicyWeightsOptions = _sub(OffPolicyWeightsOptions)
+    split_half: str = _opt("off", choices=("off", "average", "shrink"),
+                           doc="off: one f_w on all episodes (the paper); average: two f_w on the two halves "
+                               "(even / odd episodes), their average as the state term; shrink: that, with the "
+                               "policy step scaled by the halves' agreement (SplitHalfSAILStep)")
 
 
 @dataclass
@@ -350,6 +358,9 @@ class RelEntIRLOptions(Options):
     lr: float = _opt(1.0, gt=0.0, doc="subgradient step, decayed as lr / sqrt(k + 1)")
     iterations: int = _opt(1000, ge=1)
     discount: float = _opt(0.9, gt=0.0, le=1.0, doc="per-step discount of the feature counts")
+    paired_samples: bool = _opt(True, doc="trial j learns from the uniform episodes of uniform_sample_seed(seed, j): "
+                                          "trial 0 = sail_uniform's set for the same seed (false: the model sampler, "
+                                          "seed + j, as before)")
 
 
 @dataclass

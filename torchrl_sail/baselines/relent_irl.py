@@ -426,6 +426,7 @@ def relent_irl_score(
     absorbing_steps: float | None = None,
     max_steps: int | None = None,
     progress: bool = False,
+    sample_fn=None,
     **reward_kwargs,
 ) -> dict:
     """RelEntIRL's exact expected score on ``rt`` (racetrack-like: ``.mdp``, ``.config.max_steps``).
@@ -439,6 +440,9 @@ def relent_irl_score(
     terminal state within the limit.
     ``pad_absorbing`` counts the terminal state for the rest of the feature
     window and pays it accordingly in the policy step.
+    ``sample_fn(j)``, when given, returns trial ``j``'s samples instead (a flat
+    step TensorDict as :func:`sample_uniform_episodes` returns; e.g. the very
+    episodes off-policy SAIL learns from, for a paired comparison).
 
     The paper bounds RelEntIRL's score below by the supervised baseline's:
     ``bounded_mean`` is the mean over trials of ``max(score, supervised)``,
@@ -463,7 +467,10 @@ def relent_irl_score(
         trial_iter = tqdm(trial_iter, desc=f"RelEntIRL, {n_sample_episodes} sample episodes", dynamic_ncols=True)
     for j in trial_iter:
         t0 = time.perf_counter()
-        samples = sample_uniform_episodes(mdp, n_sample_episodes, limit, seed=seed + j)
+        if sample_fn is None:
+            samples = sample_uniform_episodes(mdp, n_sample_episodes, limit, seed=seed + j)
+        else:
+            samples = sample_fn(j)
         theta, info = relent_irl_reward(demos, samples, mdp.num_states, absorbing=absorbing, return_info=True,
                                         **reward_kwargs)
         steps = absorbing_steps

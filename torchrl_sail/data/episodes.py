@@ -8,7 +8,7 @@ from tensordict.utils import NestedKey
 from .._validation import next_key as _next
 from ..utils.state import tensordict_from_state, tensordict_state
 
-__all__ = ["link_episode_restarts", "episode_starts", "RestartLinker"]
+__all__ = ["link_episode_restarts", "episode_starts", "RestartLinker", "flat_episode_steps"]
 
 
 def episode_starts(trajectories: TensorDictBase, done_key: NestedKey = "done") -> torch.Tensor:
@@ -168,3 +168,30 @@ class RestartLinker:
         if len(parts) == 1:
             return parts[0]
         return torch.cat([p.select(*parts[-1].keys(True, True)) for p in parts], 0)
+
+
+def flat_episode_steps(episodes: list[TensorDictBase]) -> TensorDictBase:
+    """Episodes (``[T_i]`` TensorDicts, steps in time order) as one flat step TensorDict, with the
+    episode's index under ``episode`` and the time index under ``step``.
+
+    Examples:
+        >>> import torch
+        >>> from tensordict import TensorDict
+        >>> from torchrl_sail.data.episodes import flat_episode_steps
+        >>> eps = [TensorDict({"observation": torch.tensor([3, 4])}, [2]), TensorDict({"observation": torch.tensor([5])}, [1])]
+        >>> td = flat_episode_steps(eps)
+        >>> td["episode"].tolist(), td["step"].tolist()
+        ([0, 0, 1], [0, 1, 0])
+    """
+    if not episodes:
+        raise ValueError("flat_episode_steps: no episodes")
+    out = []
+    for i, ep in enumerate(episodes):
+        ep = ep.reshape(-1).clone()
+        n = ep.batch_size[0]
+        if n == 0:
+            raise ValueError(f"flat_episode_steps: episode {i} has no steps")
+        ep.set("episode", torch.full((n,), i, dtype=torch.int64, device=ep.device))
+        ep.set("step", torch.arange(n, device=ep.device))
+        out.append(ep)
+    return torch.cat(out)

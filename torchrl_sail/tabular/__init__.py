@@ -11,6 +11,7 @@ from .exact import (
     value_iteration,
 )
 from .env import TabularEnv
+from .restart_chain import RestartChain
 from .random import random_mdp
 from .rollout import EpisodeStats, sample_episodes
 
@@ -19,6 +20,7 @@ __all__ = [
     "MDPValidationError",
     "ChainError",
     "TabularEnv",
+    "RestartChain",
     "finite_horizon_return",
     "grad_log_stationary",
     "policy_chain",

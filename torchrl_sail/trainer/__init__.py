@@ -3,6 +3,8 @@
 * :mod:`~torchrl_sail.trainer.sources`: where an iteration's transitions come from
   (:class:`OnPolicySource`, :class:`EpisodeReplaySource`);
 * :mod:`~torchrl_sail.trainer.step`: :class:`SAILStep`, the TD / ``mu`` / policy updates;
+* :mod:`~torchrl_sail.trainer.split_half`: :class:`SplitHalfSAILStep`, two half-data ``f_w`` and a step scaled
+  by their agreement;
 * :mod:`~torchrl_sail.trainer.loop`: :class:`SAILTrainer`, source -> step -> hooks;
 * :mod:`~torchrl_sail.trainer.rounds`: :class:`RoundTrainer`, collector -> updater -> hooks (GAIL, SQIL);
 * :mod:`~torchrl_sail.trainer.hooks`: evaluation, logging, progress, checkpoints;
@@ -12,7 +14,8 @@ from .collector import ResumableCollector
 from .hooks import CheckpointError, CheckpointHook, EvaluationHook, LoggingHook, ProgressHook
 from .loop import SAILTrainer, TrainerState
 from .rounds import RoundTrainer
-from .sources import FIRST_STATE_RULES, EpisodeReplaySource, OnPolicySource, Transitions
+from .sources import FIRST_STATE_RULES, EpisodeReplaySource, GroupedSource, OnPolicySource, Transitions
+from .split_half import AveragedStateDistMean, SplitHalfSAILStep
 from .step import SAILStep
 
 __all__ = [
@@ -20,6 +23,9 @@ __all__ = [
     "CheckpointHook",
     "EpisodeReplaySource",
     "EvaluationHook",
+    "GroupedSource",
+    "AveragedStateDistMean",
+    "SplitHalfSAILStep",
     "FIRST_STATE_RULES",
     "LoggingHook",
     "OnPolicySource",

@@ -49,9 +49,9 @@ class SAILTrainer:
 
     One iteration:
 
-    1. for each part the source yields (``S_E, A_E``): :meth:`SAILStep.td_step`;
+    1. for each part the source yields (``S_E, A_E``): :meth:`SAILStep.td_part`;
        then :meth:`SAILStep.end_td` (one divergence check);
-    2. :meth:`SAILStep.refresh_mu` on the parts' states (and weights);
+    2. :meth:`SAILStep.refresh_mu_from` the parts' states (and weights);
     3. once ``policy_start_episodes`` episodes have been collected,
        :meth:`SAILStep.policy_step` and ``source.policy_updated()``;
     4. every hook's ``after_iteration(trainer, metrics)``, in order.
@@ -110,7 +110,7 @@ class SAILTrainer:
         """One iteration of Algorithm 1; returns its metrics."""
         t_collect = t_td = 0.0
         episodes = frames = 0
-        states, weights = [], []
+        done = []
         parts = self.source.iteration()
         while True:
             t0 = time.perf_counter()
@@ -119,18 +119,14 @@ class SAILTrainer:
             t_collect += t1 - t0
             if part is None:
                 break
-            self.step.td_step(part.transitions)
+            self.step.td_part(part)
             t_td += time.perf_counter() - t1
             episodes += part.episodes
             frames += part.frames
-            states.append(part.states)
-            weights.append(part.weights)
+            done.append(part)
         t1 = time.perf_counter()
         metrics = dict(self.step.end_td())
-        if any(w is not None for w in weights) and not all(w is not None for w in weights):
-            raise ValueError("a source mixed weighted and unweighted parts in one iteration")
-        self.step.refresh_mu(torch.cat(states) if len(states) > 1 else states[0],
-                             None if weights[0] is None else torch.cat(weights))
+        self.step.refresh_mu_from(done)
         t2 = time.perf_counter()
         self.state.episodes += episodes
         self.state.frames += frames

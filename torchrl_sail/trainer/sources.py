@@ -8,6 +8,7 @@ unfinished episodes, the replay buffer) and expose it through ``state_dict``.
 """
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Iterator
 from dataclasses import dataclass
 
@@ -47,6 +48,8 @@ class Transitions:
         weights: importance weights of ``states`` (None: on-policy).
         episodes: episodes that finished in this part (new data only).
         frames: environment frames collected for this part.
+        group: which estimate of ``f_w`` the part trains (0; a split-half step has two:
+            :class:`~torchrl_sail.trainer.SplitHalfSAILStep`).
     """
 
     transitions: TensorDictBase
@@ -54,6 +57,7 @@ class Transitions:
     weights: torch.Tensor | None
     episodes: int
     frames: int
+    group: int = 0
 
 
 def _flatten_workers(batch: TensorDictBase) -> TensorDictBase:
@@ -224,3 +228,40 @@ class EpisodeReplaySource(_CollectorStream):
         if self.collector is not None and state["collector"] is not None:
             self.collector.load_state_dict(state["collector"])
         self._stream = None
+
+
+class GroupedSource:
+    """Several sources as one: each iteration yields every source's parts, those of source ``k`` with
+    ``group=k`` (e.g. the two halves of a fixed sample set for a split-half step).
+
+    Args:
+        sources: the sources (each an :class:`EpisodeReplaySource` or :class:`OnPolicySource`).
+    """
+
+    def __init__(self, sources) -> None:
+        self.sources = list(sources)
+        if not self.sources:
+            raise ValueError("GroupedSource: no sources")
+
+    def iteration(self) -> Iterator[Transitions]:
+        for k, source in enumerate(self.sources):
+            for part in source.iteration():
+                yield dataclasses.replace(part, group=k)
+
+    def policy_updated(self) -> None:
+        for source in self.sources:
+            source.policy_updated()
+
+    def shutdown(self) -> None:
+        for source in self.sources:
+            source.shutdown()
+
+    def state_dict(self) -> dict:
+        return {"sources": [source.state_dict() for source in self.sources]}
+
+    def load_state_dict(self, state: dict) -> None:
+        if len(state["sources"]) != len(self.sources):
+            raise ValueError(f"GroupedSource: a state of {len(state['sources'])} sources for {len(self.sources)}")
+        for source, st in zip(self.sources, state["sources"]):
+            source.load_state_dict(st)
+

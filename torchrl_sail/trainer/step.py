@@ -64,9 +64,19 @@ class SAILStep:
     def end_td(self) -> dict:
         return self.td_updater.end_iteration()
 
+    def td_part(self, part) -> dict:
+        """:meth:`td_step` on a source's part (a :class:`~torchrl_sail.trainer.Transitions`)."""
+        return self.td_step(part.transitions)
+
     # ------------------------------------------------------------- line 6
     def refresh_mu(self, states: TensorDictBase, weights: torch.Tensor | None = None) -> torch.Tensor:
         return self.state_dist_mean.update(states, weights)
+
+    def refresh_mu_from(self, parts) -> torch.Tensor:
+        """:meth:`refresh_mu` on the states (and weights) of an iteration's parts."""
+        if not parts:
+            raise ValueError("SAILStep: an iteration yielded no parts to estimate mu from")
+        return self.refresh_mu(*_states_and_weights(parts))
 
     # ------------------------------------------------------------- line 7
     def demo_batch(self) -> TensorDictBase:
@@ -103,3 +113,13 @@ class SAILStep:
         self.td_updater.load_state_dict(state["td_updater"])
         self.policy_optimizer.load_state_dict(state["policy_optimizer"])
         self.generator.set_state(state["generator"])
+
+
+def _states_and_weights(parts) -> tuple:
+    weights = [p.weights for p in parts]
+    if any(w is not None for w in weights) and not all(w is not None for w in weights):
+        raise ValueError("a source mixed weighted and unweighted parts in one iteration")
+    states = [p.states for p in parts]
+    return (torch.cat(states) if len(states) > 1 else states[0],
+            None if weights[0] is None else (torch.cat(weights) if len(weights) > 1 else weights[0]))
+

@@ -13,3 +13,4 @@ algo:
   lr: 1.0             # subgradient step, decayed as lr / sqrt(k + 1)
   iterations: 1000
   discount: 0.9       # per-step discount of the feature counts
+  paired_samples: true   # trial j: the uniform episodes of seed + 777 + 1000003 j (trial 0 = sail_uniform's set)
