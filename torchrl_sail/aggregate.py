@@ -11,8 +11,9 @@ configs differ only in ``seed`` (and output paths), and prints (and writes
 ``aggregate.md`` / ``aggregate.json`` into ``MULTIRUN_DIR``) one row per group:
 the metric of each evaluated policy, mean +- the 95% confidence half-width of
 the mean (Student t over seeds; blank with one seed). ``--fig2`` also draws
-the paper's Fig. 2 (return against unsupervised sample episodes) from runs that
-carry ``sample_episodes``. ``--walker`` instead tabulates walker evaluations (``mode=eval`` or
+the paper's Fig. 2 (return against unsupervised sample episodes, mean and a 95% CI band per
+method) from runs that carry ``sample_episodes``, and writes its table ``fig2.md`` (per size:
+mean +- CI and how many seeds ended at or above the supervised start). ``--walker`` instead tabulates walker evaluations (``mode=eval`` or
 training runs) per training seed and evaluation seed, for BC and SAIL: falls, successes,
 timeouts and mean return, then the mean +- 95% CI over training seeds of each, separately for
 each seed's own traversals (evaluation seed = training seed + 10000) and each common set
@@ -35,7 +36,7 @@ from collections import defaultdict
 
 from .utils.io import atomic_json_dump, atomic_write_bytes
 
-__all__ = ["collect_runs", "aggregate", "walker_seed_table", "compare_table", "method_label", "main"]
+__all__ = ["collect_runs", "aggregate", "fig2_markdown", "walker_seed_table", "compare_table", "method_label", "main"]
 
 _T95 = {1: 12.706, 2: 4.303, 3: 3.182, 4: 2.776, 5: 2.571, 6: 2.447, 7: 2.365, 8: 2.306, 9: 2.262, 10: 2.228}
 
@@ -100,14 +101,21 @@ def aggregate(runs: list[dict], metric: str = "return_exact") -> list[dict]:
             for name, value in _policy_metrics(run, metric).items():
                 per_policy[name].append(float(value))
         first = members[0]
+        order = sorted(range(len(members)), key=lambda i: members[i].get("config", {}).get("seed", 0))
+        values = defaultdict(list)
+        for i in order:
+            for name, value in _policy_metrics(members[i], metric).items():
+                values[name].append(float(value))
         rows.append({
             "domain": OLD_NAMES.get(first.get("domain"), first.get("domain")),
             "algo": OLD_NAMES.get(first.get("algo"), first.get("algo")),
+            "variant": method_label(first),
             "sample_episodes": first.get("sample_episodes"),
             "seeds": sorted(r.get("config", {}).get("seed") for r in members),
             "metrics": {name: _ci(vals) for name, vals in per_policy.items()},
+            "values": dict(values),
         })
-    rows.sort(key=lambda r: (str(r["algo"]), r["sample_episodes"] or 0))
+    rows.sort(key=lambda r: (str(r["variant"]), r["sample_episodes"] or 0))
     return rows
 
 
@@ -120,11 +128,67 @@ def to_markdown(rows: list[dict], metric: str) -> str:
     head = ["algo", "sample episodes", "seeds"] + [f"{n} {metric}" for n in names]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for r in rows:
-        cells = [str(r["algo"]), "" if r["sample_episodes"] is None else str(r["sample_episodes"]),
+        cells = [str(r.get("variant", r["algo"])), "" if r["sample_episodes"] is None else str(r["sample_episodes"]),
                  ",".join(map(str, r["seeds"]))]
         cells += [_fmt(*r["metrics"][n]) if n in r["metrics"] else "" for n in names]
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
+
+
+_FIG2_LABELS = {"sail_reuse": "SAIL, reuse of the last 20 episodes", "sail_uniform": "SAIL, fixed uniform samples",
+                "relent_irl": "RelEntIRL (bounded below by supervised)"}
+
+
+def _fig2_series(rows: list[dict]) -> tuple[dict, dict]:
+    """``{variant: [(size, mean, ci, values)]}`` of each off-policy method's score, and the references."""
+    series, refs = defaultdict(list), defaultdict(list)
+    for r in rows:
+        if r["sample_episodes"] is None:
+            continue
+        pol = "relent_irl" if r["algo"] == "relent_irl" else "sail"
+        if pol in r["metrics"]:
+            series[r["variant"]].append((r["sample_episodes"], *r["metrics"][pol], r["values"].get(pol, [])))
+        for ref in ("optimal", "supervised"):
+            if ref in r["metrics"]:
+                refs[ref].append(r["metrics"][ref][0])
+    for pts in series.values():
+        pts.sort(key=lambda p: p[0])
+    return dict(series), {k: sum(v) / len(v) for k, v in refs.items() if v}
+
+
+def _fig2_label(variant: str) -> str:
+    base, _, rest = variant.partition(" ")
+    return _FIG2_LABELS.get(base, base) + (f" {rest}" if rest else "")
+
+
+def fig2_markdown(rows: list[dict]) -> str:
+    """Fig. 2 as a table: a row per method, a column per sample size; each cell the mean +- 95% CI over
+    seeds and how many seeds ended at or above the supervised start (SAIL) or above it (RelEntIRL, whose
+    score the paper bounds below by it)."""
+    series, refs = _fig2_series(rows)
+    if not series:
+        return ""
+    sizes = sorted({p[0] for pts in series.values() for p in pts})
+    sup = refs.get("supervised")
+    head = ["method", *[str(n) for n in sizes]]
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for variant, pts in sorted(series.items()):
+        by_size = {p[0]: p for p in pts}
+        cells = [_fig2_label(variant)]
+        for n in sizes:
+            if n not in by_size:
+                cells.append("")
+                continue
+            _, mean, ci, vals = by_size[n]
+            cell = _fmt(mean, ci)
+            if sup is not None and vals:
+                above = (sum(v > sup + 1e-9 for v in vals) if variant.startswith("relent_irl")
+                         else sum(v >= sup - 1e-9 for v in vals))
+                cell += f" ({above}/{len(vals)} {'>' if variant.startswith('relent_irl') else '>='} sup.)"
+            cells.append(cell)
+        lines.append("| " + " | ".join(cells) + " |")
+    notes = [f"{k} {v:.3f}" for k, v in refs.items()]
+    return "\n".join(lines) + ("\n\n" + ", ".join(notes) + "\n" if notes else "\n")
 
 
 def plot_fig2(rows: list[dict], path: str) -> None:
@@ -137,27 +201,19 @@ def plot_fig2(rows: list[dict], path: str) -> None:
     import matplotlib.pyplot as plt
 
     fig, ax = plt.subplots(figsize=(6.4, 4.2))
-    labels = {"sail_reuse": "SAIL, reuse of the last 20 episodes", "sail_uniform": "SAIL, fixed uniform samples",
-              "relent_irl": "RelEntIRL (bounded below by supervised)"}
-    series = defaultdict(list)
-    refs = defaultdict(list)
-    for r in rows:
-        if r["sample_episodes"] is None:
-            continue
-        pol = "relent_irl" if r["algo"] == "relent_irl" else "sail"
-        if pol in r["metrics"]:
-            series[r["algo"]].append((r["sample_episodes"], *r["metrics"][pol]))
-        for ref in ("optimal", "supervised"):
-            if ref in r["metrics"]:
-                refs[ref].append(r["metrics"][ref][0])
-    for i, (algo, pts) in enumerate(sorted(series.items())):
-        pts.sort()
-        xs, ys, cis = zip(*pts)
-        ax.errorbar(xs, ys, yerr=[0 if math.isnan(c) else c for c in cis], marker="o", capsize=3,
-                    label=labels.get(algo, algo), color=f"C{i + 1}")
+    series, refs = _fig2_series(rows)
+    for i, (variant, pts) in enumerate(sorted(series.items())):
+        xs = [p[0] for p in pts]
+        ys = [p[1] for p in pts]
+        cis = [0.0 if math.isnan(p[2]) else p[2] for p in pts]
+        color = f"C{i + 1}"
+        ax.plot(xs, ys, marker="o", label=_fig2_label(variant), color=color)
+        if any(cis):  # the 95% CI over seeds, as a band
+            ax.fill_between(xs, [y - c for y, c in zip(ys, cis)], [y + c for y, c in zip(ys, cis)],
+                            color=color, alpha=0.2, lw=0)
     for ref, color, ls in (("optimal", "k", "--"), ("supervised", "C0", ":")):
-        if refs[ref]:
-            ax.axhline(sum(refs[ref]) / len(refs[ref]), color=color, ls=ls, label=ref)
+        if ref in refs:
+            ax.axhline(refs[ref], color=color, ls=ls, label=ref)
     ax.set_xscale("log")
     ax.set_xlabel("unsupervised sample episodes")
     ax.set_ylabel("exact expected return (500-step limit)")
@@ -224,7 +280,7 @@ def walker_markdown(table: dict) -> str:
 
 # ------------------------------------------------------------- --compare
 #: The options that make two runs of one algorithm different methods in a comparison.
-METHOD_OPTIONS = {"gail": ("reward", "start"), "sqil": ("start",)}
+METHOD_OPTIONS = {"gail": ("reward", "start"), "sqil": ("start",), "sail_uniform": ("split_half",)}
 #: Methods that use information the others do not: labelled as references.
 REFERENCE_NOTES = {"dagger": "oracle as interactive expert: a reference"}
 
@@ -429,6 +485,11 @@ def main(argv: list[str] | None = None) -> int:
     rows = aggregate(runs, metric)
     _emit(args.root, "aggregate", to_markdown(rows, metric), rows)
     if args.fig2:
+        md = fig2_markdown(rows)
+        if md:
+            print()
+            atomic_write_bytes(os.path.join(args.root, "fig2.md"), md.encode())
+            print(md, end="")
         plot_fig2(rows, args.fig2)
         print(f"figure: {args.fig2}")
     return 0

@@ -343,7 +343,7 @@ class SailUniformOptions(SailCommon):
     replay_episodes: int = _opt(4, ge=1)
     iterations: int = _opt(600, ge=0)
     weights: OffPolicyWeightsOptions = _sub(OffPolicyWeightsOptions)
-    split_half: str = _opt("off", choices=("off", "average", "shrink"),
+    split_half: str = _opt("shrink", choices=("off", "average", "shrink"),
                            doc="off: one f_w on all episodes (the paper); average: two f_w on the two halves "
                                "(even / odd episodes), their average as the state term; shrink: that, with the "
                                "policy step scaled by the halves' agreement (SplitHalfSAILStep)")

@@ -21,7 +21,7 @@ algo:
   prior_weight: 0.0
   mu_mode: batch
   mu_decay: 0.99
-  split_half: "off"         # off (the paper) | average | shrink: two f_w on even / odd episodes; shrink scales
+  split_half: shrink        # shrink (default) | average | off (the paper): two f_w on even / odd episodes; shrink scales
                              # the policy step by their agreement (SplitHalfSAILStep)
   device: cpu                # policy, f_w, mu, scores, TD and policy steps: cpu | cuda[:N]
   collector_device: null     # where collected batches are stored (null: device); envs step on the CPU
