@@ -7,7 +7,8 @@
 #
 # Methods: shrink (sail_uniform, split_half=shrink: the default), paper (sail_uniform, split_half=off: the
 # paper's setting), reuse (sail_reuse), relent (relent_irl: 4 trials per seed, trial 0 on the seed's
-# sail_uniform episodes). Two runs go at a time (JOBS=1 for one). runs/ is ignored by git.
+# sail_uniform episodes). Two runs go at a time (JOBS=1 for one); several instances may run at once (a run in
+# progress is marked by <run>.running). runs/ is ignored by git.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 cmd=${1:-run}
@@ -21,6 +22,8 @@ export OMP_NUM_THREADS=1
 one() {  # method size seed
   local m=$1 n=$2 s=$3 dir=$root/$1/n$2_s$3 args
   [ -f "$dir/results.json" ] && return 0
+  # another instance of this script is running it (two instances may share the work)
+  if [ -f "$dir.running" ] && kill -0 "$(cat "$dir.running")" 2>/dev/null; then return 0; fi
   case $m in
     shrink) args="algo=sail_uniform algo.split_half=shrink" ;;
     paper)  args="algo=sail_uniform algo.split_half=off" ;;
@@ -29,8 +32,10 @@ one() {  # method size seed
     *) echo "unknown method $m" >&2; return 2 ;;
   esac
   mkdir -p "$dir"
+  echo "$BASHPID" > "$dir.running"
   sail domain=racetrack $args algo.sample_episodes="$n" seed="$s" eval.episodes=200 trainer.progress=false \
     hydra.run.dir="$dir" > "$dir.log" 2>&1 || echo "failed: $dir (see $dir.log)"
+  rm -f "$dir.running"
 }
 
 case $cmd in

@@ -16,7 +16,7 @@ solves the restart chain of the CURRENT policy (:class:`RestartChain`) and compa
   (``f_err_covered``) and the others (``f_err_uncovered``); ``demo_coverage`` is the
   demonstration weight on updated states;
 * the policy's movement: ``logit_rms_move`` (RMS change of the logits on demonstrated
-  states since the start) and ``kl_from_start`` (mean over demonstrated pairs of
+  states since the start, each state's mean change removed: softmax ignores it) and ``kl_from_start`` (mean over demonstrated pairs of
   ``KL(pi_start || pi)``); ``return_exact``.
 
 It reads ``f_w`` (a tabular grad net), ``mu`` (a ``StateDistMean``) and the actor; it
@@ -164,6 +164,7 @@ class StateTermDiagnostics:
             return float((w[mask] * sq_err[mask]).sum()) / den if den > 0 else float("nan")
 
         move = logits - self.start_logits
+        move = move - move.mean(-1, keepdim=True)  # a shift of a state's logits changes nothing (softmax)
         p0 = torch.softmax(self.start_logits, -1)
         kl = (p0 * (torch.log_softmax(self.start_logits, -1) - torch.log_softmax(logits, -1))).sum(-1)
         out = {
