@@ -32,20 +32,36 @@ def _split_step(rows_a, rows_b, shrink=True, lr=0.01):
     fb.module.table.data.copy_(rows_b)
     objective = SAILObjective(actor, fa, state_dist_mean=AveragedStateDistMean([mua, mub]))
     opt = torch.optim.RMSprop(objective.parameters(), lr=lr)
-    step = SplitHalfSAILStep([tda, tdb], objective, opt, _demos(), grad_nets=[fa, fb], shrink=shrink)
+    state_opt = torch.optim.RMSprop(objective.parameters(), lr=lr) if shrink else None
+    step = SplitHalfSAILStep([tda, tdb], objective, opt, _demos(), grad_nets=[fa, fb], state_optimizer=state_opt,
+                             shrink=shrink)
     states = TensorDict({"observation": torch.tensor([3, 3])}, [2])
     parts = [Transitions(TensorDict({}, [0]), states, None, 0, 0, group=k) for k in (0, 1)]
     step.refresh_mu_from(parts)
-    return step, actor, opt
+    return step, actor, state_opt
 
 
 def _logits(actor):
     return next(actor.parameters()).detach().clone()
 
 
-def test_agreeing_halves_take_the_full_step_of_plain_sail():
+def _rmsprop_first_step(grad, lr=0.01, alpha=0.99, eps=1e-8):
+    """torch.optim.RMSprop's first step from a zero running average, written out."""
+    return -lr * grad / ((1 - alpha) * grad.pow(2)).sqrt().add(eps)
+
+
+def _exact_grads(step):
+    """The likelihood term's and the (averaged) state term's gradients with respect to the logits."""
+    losses = step.objective(_demos())
+    (p,) = list(step.objective.parameters())
+    g_lik = torch.autograd.grad(losses["loss_likelihood"] + losses["loss_prior"], [p])[0]
+    g_state = torch.autograd.grad(losses["loss_state"], [p])[0]
+    return g_lik, g_state
+
+
+def test_average_mode_with_agreeing_halves_is_plain_sail():
     rows = torch.randn(S, S * A, generator=torch.Generator().manual_seed(0))
-    step, actor, _ = _split_step(rows, rows.clone())
+    step, actor, _ = _split_step(rows, rows.clone(), shrink=False)
     info = step.agreement(_demos())
     assert info["step_scale"] == 1.0 and info["state_noise"] == 0.0 and info["state_signal"] > 0
     before = _logits(actor)
@@ -65,27 +81,40 @@ def test_agreeing_halves_take_the_full_step_of_plain_sail():
     assert moved.abs().max() > 1e-3
 
 
-def test_disagreeing_halves_stand_still_and_partial_agreement_shrinks_the_step():
+def test_shrink_steps_the_likelihood_fully_and_the_state_term_by_kappa():
     gen = torch.Generator().manual_seed(1)
     signal, noise = torch.randn(S, S * A, generator=gen), torch.randn(S, S * A, generator=gen)
-    step, actor, _ = _split_step(noise, -noise)  # v_A = -v_B: the average is 0, all noise
+    # agreeing halves: kappa = 1, the likelihood step plus a full state step, each with its own RMSprop
+    step, actor, _ = _split_step(signal, signal.clone())
+    g_lik, g_state = _exact_grads(step)
     before = _logits(actor)
-    out = step.policy_step()
-    assert float(out["step_scale"]) == 0.0 and torch.equal(_logits(actor), before)
-    # halves that agree on a signal up to some noise: kappa = 1 - noise / signal, exactly
-    step, actor, opt = _split_step(signal + 0.5 * noise, signal - 0.5 * noise)
-    info = step.agreement(_demos())
+    assert float(step.policy_step()["step_scale"]) == 1.0
+    torch.testing.assert_close(_logits(actor) - before, _rmsprop_first_step(g_lik) + _rmsprop_first_step(g_state),
+                               atol=1e-6, rtol=1e-5)
+    # v_A = -v_B: kappa = 0, only the likelihood moves the policy
+    step, actor, _ = _split_step(noise, -noise)
+    g_lik, _ = _exact_grads(step)
+    before = _logits(actor)
+    assert float(step.policy_step()["step_scale"]) == 0.0
+    torch.testing.assert_close(_logits(actor) - before, _rmsprop_first_step(g_lik), atol=1e-6, rtol=1e-5)
+    # halves that agree on a signal up to some noise: kappa = 1 - noise / signal, the state rate lr * kappa
+    step, actor, state_opt = _split_step(signal + 0.5 * noise, signal - 0.5 * noise)
     demos = _demos()
     va = [m.mean(demos) - m.mu for m in step.means]
     v = 0.5 * (va[0] + va[1])
     expected = 1 - float((va[0] - va[1]).pow(2).sum()) / 4 / float(v.pow(2).sum())
+    info = step.agreement(demos)
     assert 0 < info["step_scale"] < 1 and info["step_scale"] == pytest.approx(expected, rel=1e-6)
+    g_lik, g_state = _exact_grads(step)
+    before = _logits(actor)
     step.policy_step()
-    assert opt.param_groups[0]["lr"] == pytest.approx(0.01 * expected, rel=1e-6)
-    # shrink=False reports kappa but keeps the full rate
-    step, _, opt = _split_step(signal + 0.5 * noise, signal - 0.5 * noise, shrink=False)
-    step.policy_step()
-    assert opt.param_groups[0]["lr"] == 0.01
+    assert state_opt.param_groups[0]["lr"] == pytest.approx(0.01 * expected, rel=1e-6)
+    torch.testing.assert_close(_logits(actor) - before,
+                               _rmsprop_first_step(g_lik) + _rmsprop_first_step(g_state, lr=0.01 * expected),
+                               atol=1e-6, rtol=1e-5)
+    with pytest.raises(ValueError, match="needs a state_optimizer"):
+        SplitHalfSAILStep(step.td_updaters, step.objective, torch.optim.RMSprop(actor.parameters()), _demos(),
+                          grad_nets=step.grad_nets, shrink=True)
 
 
 def test_split_half_step_routes_parts_and_restores_its_state():
@@ -101,9 +130,10 @@ def test_split_half_step_routes_parts_and_restores_its_state():
     with pytest.raises(ValueError, match="no part of group 1"):
         step.refresh_mu_from([Transitions(t, t["next"], None, 0, 0, group=0)])
     state = step.state_dict()
-    other, _, _ = _split_step(torch.ones(S, S * A), torch.ones(S, S * A))
+    other, _, other_state_opt = _split_step(torch.ones(S, S * A), torch.ones(S, S * A))
     other.load_state_dict(state)
     assert torch.equal(other.grad_nets[1].module.table, fb) and other.base_lrs == step.base_lrs
+    assert other_state_opt.state_dict()["param_groups"] == step.state_optimizer.state_dict()["param_groups"]
     with pytest.raises(ValueError, match="AveragedStateDistMean"):
         f, td, mu = _half(actor)
         SplitHalfSAILStep([td, td], SAILObjective(actor, f, state_dist_mean=mu),

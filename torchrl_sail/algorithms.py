@@ -196,10 +196,13 @@ class _SAILBase(Algorithm):
         mean = AveragedStateDistMean(mus)
         objective = SAILObjective(actor, fs[0], state_dist_mean=mean, state_coef=float(o.state_coef),
                                   prior_weight=float(o.prior_weight))
+        shrink = self.split_half() == "shrink"
         policy_opt = torch.optim.RMSprop(objective.parameters(), lr=float(o.policy_lr))
+        state_opt = torch.optim.RMSprop(objective.parameters(), lr=float(o.policy_lr)) if shrink else None
         source = self.make_split_source(actor, losses)
-        step = SplitHalfSAILStep(tds, objective, policy_opt, demos, grad_nets=fs, shrink=self.split_half() == "shrink",
-                                 demo_batch_size=o.demo_batch_size, generator=torch.Generator().manual_seed(self.seed))
+        step = SplitHalfSAILStep(tds, objective, policy_opt, demos, grad_nets=fs, state_optimizer=state_opt,
+                                 shrink=shrink, demo_batch_size=o.demo_batch_size,
+                                 generator=torch.Generator().manual_seed(self.seed))
         self._run_with_diagnostics(source, step, actor, fs, mean, demos, results)
 
     def make_split_source(self, actor, td_losses):

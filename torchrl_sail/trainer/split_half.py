@@ -11,14 +11,16 @@ gradient's scale, so the policy walks a noise direction at full speed and collap
 parts of group 0 and group 1, e.g. from a :class:`~torchrl_sail.trainer.GroupedSource`),
 uses their average ``v = (v_A + v_B) / 2`` as the state term, and estimates its noise
 from their disagreement: for independent halves ``E ||v_A - v_B||^2 / 4`` is the
-variance of ``v`` (summed over ``theta``). The policy learning rate of the iteration is
-``lr * kappa`` with the positive-part James-Stein factor
+variance of ``v`` (summed over ``theta``). With ``shrink=True`` the state term takes its
+own step, at the rate ``lr * kappa`` with the positive-part James-Stein factor
 
     kappa = clamp(1 - ||v_A - v_B||^2 / (4 ||v||^2), 0, 1),
 
-so the policy stands still where the two halves disagree as much as they agree, and
-takes the full step where they agree. Errors both halves share (the bias of truncated
-importance weights) are not seen by it.
+while the likelihood and prior terms, which are exact, keep the full step (a second
+optimiser of the same kind holds the state term's own running statistics). So the
+policy follows the demonstrations' likelihood where the halves disagree as much as they
+agree, and SAIL's full step where they agree. Errors both halves share (the bias of
+truncated importance weights) are not seen by it.
 """
 from __future__ import annotations
 
@@ -69,14 +71,18 @@ class SplitHalfSAILStep(SAILStep):
         td_updaters: two TD updaters, one per ``f_w``; a part of group ``k`` trains updater ``k``.
         objective: the :class:`~torchrl_sail.objectives.SAILObjective`, built with
             ``state_dist_mean=AveragedStateDistMean([mu_0, mu_1])`` (mu_k reads f_k).
-        policy_optimizer: optimiser over ``objective.parameters()``; its learning rates at
-            construction are the full step (``base_lrs``), scaled by ``kappa`` each iteration.
+        policy_optimizer: optimiser over ``objective.parameters()``: the whole step
+            (``shrink=False``), or the likelihood and prior terms' step (``shrink=True``).
         demonstrations: flat TensorDict ``[N]`` of demonstrated pairs.
 
     Keyword Args:
         grad_nets: the two ``f_w`` (checkpointed).
-        shrink (bool): scale the step by ``kappa`` (default). False keeps the full step and
-            only reports ``kappa`` (the average of two halves as a plain estimate).
+        state_optimizer: with ``shrink=True``, the state term's optimiser over the same
+            parameters; its learning rates at construction are the full step (``base_lrs``),
+            scaled by ``kappa`` each iteration.
+        shrink (bool): scale the state term's step by ``kappa`` (needs ``state_optimizer``).
+            False: one step on the sum of the terms, as :class:`SAILStep`, with the averaged
+            state term; ``kappa`` is only reported.
         demo_batch_size, generator: as for :class:`SAILStep`.
 
     :meth:`policy_step` reports ``step_scale`` (kappa), ``state_signal`` (``||v||^2``) and
@@ -84,8 +90,9 @@ class SplitHalfSAILStep(SAILStep):
     """
 
     def __init__(self, td_updaters, objective, policy_optimizer: torch.optim.Optimizer,
-                 demonstrations: TensorDictBase, *, grad_nets, shrink: bool = True,
-                 demo_batch_size: int | None = None, generator: torch.Generator | None = None) -> None:
+                 demonstrations: TensorDictBase, *, grad_nets, state_optimizer: torch.optim.Optimizer | None = None,
+                 shrink: bool = True, demo_batch_size: int | None = None,
+                 generator: torch.Generator | None = None) -> None:
         td_updaters, grad_nets = list(td_updaters), list(grad_nets)
         if len(td_updaters) != 2 or len(grad_nets) != 2:
             raise ValueError(f"SplitHalfSAILStep needs two TD updaters and two grad nets, got "
@@ -96,9 +103,12 @@ class SplitHalfSAILStep(SAILStep):
                              "state_dist_mean=AveragedStateDistMean([mu_0, mu_1])")
         super().__init__(td_updaters[0], objective, policy_optimizer, demonstrations, grad_net=None,
                          demo_batch_size=demo_batch_size, generator=generator)
+        if shrink and state_optimizer is None:
+            raise ValueError("SplitHalfSAILStep(shrink=True) needs a state_optimizer for the state term's own step")
         self.td_updaters, self.grad_nets, self.means = td_updaters, grad_nets, list(means)
         self.shrink = bool(shrink)
-        self.base_lrs = [float(g["lr"]) for g in policy_optimizer.param_groups]
+        self.state_optimizer = state_optimizer if shrink else None
+        self.base_lrs = [] if self.state_optimizer is None else [float(g["lr"]) for g in state_optimizer.param_groups]
 
     def td_part(self, part) -> dict:
         if part.group not in (0, 1):
@@ -133,19 +143,21 @@ class SplitHalfSAILStep(SAILStep):
     def policy_step(self) -> dict:
         demos = self.demo_batch()
         info = self.agreement(demos)
-        scale = info["step_scale"] if self.shrink else 1.0
-        for group, lr in zip(self.policy_optimizer.param_groups, self.base_lrs):
-            group["lr"] = lr * scale
-        if scale > 0:
-            losses = self.objective(demos)
-            total = sum(v for k, v in losses.items() if k.startswith("loss_"))
-            self.policy_optimizer.zero_grad(set_to_none=True)
-            total.backward()
-            self.policy_optimizer.step()
-            out = {k: v.detach() for k, v in losses.items()}
-        else:  # no step at all: RMSprop's running average is not fed a step it does not take
-            out = {}
-        return {**out, **{k: torch.tensor(v) for k, v in info.items()}}
+        extra = {k: torch.tensor(v) for k, v in info.items()}
+        if not self.shrink:
+            return {**super()._step_on(demos), **extra}
+        losses = self.objective(demos)
+        params = [p for g in self.policy_optimizer.param_groups for p in g["params"]]
+        exact = losses["loss_likelihood"] + losses["loss_prior"]
+        g_exact = torch.autograd.grad(exact, params, allow_unused=True)
+        g_state = torch.autograd.grad(losses["loss_state"], params, allow_unused=True)
+        _apply(self.policy_optimizer, params, g_exact)
+        kappa = info["step_scale"]
+        if kappa > 0:  # no step at all at 0: the state term's running average is not fed a step it does not take
+            for group, lr in zip(self.state_optimizer.param_groups, self.base_lrs):
+                group["lr"] = lr * kappa
+            _apply(self.state_optimizer, params, g_state)
+        return {**{k: v.detach() for k, v in losses.items()}, **extra}
 
     def state_dict(self) -> dict:
         return {
@@ -154,6 +166,7 @@ class SplitHalfSAILStep(SAILStep):
             "mus": [m.state_dict() for m in self.means],
             "td_updaters": [u.state_dict() for u in self.td_updaters],
             "policy_optimizer": self.policy_optimizer.state_dict(),
+            "state_optimizer": None if self.state_optimizer is None else self.state_optimizer.state_dict(),
             "base_lrs": list(self.base_lrs),
             "generator": self.generator.get_state(),
         }
@@ -167,5 +180,15 @@ class SplitHalfSAILStep(SAILStep):
         for u, st in zip(self.td_updaters, state["td_updaters"]):
             u.load_state_dict(st)
         self.policy_optimizer.load_state_dict(state["policy_optimizer"])
+        if self.state_optimizer is not None:
+            self.state_optimizer.load_state_dict(state["state_optimizer"])
         self.base_lrs = [float(x) for x in state["base_lrs"]]
         self.generator.set_state(state["generator"])
+
+
+def _apply(optimizer: torch.optim.Optimizer, params, grads) -> None:
+    """One ``optimizer`` step with ``grads`` as the parameters' gradients."""
+    for p, g in zip(params, grads):
+        p.grad = None if g is None else g.detach()
+    optimizer.step()
+    optimizer.zero_grad(set_to_none=True)

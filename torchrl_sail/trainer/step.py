@@ -87,7 +87,10 @@ class SAILStep:
         return self.demonstrations[idx.to(self.demonstrations.device)]
 
     def policy_step(self) -> dict:
-        losses = self.objective(self.demo_batch())
+        return self._step_on(self.demo_batch())
+
+    def _step_on(self, demos: TensorDictBase) -> dict:
+        losses = self.objective(demos)
         total = sum(v for k, v in losses.items() if k.startswith("loss_"))
         self.policy_optimizer.zero_grad(set_to_none=True)
         total.backward()
