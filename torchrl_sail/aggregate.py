@@ -135,7 +135,7 @@ def to_markdown(rows: list[dict], metric: str) -> str:
     return "\n".join(lines) + "\n"
 
 
-_FIG2_LABELS = {"sail_reuse": "SAIL, reuse of the last 20 episodes", "sail_uniform": "SAIL, fixed uniform samples",
+_FIG2_LABELS = {"sail_reuse": "SAIL, reuse of recent episodes", "sail_uniform": "SAIL, fixed uniform samples",
                 "relent_irl": "RelEntIRL (bounded below by supervised)"}
 
 
@@ -280,7 +280,8 @@ def walker_markdown(table: dict) -> str:
 
 # ------------------------------------------------------------- --compare
 #: The options that make two runs of one algorithm different methods in a comparison.
-METHOD_OPTIONS = {"gail": ("reward", "start"), "sqil": ("start",), "sail_uniform": ("split_half",)}
+METHOD_OPTIONS = {"gail": ("reward", "start"), "sqil": ("start",), "sail_uniform": ("split_half",),
+                  "sail_reuse": ("replay_capacity",)}
 #: Methods that use information the others do not: labelled as references.
 REFERENCE_NOTES = {"dagger": "oracle as interactive expert: a reference"}
 

@@ -330,7 +330,7 @@ class OffPolicyWeightsOptions(Options):
 class SailReuseOptions(SailCommon):
     name: str = "sail_reuse"
     sample_episodes: int = _opt(1000, ge=1, doc="episodes of the current policy (= iterations)")
-    replay_capacity: int = _opt(20, ge=1)
+    replay_capacity: int = _opt(100, ge=1, doc="episodes kept (the paper: 20, the new one + the last 19)")
     replay_episodes: int = _opt(20, ge=1)
     policy_start_episodes: int = _opt(0, ge=0)
     weights: OffPolicyWeightsOptions = _sub(OffPolicyWeightsOptions)

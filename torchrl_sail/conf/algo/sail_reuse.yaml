@@ -1,12 +1,15 @@
 # @package _global_
 # Off-policy SAIL, paper 4.1.2 (a): one new episode per iteration, the TD update
-# reuses the last `replay_capacity` episodes with truncated importance weights
-# and an emphatic trace. The run lasts `sample_episodes` iterations (= episodes).
+# samples `replay_episodes` of the last `replay_capacity` episodes, with truncated
+# importance weights and an emphatic trace. The run lasts `sample_episodes`
+# iterations (= episodes). The paper's setting is replay_capacity=20 (the new
+# episode and the last 19, all of them each time); 100 reached 4.39-4.43 at 1000
+# episodes on seeds 0 and 1, against 4.02 with 20 (README, Fig. 2).
 algo:
   name: sail_reuse
   sample_episodes: 1000    # unsupervised sample episodes (= iterations)
-  replay_capacity: 20      # the new episode + the last 19
-  replay_episodes: 20      # episodes sampled per TD update (all of them)
+  replay_capacity: 100     # the last 100 episodes (the paper: 20, the new one + the last 19)
+  replay_episodes: 20      # episodes sampled per TD update
   weights:
     mode: trace            # trace | rho | none
     truncation: 10.0       # c: rho truncated at c
