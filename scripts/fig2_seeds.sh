@@ -4,6 +4,7 @@
 #
 #   scripts/fig2_seeds.sh run [METHODS] [SEEDS] [SIZES]   default: all four methods, seeds 0-4, 10..3000
 #   scripts/fig2_seeds.sh table                            the table (runs/fig2/fig2.md) and docs/fig2_racetrack.png
+#                                                          (y axis clipped to [-1, 5]: a collapsed seed's band spans tens)
 #
 # Methods: shrink (sail_uniform, split_half=shrink: the default), paper (sail_uniform, split_half=off: the
 # paper's setting), reuse (sail_reuse), relent (relent_irl: 4 trials per seed, trial 0 on the seed's
@@ -47,7 +48,7 @@ case $cmd in
     wait
     ;;
   table)
-    python -m torchrl_sail.aggregate "$root" --fig2 docs/fig2_racetrack.png
+    python -m torchrl_sail.aggregate "$root" --fig2 docs/fig2_racetrack.png --ylim -1 5
     ;;
   *) echo "usage: $0 run|table [METHODS] [SEEDS] [SIZES]" >&2; exit 2 ;;
 esac

@@ -191,8 +191,9 @@ def fig2_markdown(rows: list[dict]) -> str:
     return "\n".join(lines) + ("\n\n" + ", ".join(notes) + "\n" if notes else "\n")
 
 
-def plot_fig2(rows: list[dict], path: str) -> None:
-    """Fig. 2: return against the number of unsupervised sample episodes (log x)."""
+def plot_fig2(rows: list[dict], path: str, ylim: tuple[float, float] | None = None) -> None:
+    """Fig. 2: return against the number of unsupervised sample episodes (log x), a 95% CI band per method;
+    ``ylim`` clips the axis (a collapsed seed's band can span tens of points)."""
     import io
 
     import matplotlib
@@ -215,6 +216,8 @@ def plot_fig2(rows: list[dict], path: str) -> None:
         if ref in refs:
             ax.axhline(refs[ref], color=color, ls=ls, label=ref)
     ax.set_xscale("log")
+    if ylim is not None:
+        ax.set_ylim(*ylim)
     ax.set_xlabel("unsupervised sample episodes")
     ax.set_ylabel("exact expected return (500-step limit)")
     ax.set_title("Racetrack, off-policy (paper Fig. 2)")
@@ -450,7 +453,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--budget-method", default=None, help="--compare: read every method at this method's final "
                                                                "frames (default: the smallest of all)")
     parser.add_argument("--ylim", type=float, nargs=2, default=None, metavar=("LO", "HI"),
-                        help="--compare: the figure's y range")
+                        help="--compare / --fig2: the figure's y range")
     args = parser.parse_args(argv)
     if not os.path.isdir(args.root):
         print(f"error: {args.root} is not a directory", file=sys.stderr)
@@ -491,7 +494,7 @@ def main(argv: list[str] | None = None) -> int:
             print()
             atomic_write_bytes(os.path.join(args.root, "fig2.md"), md.encode())
             print(md, end="")
-        plot_fig2(rows, args.fig2)
+        plot_fig2(rows, args.fig2, ylim=None if args.ylim is None else tuple(args.ylim))
         print(f"figure: {args.fig2}")
     return 0
 
