@@ -39,6 +39,8 @@ domain:
     bc: ${sail_asset:walker/bc_policy.pt}
     sail: ${sail_asset:walker/sail_policy.pt}
     oracle: ${sail_asset:walker/oracle_actor.pt}
+    gail: ''
+    sqil: ''
   exploration_hold: 8
   f_hidden:
   - 80
