@@ -22,6 +22,9 @@ train_args="domain=walker algo=sail eval.episodes=50 domain.train_eval_episodes=
 for s in $seeds; do
   run=runs/walker5/seed$s
   kept=checkpoints/walker5/seed$s
+  if [ "$cmd" != keep ] && [ ! -f "$run/results.json" ] && [ -f "$kept/results.json" ]; then
+    mkdir -p "$run" && cp -r "$kept/." "$run/"  # a seed finished in an earlier session (fresh checkout)
+  fi
   case $cmd in
     run)
       if [ -f "$run/results.json" ]; then echo "seed $s: finished ($run/results.json)"; continue; fi
