@@ -126,12 +126,12 @@ def _probs(policy) -> torch.Tensor:
     """``[S, A]`` probabilities of a probability table or a tabular actor."""
     if isinstance(policy, torch.Tensor):
         return policy
-    from ..modules import TabularSoftmaxPolicy
+    from ..modules import find_tabular_policy
 
-    for m in policy.modules():
-        if isinstance(m, TabularSoftmaxPolicy):
-            return m.probs()
-    raise TypeError("not a tabular policy: no TabularSoftmaxPolicy inside")
+    found = find_tabular_policy(policy)
+    if found is None:
+        raise TypeError("not a tabular policy: no TabularSoftmaxPolicy inside")
+    return found.probs()
 
 
 class RacetrackDomain(Domain):

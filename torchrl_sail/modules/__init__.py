@@ -5,11 +5,12 @@ from .critics import TabularValue, make_mlp_qvalue, make_mlp_value, make_tabular
 from .discriminators import (MLPDiscriminator, TabularDiscriminator, make_mlp_discriminator,
                              make_tabular_discriminator)
 from .standardize import Standardize
-from .policies import (GaussianMLP, TabularSoftmaxPolicy, make_categorical_mlp_actor, make_gaussian_actor,
-                       make_tabular_actor, with_learned_scale)
+from .policies import (GaussianMLP, TabularSoftmaxPolicy, find_tabular_policy, make_categorical_mlp_actor,
+                       make_gaussian_actor, make_tabular_actor, with_learned_scale)
 
 __all__ = [
     "GaussianMLP",
+    "find_tabular_policy",
     "MLPDiscriminator",
     "TabularDiscriminator",
     "TabularValue",

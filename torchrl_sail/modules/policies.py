@@ -21,7 +21,7 @@ from torchrl.modules import MLP, IndependentNormal, ProbabilisticActor
 
 from .standardize import Standardize
 
-__all__ = ["TabularSoftmaxPolicy", "GaussianMLP", "make_tabular_actor", "make_gaussian_actor",
+__all__ = ["TabularSoftmaxPolicy", "find_tabular_policy", "GaussianMLP", "make_tabular_actor", "make_gaussian_actor",
            "make_categorical_mlp_actor", "with_learned_scale"]
 
 
@@ -76,6 +76,14 @@ class TabularSoftmaxPolicy(nn.Module):
     def probs(self) -> torch.Tensor:
         """``[S, A]`` action probabilities of every state."""
         return torch.softmax(self.logits.detach(), -1)
+
+
+def find_tabular_policy(actor: nn.Module) -> TabularSoftmaxPolicy | None:
+    """The :class:`TabularSoftmaxPolicy` inside ``actor`` (e.g. :func:`make_tabular_actor`'s), or None."""
+    for m in actor.modules():
+        if isinstance(m, TabularSoftmaxPolicy):
+            return m
+    return None
 
 
 class GaussianMLP(nn.Module):

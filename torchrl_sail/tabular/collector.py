@@ -13,11 +13,11 @@ __all__ = ["TabularModelCollector"]
 
 
 def _tabular_policy(actor):
-    from ..modules import TabularSoftmaxPolicy
+    from ..modules import find_tabular_policy
 
-    for m in actor.modules():
-        if isinstance(m, TabularSoftmaxPolicy):
-            return m
+    found = find_tabular_policy(actor)
+    if found is not None:
+        return found
     raise TypeError("TabularModelCollector needs a tabular actor (a TabularSoftmaxPolicy inside, e.g. "
                     "make_tabular_actor's); use torchrl's Collector over a TabularEnv for other policies")
 

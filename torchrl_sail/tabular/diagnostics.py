@@ -40,12 +40,12 @@ __all__ = ["StateTermDiagnostics", "tabular_logits"]
 
 def tabular_logits(actor) -> torch.Tensor:
     """The ``[S, A]`` logits of the :class:`~torchrl_sail.modules.TabularSoftmaxPolicy` inside ``actor`` (detached)."""
-    from ..modules import TabularSoftmaxPolicy
+    from ..modules import find_tabular_policy
 
-    for m in actor.modules():
-        if isinstance(m, TabularSoftmaxPolicy):
-            return m.logits.detach()
-    raise TypeError("not a tabular policy: no TabularSoftmaxPolicy inside the actor")
+    found = find_tabular_policy(actor)
+    if found is None:
+        raise TypeError("not a tabular policy: no TabularSoftmaxPolicy inside the actor")
+    return found.logits.detach()
 
 
 class StateTermDiagnostics:
