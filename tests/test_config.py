@@ -45,10 +45,10 @@ def test_bad_values_are_one_line_errors_naming_the_key(override, message):
 
 
 def test_unsupported_pair_names_the_allowed_algorithms():
-    with pytest.raises(ConfigError, match=r"algo=relent_irl is not available on domain=walker \(choose one of: bc, sail, gail, sqil\)"):
+    with pytest.raises(ConfigError, match=r"algo=relent_irl is not available on domain=walker \(choose one of: bc, sail, sail_reuse, gail, sqil\)"):
         typed("domain=walker", "algo=relent_irl")
     with pytest.raises(ConfigError, match="not available on domain=gym"):
-        typed("domain=gym", "algo=sail_reuse")
+        typed("domain=gym", "algo=sail_uniform")
     with pytest.raises(ConfigError, match=r"algo=sqil is not available on domain=racetrack"):
         typed("domain=racetrack", "algo=sqil")
     with pytest.raises(ConfigError, match=r"algo.reward='positive' is not one of: logit, survival"):
@@ -148,6 +148,12 @@ PAIRS = {
         "algo.ppo_minibatch=8"]],
     ("racetrack", "dagger"): [RACETRACK_SMALL + ["algo=dagger", "algo.rounds=3", "algo.episodes_per_round=2",
                                                  "trainer.eval_interval=1"]],
+    ("walker", "sail_reuse"): [WALKER_SMALL + SAIL_SMALL + [
+        "algo=sail_reuse", "algo.policy_start_episodes=0", "domain.num_envs=2", "domain.collector=local",
+        "domain.steps_per_batch=10", "domain.train_eval_episodes=1", "algo.replay_frames=100"],
+        WALKER_SMALL + ["algo=sail_reuse", "mode=eval"]],
+    ("gym", "sail_reuse"): [["domain=gym", "algo=sail_reuse", "domain.bc_epochs=1", "eval.episodes=1", "demos.path=DEMOS",
+                             "domain.num_envs=2", "domain.steps_per_batch=5", "algo.replay_frames=50"] + SAIL_SMALL],
     ("walker", "gail"): [WALKER_SMALL + LOOP_SMALL + [
         "algo=gail", "trainer.iterations=2", "domain.num_envs=2", "domain.collector=local", "domain.steps_per_batch=10",
         "domain.train_eval_episodes=1", "algo.disc_batch=8", "algo.ppo_minibatch=8", "algo.disc_steps=2"],

@@ -278,26 +278,52 @@ class _Replay(_SAILBase):
 
 
 class SAILReuse(_Replay):
-    """Off-policy SAIL, paper 4.1.2 (a): one new episode per iteration, TD on the last ``replay_capacity``."""
+    """Off-policy SAIL, paper 4.1.2 (a), on recent data of the current policy.
+
+    Tabular domains: one new episode per iteration, TD on episodes of the last ``replay_capacity``
+    (:class:`~torchrl_sail.trainer.EpisodeReplaySource`). Neural domains: one collector batch per
+    iteration into a buffer of the last ``replay_frames`` frames, ``replay_ratio`` TD transitions
+    per new frame (:class:`~torchrl_sail.trainer.SegmentReplaySource`).
+    """
 
     name = "sail_reuse"
 
     def iterations(self) -> int:
-        return int(self.opts.sample_episodes)  # one new episode per iteration
+        if self.domain.tabular:
+            return int(self.opts.sample_episodes)  # one new episode per iteration
+        return int(self.cfg.trainer.iterations)
 
     def policy_start_episodes(self) -> int:
         return int(self.opts.policy_start_episodes)
+
+    def train(self, demos, supervised, results: dict) -> None:
+        if self.domain.tabular:
+            super().train(demos, supervised, results)
+        else:  # no fixed sample size to report
+            _SAILBase.train(self, demos, supervised, results)
 
     def make_source(self, actor, td_loss):
         from .data import EpisodeReplayBuffer
         from .trainer import EpisodeReplaySource
 
         weigher = self._weigher(actor, td_loss)
+        if not self.domain.tabular:
+            return self._segment_source(actor, weigher)
         collector = self.domain.make_collector(actor, num_envs=1, **self.collector_devices())
         replay = EpisodeReplayBuffer(int(self.opts.replay_capacity), self.domain.tabular_model().config.max_steps,
                                      transform=weigher, seed=self.seed, device=self.replay_device())
         return EpisodeReplaySource(replay, collector=collector, new_episodes=1,
                                    sample_episodes=int(self.opts.replay_episodes))
+
+    def _segment_source(self, actor, weigher):
+        from .data import SegmentReplayBuffer
+        from .trainer import SegmentReplaySource
+
+        o = self.opts
+        replay = SegmentReplayBuffer(int(o.replay_frames), keys=("action", weigher.behavior_log_prob_key),
+                                     transform=weigher, seed=self.seed, device=self.replay_device())
+        return SegmentReplaySource(replay, self.domain.make_collector(actor, **self.collector_devices()),
+                                   replay_ratio=float(o.replay_ratio), new_batches=int(o.new_batches))
 
 
 class SAILUniform(_Replay):

@@ -142,8 +142,9 @@ class EvalOptions(Options):
 class TrainerOptions(Options):
     """The training loop (SAIL's variants, GAIL, SQIL); ``progress`` for every algorithm."""
 
-    iterations: Optional[int] = _opt(None, ge=0, doc="on-policy SAIL iterations, or GAIL / SQIL rounds (one "
-                                                     "collector batch each; SAIL's replay variants: algo.*)")
+    iterations: Optional[int] = _opt(None, ge=0, doc="on-policy SAIL iterations, GAIL / SQIL rounds or neural "
+                                                     "sail_reuse iterations (one collector batch each; SAIL's "
+                                                     "tabular replay variants: algo.*)")
     eval_interval: Optional[int] = _opt(None, ge=0, doc="iterations between evaluations (0: none)")
     log_interval: Optional[int] = _opt(None, ge=1, doc="iterations between logged training metrics")
     checkpoint_interval: Optional[int] = _opt(None, ge=0, doc="iterations between checkpoints (0: none)")
@@ -215,7 +216,7 @@ class WalkerCheckpoints(Options):
 
 @dataclass
 class WalkerOptions(Options):
-    algorithms: ClassVar[tuple] = ("bc", "sail", "gail", "sqil")
+    algorithms: ClassVar[tuple] = ("bc", "sail", "sail_reuse", "gail", "sqil")
     modes: ClassVar[tuple] = ("train", "eval")
 
     name: str = "walker"
@@ -257,7 +258,7 @@ class WalkerOptions(Options):
 
 @dataclass
 class GymOptions(Options):
-    algorithms: ClassVar[tuple] = ("bc", "sail", "gail", "sqil")
+    algorithms: ClassVar[tuple] = ("bc", "sail", "sail_reuse", "gail", "sqil")
     modes: ClassVar[tuple] = ("train",)
 
     name: str = "gym"
@@ -328,12 +329,23 @@ class OffPolicyWeightsOptions(Options):
 
 @dataclass
 class SailReuseOptions(SailCommon):
+    """Off-policy SAIL on recent data of the current policy. Tabular domains replay whole episodes
+    (``conf/algo_domain/sail_reuse_racetrack.yaml``: ``sample_episodes``, ``replay_capacity``,
+    ``replay_episodes``); neural ones replay rows of recent frames (``sail_reuse_<domain>.yaml``:
+    ``replay_ratio``, ``replay_frames``; the run lasts ``trainer.iterations`` collector batches)."""
+
     name: str = "sail_reuse"
-    sample_episodes: int = _opt(1000, ge=1, doc="episodes of the current policy (= iterations)")
-    replay_capacity: int = _opt(100, ge=1, doc="episodes kept (the paper: 20, the new one + the last 19)")
-    replay_episodes: int = _opt(20, ge=1)
     policy_start_episodes: int = _opt(0, ge=0)
     weights: OffPolicyWeightsOptions = _sub(OffPolicyWeightsOptions)
+    # tabular: whole episodes
+    sample_episodes: Optional[int] = _opt(None, ge=1, doc="tabular: episodes of the current policy (= iterations)")
+    replay_capacity: Optional[int] = _opt(None, ge=1, doc="tabular: episodes kept (the paper: 20, the new one + "
+                                                          "the last 19)")
+    replay_episodes: Optional[int] = _opt(None, ge=1, doc="tabular: episodes sampled per TD update")
+    # neural: rows of frames (SegmentReplaySource)
+    replay_ratio: Optional[float] = _opt(None, gt=0.0, doc="neural: TD transitions per new frame")
+    replay_frames: Optional[int] = _opt(None, ge=1, doc="neural: frames kept in the replay buffer")
+    new_batches: Optional[int] = _opt(None, ge=1, doc="neural: collector batches added per iteration")
 
 
 @dataclass

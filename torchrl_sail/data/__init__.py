@@ -3,6 +3,7 @@ from .demonstrations import DemonstrationError, load_demonstrations, save_demons
 from .episode_buffer import EpisodeAssembler, EpisodeReplayBuffer
 from .episodes import RestartLinker, episode_starts, link_episode_restarts
 from .offpolicy import OffPolicyWeights, emphatic_trace
+from .segment_replay import SegmentReplayBuffer
 
 __all__ = [
     "DemonstrationError",
@@ -10,6 +11,7 @@ __all__ = [
     "EpisodeReplayBuffer",
     "OffPolicyWeights",
     "RestartLinker",
+    "SegmentReplayBuffer",
     "emphatic_trace",
     "episode_starts",
     "link_episode_restarts",

@@ -8,7 +8,7 @@ from tensordict.utils import NestedKey
 from .._validation import next_key as _next
 from ..utils.state import tensordict_from_state, tensordict_state
 
-__all__ = ["link_episode_restarts", "episode_starts", "RestartLinker", "flat_episode_steps"]
+__all__ = ["link_episode_restarts", "link_inner_restarts", "episode_starts", "RestartLinker", "flat_episode_steps"]
 
 
 def episode_starts(trajectories: TensorDictBase, done_key: NestedKey = "done") -> torch.Tensor:
@@ -83,6 +83,43 @@ def link_episode_restarts(
     return out
 
 
+def link_inner_restarts(batch: TensorDictBase, observation_keys=("observation",), *,
+                        terminated_key: NestedKey = "terminated") -> tuple[TensorDictBase, torch.Tensor]:
+    """Link the terminated transitions of a collector batch ``[N, T]`` to the reset state that follows them
+    in the same row (the root observation one step later), and mark them ``("next", "restart")``.
+
+    A terminated transition in the last column has its successor in the NEXT batch: it is left as it is
+    (``restart`` False) and reported in the second output, ``[N]`` bool, for the caller to link once that
+    batch arrives (:class:`RestartLinker` holds it back; :class:`~torchrl_sail.data.SegmentReplayBuffer`
+    stores it masked and links it in place). Returns a shallow copy.
+
+    Examples:
+        >>> import torch
+        >>> from tensordict import TensorDict
+        >>> from torchrl_sail.data.episodes import link_inner_restarts
+        >>> t = torch.tensor([[False, True, False, True]])[..., None]
+        >>> b = TensorDict({"observation": torch.tensor([[0, 1, 0, 1]]),
+        ...                 "next": {"observation": torch.tensor([[1, 9, 1, 9]]), "terminated": t}}, [1, 4])
+        >>> out, pending = link_inner_restarts(b)
+        >>> out["next", "observation"].tolist(), pending.tolist()
+        ([[1, 0, 1, 9]], [True])
+    """
+    N, T = batch.shape
+    term = batch.get(_next(terminated_key)).reshape(N, T)
+    out = batch.copy()
+    nxt = out.get("next").copy()
+    out.set("next", nxt)
+    inner = term.clone()
+    inner[:, -1] = False
+    for key in observation_keys:
+        obs = batch.get(key)
+        shifted = torch.cat([obs[:, 1:], obs[:, -1:]], 1)
+        mask = inner.reshape(N, T, *([1] * (obs.ndim - 2)))
+        nxt.set(key, torch.where(mask, shifted, nxt.get(key)))
+    nxt.set("restart", inner.unsqueeze(-1))
+    return out, term[:, -1].clone()
+
+
 class RestartLinker:
     """Streaming version of :func:`link_episode_restarts` for collector batches.
 
@@ -135,20 +172,9 @@ class RestartLinker:
         if batch.batch_dims != 2:
             batch = batch.reshape(-1, batch.shape[-1]) if batch.batch_dims > 2 else batch.unsqueeze(0)
         N, T = batch.shape
-        term = batch.get(_next(self.terminated_key)).reshape(N, T)
-        out = batch.copy()
-        nxt = out.get("next").copy()
-        out.set("next", nxt)
-        inner = term.clone()
-        inner[:, -1] = False
-        for key in self.observation_keys:
-            obs = batch.get(key)
-            shifted = torch.cat([obs[:, 1:], obs[:, -1:]], 1)
-            mask = inner.reshape(N, T, *([1] * (obs.ndim - 2)))
-            nxt.set(key, torch.where(mask, shifted, nxt.get(key)))
-        nxt.set("restart", inner.unsqueeze(-1))
-        keep = ~term[:, -1:].expand(N, T).clone()
-        keep[:, :-1] = True
+        out, last_term = link_inner_restarts(batch, self.observation_keys, terminated_key=self.terminated_key)
+        keep = torch.ones(N, T, dtype=torch.bool, device=last_term.device)
+        keep[:, -1] = ~last_term
         parts = []
         if self._held is not None:
             held = self._held.copy()
@@ -158,7 +184,6 @@ class RestartLinker:
             hn.set("restart", torch.ones(held.shape[0], 1, dtype=torch.bool, device=held.device))
             held.set("next", hn)
             parts.append(held)
-        last_term = term[:, -1]
         if last_term.any():
             self._held = out[:, -1][last_term]
             self._held_rows = last_term.nonzero().squeeze(-1)

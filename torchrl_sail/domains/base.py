@@ -116,6 +116,8 @@ class Domain:
 
         ``num_envs=None``: the domain's ``num_envs`` option. ``devices`` are TorchRL's collector
         device arguments (``policy_device``, ``env_device``, ``storing_device``), passed through.
+        The batches carry each action's behaviour log-probability under ``"action_log_prob"``
+        (what off-policy SAIL's :class:`~torchrl_sail.data.OffPolicyWeights` divides by).
         """
         raise NotImplementedError
 

@@ -112,8 +112,9 @@ def gaussian_mlp(actor) -> GaussianMLP:
 
 
 def make_exploration_policy(actor, hold: int = 8, seed: int | None = None) -> TensorDictSequential:
-    """``actor``'s network followed by Gaussian noise held for ``hold`` frames (SAIL's sampling)."""
-    return TensorDictSequential(actor.module[0], HeldGaussianExploration(hold, seed=seed))
+    """``actor``'s network followed by Gaussian noise held for ``hold`` frames (SAIL's sampling); it writes
+    each action's behaviour log-probability under ``"action_log_prob"`` (off-policy SAIL's weights read it)."""
+    return TensorDictSequential(actor.module[0], HeldGaussianExploration(hold, seed=seed, log_prob_key="action_log_prob"))
 
 
 def save_walker_policy(actor, path: str, **meta) -> None:

@@ -28,6 +28,12 @@ class HeldGaussianExploration(TensorDictModuleBase):
     (the policy is not Markov in ``s`` alone); the score ignores that
     correlation, as the paper does.
 
+    With ``log_prob_key`` set, the module also writes ``log N(action; loc, scale^2)`` summed over the
+    action's entries there: the behaviour log-probability that off-policy SAIL
+    (:class:`~torchrl_sail.data.OffPolicyWeights`) divides the current policy's by. It is the same
+    marginal law the score uses, so the ratio is ``pi(a_t|s_t) / mu(a_t|s_t)`` per frame; the held
+    correlation between frames is ignored there too.
+
     Like TorchRL's exploration modules it adds noise only under
     ``ExplorationType.RANDOM`` (a collector's default); under
     ``DETERMINISTIC`` the action is ``loc``, the network's torque.
@@ -38,6 +44,7 @@ class HeldGaussianExploration(TensorDictModuleBase):
             generator is a CPU one and the noise is drawn on the CPU, then moved to ``loc``'s
             device, so a seed gives the same noise on every device.
         loc_key, scale_key, action_key, step_count_key: the entries read and written.
+        log_prob_key (NestedKey, optional): where to write the action's log-probability (None: nowhere).
 
     Examples:
         >>> import torch
@@ -62,6 +69,7 @@ class HeldGaussianExploration(TensorDictModuleBase):
         scale_key: NestedKey = "scale",
         action_key: NestedKey = "action",
         step_count_key: NestedKey = "step_count",
+        log_prob_key: NestedKey | None = None,
     ) -> None:
         super().__init__()
         if int(hold) < 1:
@@ -70,7 +78,8 @@ class HeldGaussianExploration(TensorDictModuleBase):
         self.loc_key, self.scale_key, self.action_key = loc_key, scale_key, action_key
         self.step_count_key = step_count_key
         self.in_keys = [loc_key, scale_key, step_count_key]
-        self.out_keys = [action_key]
+        self.log_prob_key = log_prob_key
+        self.out_keys = [action_key] if log_prob_key is None else [action_key, log_prob_key]
         self.generator = torch.Generator()
         if seed is None:
             seed = int(torch.randint(0, 2**62, (), dtype=torch.int64))
@@ -89,8 +98,7 @@ class HeldGaussianExploration(TensorDictModuleBase):
             raise KeyError(f"HeldGaussianExploration needs {self.loc_key!r} and {self.scale_key!r} in the input "
                            f"(put a module writing them first); found {sorted(map(str, tensordict.keys(True)))}")
         if exploration_type() not in (ExplorationType.RANDOM, None):
-            tensordict.set(self.action_key, loc)
-            return tensordict
+            return self._write(tensordict, loc, loc, scale)
         count = tensordict.get(self.step_count_key, None)
         if count is None:
             raise KeyError(f"HeldGaussianExploration needs {self.step_count_key!r} (add a torchrl StepCounter "
@@ -105,5 +113,12 @@ class HeldGaussianExploration(TensorDictModuleBase):
             fresh = torch.randn(loc.shape, generator=self.generator, dtype=loc.dtype).to(loc.device)
             z = torch.where(draw.unsqueeze(-1), fresh, z)
         self._z = z
-        tensordict.set(self.action_key, loc + scale * z)
+        return self._write(tensordict, loc + scale * z, loc, scale)
+
+    def _write(self, tensordict: TensorDictBase, action: torch.Tensor, loc: torch.Tensor,
+               scale: torch.Tensor) -> TensorDictBase:
+        tensordict.set(self.action_key, action)
+        if self.log_prob_key is not None:
+            log_prob = torch.distributions.Normal(loc, scale).log_prob(action).sum(-1)
+            tensordict.set(self.log_prob_key, log_prob)
         return tensordict

@@ -14,7 +14,8 @@ from .collector import ResumableCollector
 from .hooks import CheckpointError, CheckpointHook, EvaluationHook, LoggingHook, ProgressHook
 from .loop import SAILTrainer, TrainerState
 from .rounds import RoundTrainer
-from .sources import FIRST_STATE_RULES, EpisodeReplaySource, GroupedSource, OnPolicySource, Transitions
+from .sources import (FIRST_STATE_RULES, EpisodeReplaySource, GroupedSource, OnPolicySource, SegmentReplaySource,
+                      Transitions)
 from .split_half import AveragedStateDistMean, SplitHalfSAILStep
 from .step import SAILStep
 
@@ -29,6 +30,7 @@ __all__ = [
     "FIRST_STATE_RULES",
     "LoggingHook",
     "OnPolicySource",
+    "SegmentReplaySource",
     "ProgressHook",
     "ResumableCollector",
     "RoundTrainer",

@@ -110,7 +110,7 @@ class SAILTrainer:
         """One iteration of Algorithm 1; returns its metrics."""
         t_collect = t_td = 0.0
         episodes = frames = 0
-        done = []
+        done, part_metrics = [], {}
         parts = self.source.iteration()
         while True:
             t0 = time.perf_counter()
@@ -123,9 +123,10 @@ class SAILTrainer:
             t_td += time.perf_counter() - t1
             episodes += part.episodes
             frames += part.frames
+            part_metrics.update(part.metrics)
             done.append(part)
         t1 = time.perf_counter()
-        metrics = dict(self.step.end_td())
+        metrics = dict(part_metrics, **self.step.end_td())
         self.step.refresh_mu_from(done)
         t2 = time.perf_counter()
         self.state.episodes += episodes

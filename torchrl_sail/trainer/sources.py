@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import dataclasses
 from collections.abc import Iterator
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import torch
 from tensordict import TensorDictBase
@@ -18,8 +18,10 @@ from tensordict.utils import NestedKey
 
 from ..data.episode_buffer import EpisodeAssembler, EpisodeReplayBuffer
 from ..data.episodes import RestartLinker
+from ..data.segment_replay import SegmentReplayBuffer
 
-__all__ = ["Transitions", "OnPolicySource", "EpisodeReplaySource", "FIRST_STATE_RULES"]
+__all__ = ["Transitions", "OnPolicySource", "EpisodeReplaySource", "SegmentReplaySource", "GroupedSource",
+           "FIRST_STATE_RULES"]
 
 #: How an episode's first state gets a predecessor: "restart" links each terminating
 #: transition to the reset state that follows it (the restart chain d^pi is defined on);
@@ -50,6 +52,9 @@ class Transitions:
         frames: environment frames collected for this part.
         group: which estimate of ``f_w`` the part trains (0; a split-half step has two:
             :class:`~torchrl_sail.trainer.SplitHalfSAILStep`).
+        metrics: the source's own measurements of the part (e.g. the importance weights'
+            mean and effective sample size), added to the iteration's metrics; tensors are
+            read only when logged.
     """
 
     transitions: TensorDictBase
@@ -58,6 +63,7 @@ class Transitions:
     episodes: int
     frames: int
     group: int = 0
+    metrics: dict = field(default_factory=dict)
 
 
 def _flatten_workers(batch: TensorDictBase) -> TensorDictBase:
@@ -66,7 +72,8 @@ def _flatten_workers(batch: TensorDictBase) -> TensorDictBase:
 
 
 class _CollectorStream:
-    """The collector's batches, one at a time, across iterations (``[W, N, T]`` flattened to ``[W*N, T]``)."""
+    """The collector's batches, one at a time, across iterations (``[W, N, T]`` flattened to ``[W*N, T]``);
+    the collector's weight updates, shutdown and state (None when it has none or runs in other processes)."""
 
     collector = None
     _stream = None
@@ -75,6 +82,26 @@ class _CollectorStream:
         if self._stream is None:
             self._stream = iter(self.collector)
         return _flatten_workers(next(self._stream))
+
+    def policy_updated(self) -> None:
+        """Send the new policy weights to the collector (a no-op when it shares them)."""
+        if self.collector is not None:
+            self.collector.update_policy_weights_()
+
+    def shutdown(self) -> None:
+        if self.collector is not None:
+            self.collector.shutdown()
+
+    def _collector_state(self):
+        c = self.collector
+        if c is None or not hasattr(c, "state_dict") or _is_multiprocess(c):
+            return None  # a busy multi-process collector can block: not saved
+        return c.state_dict()
+
+    def _load_collector_state(self, state) -> None:
+        if state is not None and self.collector is not None and not _is_multiprocess(self.collector):
+            self.collector.load_state_dict(state)
+        self._stream = None
 
 
 def _is_multiprocess(collector) -> bool:
@@ -130,24 +157,12 @@ class OnPolicySource(_CollectorStream):
             if self.episodes_per_iteration is None or episodes >= self.episodes_per_iteration:
                 return
 
-    def policy_updated(self) -> None:
-        """Send the new policy weights to the collector (a no-op when it shares them)."""
-        self.collector.update_policy_weights_()
-
-    def shutdown(self) -> None:
-        self.collector.shutdown()
-
     def state_dict(self) -> dict:
-        coll = None
-        if hasattr(self.collector, "state_dict") and not _is_multiprocess(self.collector):
-            coll = self.collector.state_dict()  # a busy multi-process collector can block: not saved
-        return {"linker": self.linker.state_dict(), "collector": coll}
+        return {"linker": self.linker.state_dict(), "collector": self._collector_state()}
 
     def load_state_dict(self, state: dict) -> None:
         self.linker.load_state_dict(state["linker"])
-        if state["collector"] is not None and not _is_multiprocess(self.collector):
-            self.collector.load_state_dict(state["collector"])
-        self._stream = None
+        self._load_collector_state(state["collector"])
 
 
 class EpisodeReplaySource(_CollectorStream):
@@ -208,26 +223,89 @@ class EpisodeReplaySource(_CollectorStream):
         states = sample.get("next").select(*self.observation_keys)  # see the class docstring
         yield Transitions(sample, states, weights, len(new), frames)
 
-    def policy_updated(self) -> None:
-        if self.collector is not None:
-            self.collector.update_policy_weights_()
-
-    def shutdown(self) -> None:
-        if self.collector is not None:
-            self.collector.shutdown()
-
     def state_dict(self) -> dict:
-        coll = None
-        if self.collector is not None and hasattr(self.collector, "state_dict") and not _is_multiprocess(self.collector):
-            coll = self.collector.state_dict()
-        return {"replay": self.replay.state_dict(), "assembler": self.assembler.state_dict(), "collector": coll}
+        return {"replay": self.replay.state_dict(), "assembler": self.assembler.state_dict(),
+                "collector": self._collector_state()}
 
     def load_state_dict(self, state: dict) -> None:
         self.replay.load_state_dict(state["replay"])
         self.assembler.load_state_dict(state["assembler"])
-        if self.collector is not None and state["collector"] is not None:
-            self.collector.load_state_dict(state["collector"])
+        self._load_collector_state(state["collector"])
+
+
+def weight_metrics(weights: torch.Tensor) -> dict:
+    """Importance weights' mean, largest value and effective-sample-size fraction
+    ``(sum w)^2 / (n sum w^2)`` (1: all equal), as 0-d tensors (no host sync)."""
+    w = weights.detach().reshape(-1).float()
+    return {"weight_mean": w.mean(), "weight_max": w.max(),
+            "weight_ess": w.sum().square() / (w.numel() * w.square().sum()).clamp_min(1e-30)}
+
+
+class SegmentReplaySource(_CollectorStream):
+    """Off-policy SAIL with a neural ``f_w``: TD on rows of recent frames replayed from a buffer.
+
+    Each iteration adds ``new_batches`` collector batches ``[N, T]`` of the current (exploration)
+    policy to a :class:`~torchrl_sail.data.SegmentReplayBuffer`, then samples
+    ``round(replay_ratio * frames / T)`` stored rows uniformly with replacement, so the TD update
+    takes ``replay_ratio`` transitions per new frame on average (fewer by the few steps still awaiting
+    their restart link). The rows keep their frames in time order and the TD minibatches run through
+    them in that order, as on-policy SAIL's do. The buffer's transform
+    (:class:`~torchrl_sail.data.OffPolicyWeights`) writes each transition's weight from the
+    behaviour log-probability stored at collection time and the current policy's, recomputed at
+    sample time; the weights scale the TD update (set the loss's weight key to match) and the
+    estimate of ``mu``, which puts each weight on its transition's next state (as
+    :class:`EpisodeReplaySource` does). ``replay_ratio`` 1 with a buffer of one batch is on-policy
+    SAIL up to the order of the rows.
+
+    Args:
+        replay: the buffer (its ``transform`` writes the weights).
+        collector: a TorchRL collector of the current policy in frames mode, writing the behaviour
+            log-probabilities the transform reads.
+
+    Keyword Args:
+        replay_ratio (float): TD transitions per new frame.
+        new_batches (int): collector batches per iteration.
+        weight_key (NestedKey, optional): where the transform writes the weights (default: its
+            ``out_key``; None: unweighted).
+        observation_keys: the keys ``f_w`` reads.
+    """
+
+    def __init__(self, replay: SegmentReplayBuffer, collector, *, replay_ratio: float = 4.0, new_batches: int = 1,
+                 weight_key: NestedKey | None = "auto",
+                 observation_keys: tuple[NestedKey, ...] = ("observation",)) -> None:
+        if not replay_ratio > 0 or new_batches < 1:
+            raise ValueError(f"SegmentReplaySource: replay_ratio must be > 0 and new_batches >= 1, "
+                             f"got {replay_ratio} and {new_batches}")
+        self.replay, self.collector = replay, collector
+        self.replay_ratio, self.new_batches = float(replay_ratio), int(new_batches)
+        if weight_key == "auto":
+            weight_key = getattr(replay.transform, "out_key", None)
+        self.weight_key = weight_key
+        self.observation_keys = tuple(observation_keys)
         self._stream = None
+
+    def iteration(self) -> Iterator[Transitions]:
+        frames = episodes = 0
+        for _ in range(self.new_batches):
+            batch = self._next_batch()
+            frames += batch.batch_size.numel()
+            episodes += int(batch.get(("next", "done")).sum())
+            self.replay.extend(batch)
+        rows = max(1, round(self.replay_ratio * frames / self.replay.segment_len))
+        sample = self.replay.transitions(self.replay.sample(rows))
+        weights = None if self.weight_key is None else sample.get(self.weight_key)
+        states = sample.get("next").select(*self.observation_keys)
+        metrics = {"replay_frames": self.replay.frames}
+        if weights is not None:
+            metrics.update(weight_metrics(weights))
+        yield Transitions(sample, states, weights, episodes, frames, metrics=metrics)
+
+    def state_dict(self) -> dict:
+        return {"replay": self.replay.state_dict(), "collector": self._collector_state()}
+
+    def load_state_dict(self, state: dict) -> None:
+        self.replay.load_state_dict(state["replay"])
+        self._load_collector_state(state["collector"])
 
 
 class GroupedSource:

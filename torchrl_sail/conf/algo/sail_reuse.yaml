@@ -1,15 +1,11 @@
 # @package _global_
-# Off-policy SAIL, paper 4.1.2 (a): one new episode per iteration, the TD update
-# samples `replay_episodes` of the last `replay_capacity` episodes, with truncated
-# importance weights and an emphatic trace. The run lasts `sample_episodes`
-# iterations (= episodes). The paper's setting is replay_capacity=20 (the new
-# episode and the last 19, all of them each time); 100 reached 4.39-4.43 at 1000
-# episodes on seeds 0 and 1, against 4.02 with 20 (README, Fig. 2).
+# Off-policy SAIL on recent data of the current policy (paper 4.1.2 a), with truncated importance
+# weights and an emphatic trace. What is replayed depends on the domain:
+#   racetrack (algo_domain/sail_reuse_racetrack.yaml): whole episodes; one new episode per iteration
+#   walker, gym (algo_domain/sail_reuse_<domain>.yaml): rows of recent frames; one collector batch
+#     per iteration, replay_ratio TD transitions per new frame (SegmentReplaySource)
 algo:
   name: sail_reuse
-  sample_episodes: 1000    # unsupervised sample episodes (= iterations)
-  replay_capacity: 100     # the last 100 episodes (the paper: 20, the new one + the last 19)
-  replay_episodes: 20      # episodes sampled per TD update
   weights:
     mode: trace            # trace | rho | none
     truncation: 10.0       # c: rho truncated at c

@@ -1,5 +1,13 @@
 # @package _global_
-# SAIL with episode reuse on the racetrack: the supervised start; one env collects.
+# SAIL with episode reuse on the racetrack: the supervised start; one env collects one new episode
+# per iteration; the TD update samples `replay_episodes` of the last `replay_capacity` episodes. The
+# run lasts `sample_episodes` iterations (= episodes). The paper's setting is replay_capacity=20 (the
+# new episode and the last 19, all of them each time); 100 reached 4.39-4.43 at 1000 episodes on
+# seeds 0 and 1, against 4.02 with 20 (README, Fig. 2).
+algo:
+  sample_episodes: 1000    # unsupervised sample episodes (= iterations)
+  replay_capacity: 100     # the last 100 episodes (the paper: 20, the new one + the last 19)
+  replay_episodes: 20      # episodes sampled per TD update
 domain:
   init_logit_scale: 10.0
   steps_per_batch: 5
