@@ -1,0 +1,64 @@
+#!/usr/bin/env bash
+# Neural off-policy SAIL on the walker (issue 14, part 1): the sample-efficiency study, across sessions.
+#
+#   scripts/reuse_walker.sh run  [RUNS]   train each RATIO:SEED in turn (default "4:1 8:1 2:1 4:0 4:2 8:0 8:2 2:0 2:2"),
+#                                         resuming from its kept checkpoint if there is one
+#   scripts/reuse_walker.sh keep [RUNS]   copy each run's small files (checkpoint.pt about 25 MB with its replay
+#                                         buffer, the policies, results, logs) into checkpoints/reuse_walker/
+#   scripts/reuse_walker.sh table         python -m torchrl_sail.aggregate runs/reuse_walker --compare
+#                                         --metric failure_rate --lower-better (with the on-policy seeds of
+#                                         runs/walker5 copied in beside them)
+#
+# Every run does the same TD work: 14800 iterations of 1536 TD transitions (about 70 min on a quiet
+# 2-core machine); the replay ratio sets the new frames per iteration, so the runs end at different
+# frame counts: ratio 2 -> 16 walkers x 48 = 768 frames per iteration (11.4M in all), 4 -> 8 x 48 (5.68M),
+# 8 -> 4 x 48 (2.84M). runs/ is ignored by git; checkpoints/reuse_walker/ is committed.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+cmd=${1:-run}
+runs=${2:-4:1 8:1 2:1 4:0 4:2 8:0 8:2 2:0 2:2}
+common="domain=walker algo=sail_reuse trainer.eval_interval=500 domain.train_eval_episodes=100 eval.episodes=100"
+
+envs_for() { case $1 in 2) echo 16 ;; 4) echo 8 ;; 8) echo 4 ;; *) echo "ratio $1: not one of 2, 4, 8" >&2; exit 2 ;; esac; }
+
+if [ "$cmd" = table ]; then
+  for s in 0 1 2 3 4; do
+    if [ -f "runs/walker5/seed$s/results.json" ]; then
+      mkdir -p "runs/reuse_walker/onpolicy_seed$s" && cp "runs/walker5/seed$s/results.json" "runs/reuse_walker/onpolicy_seed$s/"
+    fi
+  done
+  python -m torchrl_sail.aggregate runs/reuse_walker --compare --metric failure_rate --lower-better \
+    --figure docs/reuse_walker.png
+  exit 0
+fi
+
+for rs in $runs; do
+  ratio=${rs%%:*}; seed=${rs##*:}
+  run=runs/reuse_walker/r${ratio}_seed$seed
+  kept=checkpoints/reuse_walker/r${ratio}_seed$seed
+  case $cmd in
+    run)
+      if [ ! -f "$run/results.json" ] && [ -f "$kept/results.json" ]; then mkdir -p "$run" && cp -r "$kept/." "$run/"; fi
+      if [ -f "$run/results.json" ]; then echo "r$ratio seed $seed: finished ($run/results.json)"; continue; fi
+      mkdir -p "$run"
+      if [ ! -f "$run/checkpoint.pt" ] && [ -f "$kept/checkpoint.pt" ]; then cp -r "$kept/." "$run/"; fi
+      resume=false
+      [ -f "$run/checkpoint.pt" ] && resume=true
+      echo "r$ratio seed $seed: $( [ $resume = true ] && echo resuming || echo starting ) in $run"
+      sail $common seed="$seed" algo.replay_ratio="$ratio" domain.num_envs="$(envs_for "$ratio")" \
+        hydra.run.dir="$run" resume=$resume
+      ;;
+    keep)
+      [ -d "$run" ] || { echo "r$ratio seed $seed: no run in $run"; continue; }
+      mkdir -p "$kept"
+      for f in checkpoint.pt bc_policy.pt sail_policy.pt results.json app.log fig3.png; do
+        if [ -f "$run/$f" ]; then cp "$run/$f" "$kept/$f.tmp" && mv "$kept/$f.tmp" "$kept/$f"; fi
+      done
+      for d in .hydra logs policies; do
+        if [ -d "$run/$d" ]; then rm -rf "$kept/$d" && cp -r "$run/$d" "$kept/$d"; fi
+      done
+      echo "r$ratio seed $seed: kept in $kept ($(du -sh "$kept" | cut -f1))"
+      ;;
+    *) echo "usage: $0 run|keep|table [RATIO:SEED ...]" >&2; exit 2 ;;
+  esac
+done
