@@ -50,6 +50,31 @@ def test_weight_modes_and_rule():
     assert torch.allclose(w, (F * rho.clamp_max(2.0))[0], rtol=1e-5)
 
 
+def test_held_exploration_trace_takes_one_ratio_per_block():
+    """hold=k: the trace multiplies by the ratio of the frames that redrew the noise (step_count % k == 0)
+    only; the weight keeps each frame's own ratio."""
+    target = make_tabular_actor(4, 3, torch.randn(4, 3, generator=torch.Generator().manual_seed(1)))
+    beh = torch.randn(4, 3, generator=torch.Generator().manual_seed(2))
+    td = transitions(beh, n=12)
+    td["next", "done"][:] = False
+    td.set("step_count", (torch.arange(12) + 1)[:, None])  # redraws at steps 2, 4, 6, ... (hold 2)
+    r = OffPolicyWeights(target, mode="rho", truncation=3.0).weights(td)
+    w = OffPolicyWeights(target, beta=0.5, truncation=3.0, trace_clip=None, hold=2).weights(td)
+    F = [1.0]
+    for t in range(1, 12):
+        prev = float(r[t - 1]) if int(td["step_count"][t - 1]) % 2 == 0 else 1.0
+        F.append(0.5 * prev * F[-1] + 0.5)
+    assert torch.allclose(w, torch.tensor(F) * r, rtol=1e-5)
+    per_frame = OffPolicyWeights(target, beta=0.5, truncation=3.0, trace_clip=None).weights(td)
+    assert not torch.allclose(w, per_frame)
+    assert torch.allclose(OffPolicyWeights(target, beta=0.5, truncation=3.0, trace_clip=None, hold=1).weights(td),
+                          per_frame)
+    with pytest.raises(KeyError, match="step_count"):
+        OffPolicyWeights(target, hold=2).weights(td.exclude("step_count"))
+    with pytest.raises(ValueError, match="hold must be >= 1"):
+        OffPolicyWeights(target, hold=0)
+
+
 def test_carry_matches_one_pass():
     target = make_tabular_actor(4, 3, torch.randn(4, 3))
     td = transitions(torch.zeros(4, 3), n=40).reshape(2, 20)

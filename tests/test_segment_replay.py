@@ -182,5 +182,8 @@ def test_walker_sail_reuse_through_the_app_replays_and_resumes(tmp_path):
     assert [len(b) for b in buffers] == [4, 6]  # rows of 10 frames: 2 per iteration, carried across the resume
     assert torch.equal(buffers[0].storage_rows(torch.arange(4))["observation"],
                        buffers[1].storage_rows(torch.arange(4))["observation"])
+    # weights.hold follows domain.exploration_hold (8): the step counter is stored for the block trace
+    assert resumed["config"]["algo"]["weights"]["hold"] == 8
+    assert "step_count" in buffers[1].storage_rows(torch.arange(1)).keys()
     steps = [c["step"]["td_updater"]["optimizer"]["state"][0]["step"].item() for c in (first, second)]
     assert steps == [4, 6]  # 1.6 x 20 = 32 transitions per iteration: 2 minibatches of 16

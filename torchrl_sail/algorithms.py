@@ -268,7 +268,8 @@ class _Replay(_SAILBase):
 
         w = self.opts.weights
         weigher = OffPolicyWeights(actor, mode=str(w.mode), truncation=float(w.truncation), beta=float(w.beta),
-                                   trace_clip=None if w.trace_clip is None else float(w.trace_clip))
+                                   trace_clip=None if w.trace_clip is None else float(w.trace_clip),
+                                   hold=None if w.hold is None else int(w.hold))
         td_loss.set_keys(weight=weigher.out_key)
         return weigher
 
@@ -320,7 +321,8 @@ class SAILReuse(_Replay):
         from .trainer import SegmentReplaySource
 
         o = self.opts
-        replay = SegmentReplayBuffer(int(o.replay_frames), keys=("action", weigher.behavior_log_prob_key),
+        keys = ("action", weigher.behavior_log_prob_key) + (() if weigher.hold is None else (weigher.step_count_key,))
+        replay = SegmentReplayBuffer(int(o.replay_frames), keys=keys,
                                      transform=weigher, seed=self.seed, device=self.replay_device())
         return SegmentReplaySource(replay, self.domain.make_collector(actor, **self.collector_devices()),
                                    replay_ratio=float(o.replay_ratio), new_batches=int(o.new_batches))

@@ -325,6 +325,8 @@ class OffPolicyWeightsOptions(Options):
     truncation: float = _opt(10.0, gt=0.0)
     beta: float = _opt(0.9, ge=0.0, lt=1.0)
     trace_clip: Optional[float] = _opt(10.0, ge=1.0)
+    hold: Optional[int] = _opt(None, ge=1, doc="the behaviour's noise is held this many frames (step_count % hold == "
+                                               "0 redraws it): the trace takes one ratio per held block")
 
 
 @dataclass

@@ -91,6 +91,16 @@ class OffPolicyWeights(Transform):
             (a ``SliceSampler`` with that ``slice_len``); otherwise slices are
             found from ``("next", "done")`` / ``("next", "truncated")`` marks.
         carry (bool): keep each row's trace between calls (collector streams).
+        hold (int, optional): the behaviour's exploration noise is held for ``hold`` frames and
+            redrawn where ``step_count % hold == 0`` (:class:`~torchrl_sail.modules.HeldGaussianExploration`).
+            The trace then takes one ratio per held block, the one of the frame that redrew the
+            noise (``F_t = beta * r'_{t-1} * F_{t-1} + (1 - beta)`` with ``r' = min(c, rho)`` at
+            redraw frames and 1 elsewhere); the weight stays ``F_t * min(c, rho_t)``. Compounding
+            every frame's ratio over a block of correlated actions over-corrects: on an exact
+            tabular analogue (``benchmarks/held_exploration_weights.py``, hold 8) the per-frame
+            trace recovered 0.57-0.60 of the move to the target's TD fixed point, the block trace
+            0.73-0.74, ``rho`` alone 0.69-0.70. None: every frame is its own draw.
+        step_count_key (NestedKey): the step counter read with ``hold``. Default ``"step_count"``.
 
     The trace restarts at 1 at each slice or episode start, which biases the
     first few steps of a slice when its start is not an episode start; longer
@@ -132,6 +142,8 @@ class OffPolicyWeights(Transform):
         out_key: NestedKey = "sail_weight",
         slice_len: int | None = None,
         carry: bool = False,
+        hold: int | None = None,
+        step_count_key: NestedKey = "step_count",
     ) -> None:
         super().__init__(in_keys=[behavior_log_prob_key, action_key], out_keys=[out_key])
         if mode not in WEIGHT_MODES:
@@ -146,6 +158,9 @@ class OffPolicyWeights(Transform):
         self.mode, self.truncation, self.beta, self.trace_clip = mode, float(truncation), float(beta), trace_clip
         self.behavior_log_prob_key, self.action_key, self.out_key = behavior_log_prob_key, action_key, out_key
         self.slice_len, self.carry = slice_len, carry
+        if hold is not None and int(hold) < 1:
+            raise ValueError(f"hold must be >= 1 or None, got {hold}")
+        self.hold, self.step_count_key = (None if hold is None else int(hold)), step_count_key
         self._last_F = self._last_r = None
 
     @property
@@ -202,6 +217,12 @@ class OffPolicyWeights(Transform):
         else:
             td2, r2 = td.reshape(1, -1), r.reshape(1, -1)
         starts = self._starts(td2, r2.device)
+        r_trace = r2
+        if self.hold is not None and self.hold > 1:
+            count = require_key(td2, self.step_count_key, type(self).__name__,
+                                "hold= needs the step counter that decides when the noise was redrawn")
+            redraw = (count.reshape(td2.shape) % self.hold == 0).to(r2.device)
+            r_trace = torch.where(redraw, r2, torch.ones_like(r2))
         init_F = init_r = None
         if self.carry and self._last_F is not None and self._last_F.shape[0] == r2.shape[0]:
             init_F, init_r = self._last_F, self._last_r
@@ -210,10 +231,10 @@ class OffPolicyWeights(Transform):
             first_after_end = (torch.zeros(r2.shape[0], dtype=torch.bool, device=r2.device)
                                if self._last_end is None else self._last_end.to(r2.device))
             starts[:, 0] = first_after_end
-        F = emphatic_trace(r2, starts, beta=self.beta, trace_clip=self.trace_clip,
+        F = emphatic_trace(r_trace, starts, beta=self.beta, trace_clip=self.trace_clip,
                            initial_trace=init_F, initial_ratio=init_r)
         if self.carry:
-            self._last_F, self._last_r = F[:, -1].clone(), r2[:, -1].clone()
+            self._last_F, self._last_r = F[:, -1].clone(), r_trace[:, -1].clone()
             end = torch.zeros(r2.shape[0], dtype=torch.bool, device=r2.device)
             for key in (("next", "done"), ("next", "truncated")):
                 v = td2.get(key, default=None)

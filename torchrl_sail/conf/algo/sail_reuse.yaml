@@ -11,6 +11,7 @@ algo:
     truncation: 10.0       # c: rho truncated at c
     beta: 0.9              # trace decay
     trace_clip: 10.0       # upper clip of the trace F (null: none)
+    hold: null             # held exploration: one ratio per block of this many frames in the trace (null: per frame)
   gamma: 1.0
   td_lr: 0.1
   td_lr_decay: 1.0

@@ -12,6 +12,7 @@ algo:
     truncation: 10.0
     beta: 0.9
     trace_clip: 10.0
+    hold: null
   gamma: 1.0
   td_lr: 0.1
   td_lr_decay: 0.995

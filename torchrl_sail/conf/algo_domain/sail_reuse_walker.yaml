@@ -5,8 +5,12 @@
 # iteration; on-policy SAIL takes its ~1520 new frames once). 14800 iterations are 5.68M frames,
 # a quarter of on-policy SAIL's 22.8M, with as many TD transitions and about as many policy steps.
 # Weights: the policy's Gaussian marginal over the behaviour's, truncated, with the emphatic trace
-# (algo.weights); they restart at each replayed row (48 frames of one walker).
+# (algo.weights); they restart at each replayed row (48 frames of one walker). The exploration noise
+# is held for 8 frames, so the trace takes one ratio per held block (weights.hold; the per-frame
+# trace over-corrects on an exact tabular analogue: benchmarks/held_exploration_weights.py).
 algo:
+  weights:
+    hold: ${domain.exploration_hold}
   td_lr: 1.0e-4               # RMSprop for f_w (paper)
   td_impl: auto              # auto: FlatMLPTD for an MLP f | flat | autograd
   td_compile: false
