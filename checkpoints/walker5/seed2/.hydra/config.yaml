@@ -70,4 +70,4 @@ algo:
   td_impl: auto
   td_compile: false
   td_minibatch: 16
-resume: false
+resume: true
