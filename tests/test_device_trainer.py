@@ -83,3 +83,44 @@ def test_explicit_cpu_equals_the_default():
     assert all(torch.equal(a, b) for a, b in zip(actor.parameters(), actor2.parameters()))
     assert all(torch.equal(a, b) for a, b in zip(f.parameters(), f2.parameters()))
     torch.testing.assert_close(mu.mu, mu2.mu, rtol=0, atol=0)
+
+
+def run_reuse_on(device: str, seed: int = 0):
+    """Neural off-policy SAIL (SegmentReplaySource) with the actor, f, the replay storage and the weights on
+    ``device``."""
+    from torchrl_sail.data import OffPolicyWeights, SegmentReplayBuffer
+    from torchrl_sail.trainer import SegmentReplaySource
+
+    torch.manual_seed(seed)
+    dev = torch.device(device)
+    actor = make_gaussian_actor(3, 2, hidden=(8,), std=0.3, device=dev)
+    f = make_mlp_grad_net(3, num_parameters(actor), hidden=(16,), zero_last=False, device=dev)
+    td_loss = StateDistGradLoss(f, actor)
+    weigher = OffPolicyWeights(actor, truncation=2.0, trace_clip=2.0)  # the policy moves fast here (lr 1e-3)
+    td_loss.set_keys(weight=weigher.out_key)
+    mu = StateDistMean(f)
+    objective = SAILObjective(actor, f, state_dist_mean=mu, prior_weight=1e-3)
+    demos = TensorDict({"observation": torch.randn(10, 3), "action": torch.rand(10, 2) - 0.5}, [10]).to(dev)
+    step = SAILStep(MinibatchTD(td_loss, torch.optim.RMSprop(td_loss.parameters(), lr=1e-3), minibatch=16),
+                    objective, torch.optim.RMSprop(objective.parameters(), lr=1e-3), demos, grad_net=f,
+                    demo_batch_size=4)
+    replay = SegmentReplayBuffer(200, transform=weigher, seed=seed, device=dev)
+    source = SegmentReplaySource(replay, _DeviceBatches(actor, dev, batches=4), replay_ratio=2.0)
+    trainer = SAILTrainer(source, step, iterations=4)
+    trainer.train()
+    return actor, f, mu, trainer, replay
+
+
+@pytest.mark.parametrize("device", DEVICES)
+def test_neural_replay_path_runs_on_the_device(device):
+    actor, f, mu, trainer, replay = run_reuse_on(device)
+    dev = torch.device(device)
+    assert trainer.state.iteration == 4 and trainer.state.frames == 4 * 32 and len(replay) == 16
+    sample = replay.sample(3)
+    assert sample["observation"].device.type == dev.type and sample["sail_weight"].device.type == dev.type
+    for p in [*actor.parameters(), *f.parameters(), mu.mu]:
+        assert p.device.type == dev.type and torch.isfinite(p).all()
+    if device != "cpu":
+        actor_cpu, *_ = run_reuse_on("cpu")
+        for a, b in zip(actor.parameters(), actor_cpu.parameters()):
+            torch.testing.assert_close(a.cpu(), b, atol=1e-4, rtol=1e-4)

@@ -28,6 +28,7 @@ def test_restart_link_inside_a_row_and_across_batches():
     assert rows["valid"].tolist() == [[True, True, False], [True, True, True]]  # t=2 awaits its successor
     assert "extra" not in rows.keys() and ("next", "reward") not in rows.keys(True)  # only what SAIL reads
     rb.extend(_batch([[5, 6, 7], [13, 14, 15]], [[False] * 3, [False] * 3]))
+    assert len(rb) == 4  # linking a stored row in place does not count as storing one
     rows = rb.storage_rows(torch.tensor([0]))
     assert rows["next", "observation"][0, :, 0].tolist() == [0.5, 2.0, 5.0]  # linked to the next batch's start
     assert rows["valid"].all() and rows["next", "restart"][0, :, 0].tolist() == [False, True, True]

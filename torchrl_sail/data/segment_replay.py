@@ -149,7 +149,7 @@ class SegmentReplayBuffer:
         valid[:, -1] = True
         nxt.set("restart", restart)
         rows.set("valid", valid)
-        storage.set(self._pending_slots, rows)
+        storage.set(self._pending_slots, rows, set_cursor=False)  # rewrites rows: the stored count stays
         self._pending_slots = self._pending_rows = None
 
     def storage_rows(self, slots: torch.Tensor) -> TensorDictBase:
