@@ -35,7 +35,7 @@ def typed(*overrides):
     ("+domain.colour=red", "unknown key 'domain.colour': domain=racetrack takes name, oracle_gamma, track"),
     ("+algo.td_lr_dacay=0.5", "unknown key 'algo.td_lr_dacay': algo=sail takes name, gamma, td_lr, td_lr_decay"),
     ("domain.track.start=[1]", "domain.track.start=[1] must have 2 entries"),
-    ("mode=eval", "mode=eval is not available on domain=racetrack (it has: train)"),
+    ("domain.eval_policies=[sial]", "domain.eval_policies: 'sial' is not one of: supervised, sail, gail, dagger, optimal"),
 ])
 def test_bad_values_are_one_line_errors_naming_the_key(override, message):
     with pytest.raises(ConfigError) as err:
@@ -49,6 +49,8 @@ def test_unsupported_pair_names_the_allowed_algorithms():
         typed("domain=walker", "algo=relent_irl")
     with pytest.raises(ConfigError, match="not available on domain=gym"):
         typed("domain=gym", "algo=sail_uniform")
+    with pytest.raises(ConfigError, match=r"mode=eval is not available on domain=gym \(it has: train\)"):
+        typed("domain=gym", "algo=sail", "mode=eval")
     with pytest.raises(ConfigError, match=r"algo=sqil is not available on domain=racetrack"):
         typed("domain=racetrack", "algo=sqil")
     with pytest.raises(ConfigError, match=r"algo.reward='positive' is not one of: logit, survival"):
@@ -124,20 +126,29 @@ def pendulum_demos(tmp_path_factory):
     return path
 
 
-RACETRACK_SMALL = TINY + ["demos.episodes=5", "eval.episodes=10"]
+# the eval run of a pair reuses its train run's options: the shipped policies fit only the paper's track,
+# so every racetrack run names just the policies mode=eval rebuilds
+RACETRACK_SMALL = TINY + ["demos.episodes=5", "eval.episodes=10", "domain.eval_policies=[supervised,optimal]"]
 LOOP_SMALL = ["trainer.eval_interval=1", "trainer.checkpoint_interval=1"]
 SAIL_SMALL = ["trainer.iterations=2"] + LOOP_SMALL
 WALKER_SMALL = ["domain=walker", "domain.bc_epochs=1", "eval.episodes=1", "domain.eval_num_envs=1",
                 "domain.eval_workers=1"]
 
+RACETRACK_EVAL = RACETRACK_SMALL + ["mode=eval"]
+
 PAIRS = {
-    ("racetrack", "bc"): [RACETRACK_SMALL + ["algo=bc"]],
-    ("racetrack", "sail"): [RACETRACK_SMALL + SAIL_SMALL + ["algo=sail", "domain.num_envs=2"]],
-    ("racetrack", "sail_reuse"): [RACETRACK_SMALL + LOOP_SMALL + ["algo=sail_reuse", "algo.sample_episodes=2"]],
+    ("racetrack", "bc"): [RACETRACK_SMALL + ["algo=bc"],
+        RACETRACK_EVAL + ["algo=bc"]],
+    ("racetrack", "sail"): [RACETRACK_SMALL + SAIL_SMALL + ["algo=sail", "domain.num_envs=2"],
+        RACETRACK_EVAL + ["algo=sail"]],
+    ("racetrack", "sail_reuse"): [RACETRACK_SMALL + LOOP_SMALL + ["algo=sail_reuse", "algo.sample_episodes=2"],
+        RACETRACK_EVAL + ["algo=sail_reuse"]],
     ("racetrack", "sail_uniform"): [RACETRACK_SMALL + LOOP_SMALL + [
-        "algo=sail_uniform", "algo.sample_episodes=3", "algo.iterations=2", "algo.replay_episodes=2"]],
+        "algo=sail_uniform", "algo.sample_episodes=3", "algo.iterations=2", "algo.replay_episodes=2"],
+        RACETRACK_EVAL + ["algo=sail_uniform"]],
     ("racetrack", "relent_irl"): [RACETRACK_SMALL + ["algo=relent_irl", "algo.sample_episodes=3", "algo.trials=1",
-                                                     "algo.iterations=5"]],
+                                                     "algo.iterations=5"],
+        RACETRACK_EVAL + ["algo=relent_irl"]],
     ("walker", "bc"): [WALKER_SMALL + ["algo=bc"], WALKER_SMALL + ["algo=bc", "mode=eval"]],
     ("walker", "sail"): [WALKER_SMALL + SAIL_SMALL + [
         "algo=sail", "algo.policy_start_episodes=0", "algo.episodes_per_iteration=null", "domain.num_envs=2",
@@ -145,9 +156,11 @@ PAIRS = {
         WALKER_SMALL + ["algo=sail", "mode=eval"]],
     ("racetrack", "gail"): [RACETRACK_SMALL + LOOP_SMALL + [
         "algo=gail", "trainer.iterations=2", "domain.num_envs=2", "domain.steps_per_batch=10", "algo.disc_batch=8",
-        "algo.ppo_minibatch=8"]],
+        "algo.ppo_minibatch=8"],
+        RACETRACK_EVAL + ["algo=gail"]],
     ("racetrack", "dagger"): [RACETRACK_SMALL + ["algo=dagger", "algo.rounds=3", "algo.episodes_per_round=2",
-                                                 "trainer.eval_interval=1"]],
+                                                 "trainer.eval_interval=1"],
+        RACETRACK_EVAL + ["algo=dagger"]],
     ("walker", "sail_reuse"): [WALKER_SMALL + SAIL_SMALL + [
         "algo=sail_reuse", "algo.policy_start_episodes=0", "domain.num_envs=2", "domain.collector=local",
         "domain.steps_per_batch=10", "domain.train_eval_episodes=1", "algo.replay_frames=100"],

@@ -491,6 +491,7 @@ class DAgger(Algorithm):
             episodes_per_round=int(o.episodes_per_round), max_steps=rt.config.max_steps, seed=self.seed,
             evaluate=lambda p: d.training_eval(p, name=self.name)(0), eval_interval=int(tr.eval_interval))
         results["policies"]["dagger"] = d.evaluate(probs)
+        d.save_policy(probs, name="dagger", iteration=int(o.rounds), frames=frames)
         results["history"] = history
         results["timings"] = {"update": time.perf_counter() - t0, "iterations": int(o.rounds), "frames": frames,
                               "episodes": int(o.rounds) * int(o.episodes_per_round)}

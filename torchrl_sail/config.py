@@ -189,9 +189,16 @@ class TrackOptions(Options):
 
 
 @dataclass
+class RacetrackCheckpoints(Options):
+    sail: str = _opt("", doc="a sail_policy.pt (default: the shipped best of the comparison's SAIL seeds)")
+    gail: str = _opt("", doc="a gail_policy.pt (default: the shipped best GAIL seed, logit reward, BC start)")
+    dagger: str = _opt("", doc="a dagger_policy.pt (default: the shipped best DAgger seed)")
+
+
+@dataclass
 class RacetrackOptions(Options):
     algorithms: ClassVar[tuple] = ("bc", "sail", "sail_reuse", "sail_uniform", "relent_irl", "gail", "dagger")
-    modes: ClassVar[tuple] = ("train",)
+    modes: ClassVar[tuple] = ("train", "eval")
 
     name: str = "racetrack"
     oracle_gamma: float = _opt(0.99, gt=0.0, le=1.0, doc="discount of the oracle's value iteration")
@@ -203,6 +210,10 @@ class RacetrackOptions(Options):
     collector: Optional[str] = _opt(None, choices=("model", "torchrl"),
                                     doc="model: TabularModelCollector, the same batches stepped on the MDP's arrays | "
                                         "torchrl: torchrl's Collector over TabularEnv + StepCounter")
+    eval_policies: List[str] = _opt(["supervised", "sail", "gail", "dagger", "optimal"],
+                                    each_choice=("supervised", "sail", "gail", "dagger", "optimal"),
+                                    doc="mode=eval: the policies evaluated (supervised and optimal are rebuilt)")
+    checkpoints: RacetrackCheckpoints = _sub(RacetrackCheckpoints)
 
 
 @dataclass

@@ -134,7 +134,13 @@ class Domain:
         raise NotImplementedError
 
     def after_training(self, actor, trainer, *, name: str = "sail") -> None:
-        """Called once training ended (the walker writes ``<name>_policy.pt``)."""
+        """Called once a trainer's run ended: :meth:`save_policy` with the run's counters."""
+        self.save_policy(actor, name=name, iteration=trainer.state.iteration, episodes=trainer.state.episodes,
+                         frames=trainer.state.frames)
+
+    def save_policy(self, policy, *, name: str, **meta) -> None:
+        """Write the trained ``policy`` as ``<run dir>/<name>_policy.pt`` for ``mode=eval`` (domains with
+        an eval mode; the others keep nothing)."""
 
     # ---------------------------------------------------------- evaluation
     def evaluate(self, policy) -> dict:

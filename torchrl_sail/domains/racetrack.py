@@ -32,7 +32,50 @@ from .base import Domain
 log = logging.getLogger(__name__)
 
 __all__ = ["RacetrackDomain", "build_racetrack", "oracle_demonstrations", "evaluate_policy", "uniform_episodes",
-           "track_config"]
+           "track_config", "save_racetrack_policy", "load_racetrack_policy", "RacetrackPolicyError",
+           "RACETRACK_POLICY_FORMAT"]
+
+RACETRACK_POLICY_FORMAT = "torchrl_sail.racetrack_policy/1"
+
+
+class RacetrackPolicyError(RuntimeError):
+    """A racetrack policy file is missing, unreadable or made for another track."""
+
+
+def _track_fields(config) -> dict:
+    import dataclasses
+
+    return {f.name: (list(v) if isinstance(v := getattr(config, f.name), tuple) else v)
+            for f in dataclasses.fields(config)}
+
+
+def save_racetrack_policy(probs: torch.Tensor, path: str, rt, **meta) -> None:
+    """Write a tabular policy ``probs [S, A]`` for the track ``rt`` to ``path``, atomically (``mode=eval`` reads it)."""
+    from ..utils.io import atomic_torch_save
+
+    probs = probs.detach().to("cpu", torch.float32)
+    if tuple(probs.shape) != (rt.mdp.num_states, rt.num_actions):
+        raise ValueError(f"a policy of shape {tuple(probs.shape)} for a track of {rt.mdp.num_states} states x "
+                         f"{rt.num_actions} actions")
+    atomic_torch_save({"format": RACETRACK_POLICY_FORMAT, "probs": probs, "track": _track_fields(rt.config),
+                       "meta": meta}, path)
+
+
+def load_racetrack_policy(path: str, rt) -> tuple[torch.Tensor, dict]:
+    """``(probs [S, A], meta)`` from a file :func:`save_racetrack_policy` wrote for the same track."""
+    from ..utils.io import load_format_file
+
+    ck = load_format_file(path, RACETRACK_POLICY_FORMAT, RacetrackPolicyError, "racetrack policy")
+    track = _track_fields(rt.config)
+    if ck["track"] != track:
+        diff = sorted(k for k in track if ck["track"].get(k) != track[k])
+        raise RacetrackPolicyError(f"{path} was made for another track (domain.track differs in: {', '.join(diff)})")
+    probs = ck["probs"]
+    if tuple(probs.shape) != (rt.mdp.num_states, rt.num_actions) or not torch.isfinite(probs).all() \
+            or (probs < 0).any() or not torch.allclose(probs.sum(-1), torch.ones(probs.shape[0]), atol=1e-4):
+        raise RacetrackPolicyError(f"{path}: 'probs' is not a [{rt.mdp.num_states}, {rt.num_actions}] table of "
+                                   "probability rows")
+    return probs, ck.get("meta", {})
 
 
 def track_config(track) -> RacetrackConfig:
@@ -247,10 +290,36 @@ class RacetrackDomain(Domain):
 
         return fn
 
+    def save_policy(self, policy, *, name: str, **meta) -> None:
+        save_racetrack_policy(_probs(policy), os.path.join(self.run_dir, f"{name}_policy.pt"), self.rt,
+                              seed=self.seed, **meta)
+
     # ---------------------------------------------------------- evaluation
     def evaluate(self, policy) -> dict:
         return evaluate_policy(self.rt, _probs(policy), self.oracle_actions, episodes=int(self.cfg.eval.episodes),
                                seed=self.eval_seed())
+
+    def evaluate_checkpoints(self) -> dict:
+        """``mode=eval``: the saved (default: the shipped) policies of ``domain.eval_policies``, no training;
+        ``supervised`` and ``optimal`` are rebuilt from the demonstrations and the model."""
+        ck = self.opts.checkpoints
+        paths = {"sail": str(ck.sail), "gail": str(ck.gail), "dagger": str(ck.dagger)}
+        results = {"domain": self.name, "mode": "eval", "checkpoints": {}, "policies": {}}
+        for name in [str(p) for p in self.opts.eval_policies]:
+            if name == "optimal":
+                results["policies"].update(self.reference_policies())
+                continue
+            if name == "supervised":
+                probs, _ = self.supervised(self.demonstrations())
+            else:
+                if not paths[name]:
+                    raise RacetrackPolicyError(f"domain.eval_policies has {name} but domain.checkpoints.{name} is "
+                                               f"empty: give the path of a {name}_policy.pt")
+                probs, _ = load_racetrack_policy(paths[name], self.rt)
+                results["checkpoints"][name] = paths[name]
+            log.info("evaluating %s on the racetrack (exact return and %d episodes)", name, int(self.cfg.eval.episodes))
+            results["policies"][name] = self.evaluate(probs)
+        return results
 
     def plot(self, results: dict, path: str) -> None:
         from ..plots import plot_fig1

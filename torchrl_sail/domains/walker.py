@@ -38,7 +38,7 @@ from ..envs.bipedal import (
     walker_outcome,
 )
 from ..modules import GaussianMLP, HeldGaussianExploration, make_gaussian_actor
-from ..utils.io import atomic_torch_save
+from ..utils.io import atomic_torch_save, load_format_file
 from .base import Domain, preserve_num_threads
 
 log = logging.getLogger(__name__)
@@ -128,14 +128,7 @@ def save_walker_policy(actor, path: str, **meta) -> None:
 
 def load_walker_policy(path: str):
     """Rebuild an actor saved by :func:`save_walker_policy`; returns ``(actor, meta)``."""
-    if not os.path.exists(path):
-        raise WalkerCheckpointError(f"no walker policy at {path}")
-    try:
-        ck = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as err:  # noqa: BLE001 - a corrupt file of any kind
-        raise WalkerCheckpointError(f"cannot read walker policy {path}: {str(err).splitlines()[0]}") from None
-    if not isinstance(ck, dict) or ck.get("format") != POLICY_FORMAT:
-        raise WalkerCheckpointError(f"{path} is not a walker policy file (format {POLICY_FORMAT!r})")
+    ck = load_format_file(path, POLICY_FORMAT, WalkerCheckpointError, "walker policy")
     actor = make_walker_policy(tuple(ck["hidden"]), std=ck["std"], activation=ck["activation"])
     try:
         gaussian_mlp(actor).load_state_dict(ck["state_dict"])
@@ -439,9 +432,8 @@ class WalkerDomain(Domain):
 
         return fn
 
-    def after_training(self, actor, trainer, *, name: str = "sail") -> None:
-        save_walker_policy(actor, os.path.join(self.run_dir, f"{name}_policy.pt"), seed=self.seed,
-                           iteration=trainer.state.iteration, episodes=trainer.state.episodes)
+    def save_policy(self, policy, *, name: str, **meta) -> None:
+        save_walker_policy(policy, os.path.join(self.run_dir, f"{name}_policy.pt"), seed=self.seed, **meta)
 
     # ---------------------------------------------------------- evaluation
     def evaluate(self, policy) -> dict:

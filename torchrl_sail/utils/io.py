@@ -8,7 +8,8 @@ from typing import Any
 
 import torch
 
-__all__ = ["atomic_write_bytes", "atomic_torch_save", "atomic_json_dump", "remove_stale_temporaries"]
+__all__ = ["atomic_write_bytes", "atomic_torch_save", "atomic_json_dump", "remove_stale_temporaries",
+           "load_format_file"]
 
 
 _TMP_PREFIX = ".tmp-"
@@ -64,3 +65,17 @@ def remove_stale_temporaries(path: str) -> list[str]:
     for f in stale:
         os.unlink(os.path.join(directory, f))
     return stale
+
+
+def load_format_file(path: str, fmt: str, error: type[Exception], what: str) -> dict:
+    """The dict a file written with ``{"format": fmt, ...}`` holds, read with ``weights_only=True``; ``error``
+    (e.g. a domain's checkpoint error) naming ``what`` when the file is missing, unreadable or another format."""
+    if not os.path.exists(path):
+        raise error(f"no {what} at {path}")
+    try:
+        ck = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as err:  # noqa: BLE001 - a corrupt file of any kind
+        raise error(f"cannot read {what} {path}: {str(err).splitlines()[0]}") from None
+    if not isinstance(ck, dict) or ck.get("format") != fmt:
+        raise error(f"{path} is not a {what} file (format {fmt!r})")
+    return ck

@@ -1,5 +1,6 @@
 # @package _global_
 # The paper's racetrack (section 4.1): 7425 grid states + 1 terminal, 5 actions.
+#   sail domain=racetrack algo=sail mode=eval   the shipped policies' exact returns, no training (seconds)
 # SAIL's pieces on it (supervised start, collector) are in algo_domain/*_racetrack.yaml.
 domain:
   name: racetrack
@@ -24,6 +25,11 @@ domain:
     finish_y: 5        # ... between rows finish_y and finish_y + 1
     off_track_finish_ends: false
     max_steps: 500     # step limit (truncation); the paper sets none
+  eval_policies: [supervised, sail, gail, dagger, optimal]   # mode=eval: which policies (supervised, optimal: rebuilt)
+  checkpoints:         # mode=eval reads these: the best seed of each method in the README's comparison
+    sail: ${sail_asset:racetrack/sail_policy.pt}
+    gail: ${sail_asset:racetrack/gail_policy.pt}
+    dagger: ${sail_asset:racetrack/dagger_policy.pt}
 demos:
   episodes: 100        # oracle episodes to generate when demos.path is null
   seed: 0
