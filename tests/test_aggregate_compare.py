@@ -67,3 +67,15 @@ def test_main_writes_the_table_and_figure(tmp_path, capsys):
     assert "| sail | 0,1 | 0.00M |" in out and "gail (reward=survival, start=bc)" in out
     assert fig.stat().st_size > 10_000
     assert json.loads((tmp_path / "compare.json").read_text())["budget"] == 200
+
+
+def test_reference_lines_are_named_values(tmp_path, capsys):
+    for i, run in enumerate(_runs()[:2]):
+        d = tmp_path / f"run{i}"
+        d.mkdir()
+        (d / "results.json").write_text(json.dumps(run))
+    fig = tmp_path / "cmp.png"
+    assert main([str(tmp_path), "--compare", "--figure", str(fig), "--reference", "on-policy, 22.8M frames=0.095"]) == 0
+    assert fig.stat().st_size > 10_000
+    assert main([str(tmp_path), "--compare", "--figure", str(fig), "--reference", "no value"]) == 2
+    assert "is not NAME=VALUE" in capsys.readouterr().err

@@ -452,6 +452,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--figure", default=None, help="--compare: draw the curves to this PNG")
     parser.add_argument("--budget-method", default=None, help="--compare: read every method at this method's final "
                                                                "frames (default: the smallest of all)")
+    parser.add_argument("--reference", action="append", default=[], metavar="NAME=VALUE",
+                        help="--compare: a horizontal reference line on the figure (repeatable), e.g. "
+                             "'on-policy SAIL, 22.8M frames=0.095'")
     parser.add_argument("--ylim", type=float, nargs=2, default=None, metavar=("LO", "HI"),
                         help="--compare / --fig2: the figure's y range")
     args = parser.parse_args(argv)
@@ -483,6 +486,15 @@ def main(argv: list[str] | None = None) -> int:
                 opt = run.get("policies", {}).get("optimal", {}).get(metric)
                 if opt is not None:
                     refs["optimal"] = float(opt)
+            for ref in args.reference:
+                name, sep, value = ref.rpartition("=")
+                try:
+                    refs[name] = float(value)
+                except ValueError:
+                    sep = ""
+                if not sep or not name:
+                    print(f"error: --reference {ref!r} is not NAME=VALUE with a number", file=sys.stderr)
+                    return 2
             plot_compare(table, args.figure, refs, ylim=None if args.ylim is None else tuple(args.ylim))
             print(f"figure: {args.figure}")
         return 0
