@@ -3,8 +3,9 @@
 #
 #   scripts/reuse_walker.sh run  [RUNS]   train each RATIO:SEED in turn (default "4:1 8:1 2:1 4:0 4:2 8:0 8:2 2:0 2:2"),
 #                                         resuming from its kept checkpoint if there is one
-#   scripts/reuse_walker.sh keep [RUNS]   copy each run's small files (checkpoint.pt about 25 MB with its replay
-#                                         buffer, the policies, results, logs) into checkpoints/reuse_walker/
+#   scripts/reuse_walker.sh keep [RUNS]   copy each run's files (the policies, results, logs; for an unfinished run
+#                                         also checkpoint.pt, about 25 MB with its replay buffer) into
+#                                         checkpoints/reuse_walker/
 #   scripts/reuse_walker.sh table         python -m torchrl_sail.aggregate runs/reuse_walker --compare
 #                                         --metric failure_rate --lower-better (with the on-policy seeds of
 #                                         runs/walker5 copied in beside them)
@@ -22,13 +23,13 @@ common="domain=walker algo=sail_reuse trainer.eval_interval=500 domain.train_eva
 envs_for() { case $1 in 2) echo 16 ;; 4) echo 8 ;; 8) echo 4 ;; *) echo "ratio $1: not one of 2, 4, 8" >&2; exit 2 ;; esac; }
 
 if [ "$cmd" = table ]; then
-  for s in 0 1 2 3 4; do
-    if [ -f "runs/walker5/seed$s/results.json" ]; then
+  for s in 0 1 2 3 4; do  # on-policy seeds beside the reuse runs of the same seed (the same BC start)
+    if [ -f "runs/walker5/seed$s/results.json" ] && ls runs/reuse_walker/r*_seed$s/results.json >/dev/null 2>&1; then
       mkdir -p "runs/reuse_walker/onpolicy_seed$s" && cp "runs/walker5/seed$s/results.json" "runs/reuse_walker/onpolicy_seed$s/"
     fi
   done
   python -m torchrl_sail.aggregate runs/reuse_walker --compare --metric failure_rate --lower-better \
-    --figure docs/reuse_walker.png
+    --figure docs/reuse_walker.png --reference "on-policy SAIL seed 1, 22.8M frames=0.095"
   exit 0
 fi
 
@@ -51,7 +52,12 @@ for rs in $runs; do
     keep)
       [ -d "$run" ] || { echo "r$ratio seed $seed: no run in $run"; continue; }
       mkdir -p "$kept"
-      for f in checkpoint.pt bc_policy.pt sail_policy.pt results.json app.log fig3.png; do
+      files="checkpoint.pt bc_policy.pt sail_policy.pt results.json app.log fig3.png"
+      if [ -f "$run/results.json" ]; then  # finished: the 25 MB checkpoint (its replay buffer) is not kept
+        files="bc_policy.pt sail_policy.pt results.json app.log fig3.png"
+        rm -f "$kept/checkpoint.pt"
+      fi
+      for f in $files; do
         if [ -f "$run/$f" ]; then cp "$run/$f" "$kept/$f.tmp" && mv "$kept/$f.tmp" "$kept/$f"; fi
       done
       for d in .hydra logs policies; do
