@@ -31,8 +31,8 @@ class HeldGaussianExploration(TensorDictModuleBase):
     With ``log_prob_key`` set, the module also writes ``log N(action; loc, scale^2)`` summed over the
     action's entries there: the behaviour log-probability that off-policy SAIL
     (:class:`~torchrl_sail.data.OffPolicyWeights`) divides the current policy's by. It is the same
-    marginal law the score uses, so the ratio is ``pi(a_t|s_t) / mu(a_t|s_t)`` per frame; the held
-    correlation between frames is ignored there too.
+    marginal law the score uses, so the ratio is ``pi(a_t|s_t) / mu(a_t|s_t)`` per frame;
+    ``OffPolicyWeights(hold=...)`` then takes one such ratio per held block in its trace.
 
     Like TorchRL's exploration modules it adds noise only under
     ``ExplorationType.RANDOM`` (a collector's default); under
