@@ -254,8 +254,7 @@ class SegmentReplaySource(_CollectorStream):
     behaviour log-probability stored at collection time and the current policy's, recomputed at
     sample time; the weights scale the TD update (set the loss's weight key to match) and the
     estimate of ``mu``, which puts each weight on its transition's next state (as
-    :class:`EpisodeReplaySource` does). ``replay_ratio`` 1 with a buffer of one batch is on-policy
-    SAIL up to the order of the rows.
+    :class:`EpisodeReplaySource` does).
 
     Args:
         replay: the buffer (its ``transform`` writes the weights).
