@@ -33,36 +33,29 @@ if [ "$cmd" = table ]; then
   exit 0
 fi
 
+. scripts/_kept_runs.sh
+
 for rs in $runs; do
   ratio=${rs%%:*}; seed=${rs##*:}
   run=runs/reuse_walker/r${ratio}_seed$seed
   kept=checkpoints/reuse_walker/r${ratio}_seed$seed
   case $cmd in
     run)
-      if [ ! -f "$run/results.json" ] && [ -f "$kept/results.json" ]; then mkdir -p "$run" && cp -r "$kept/." "$run/"; fi
+      resume=$(restore_run "$run" "$kept")
       if [ -f "$run/results.json" ]; then echo "r$ratio seed $seed: finished ($run/results.json)"; continue; fi
-      mkdir -p "$run"
-      if [ ! -f "$run/checkpoint.pt" ] && [ -f "$kept/checkpoint.pt" ]; then cp -r "$kept/." "$run/"; fi
-      resume=false
-      [ -f "$run/checkpoint.pt" ] && resume=true
       echo "r$ratio seed $seed: $( [ $resume = true ] && echo resuming || echo starting ) in $run"
       sail $common seed="$seed" algo.replay_ratio="$ratio" domain.num_envs="$(envs_for "$ratio")" \
         hydra.run.dir="$run" resume=$resume
       ;;
     keep)
       [ -d "$run" ] || { echo "r$ratio seed $seed: no run in $run"; continue; }
-      mkdir -p "$kept"
       files="checkpoint.pt bc_policy.pt sail_policy.pt results.json app.log fig3.png"
       if [ -f "$run/results.json" ]; then  # finished: the 25 MB checkpoint (its replay buffer) is not kept
         files="bc_policy.pt sail_policy.pt results.json app.log fig3.png"
         rm -f "$kept/checkpoint.pt"
       fi
-      for f in $files; do
-        if [ -f "$run/$f" ]; then cp "$run/$f" "$kept/$f.tmp" && mv "$kept/$f.tmp" "$kept/$f"; fi
-      done
-      for d in .hydra logs policies; do
-        if [ -d "$run/$d" ]; then rm -rf "$kept/$d" && cp -r "$run/$d" "$kept/$d"; fi
-      done
+      # shellcheck disable=SC2086
+      keep_run "$run" "$kept" $files
       echo "r$ratio seed $seed: kept in $kept ($(du -sh "$kept" | cut -f1))"
       ;;
     *) echo "usage: $0 run|keep|table [RATIO:SEED ...]" >&2; exit 2 ;;

@@ -19,31 +19,22 @@ cmd=${1:-run}
 seeds=${2:-0 2 3 4}
 train_args="domain=walker algo=sail eval.episodes=50 domain.train_eval_episodes=50 trainer.eval_interval=500 trainer.checkpoint_interval=250"
 
+. scripts/_kept_runs.sh
+
 for s in $seeds; do
   run=runs/walker5/seed$s
   kept=checkpoints/walker5/seed$s
-  if [ "$cmd" != keep ] && [ ! -f "$run/results.json" ] && [ -f "$kept/results.json" ]; then
-    mkdir -p "$run" && cp -r "$kept/." "$run/"  # a seed finished in an earlier session (fresh checkout)
-  fi
+  resume=false
+  [ "$cmd" != keep ] && resume=$(restore_run "$run" "$kept")  # also a seed finished in an earlier session
   case $cmd in
     run)
       if [ -f "$run/results.json" ]; then echo "seed $s: finished ($run/results.json)"; continue; fi
-      mkdir -p "$run"
-      if [ ! -f "$run/checkpoint.pt" ] && [ -f "$kept/checkpoint.pt" ]; then cp -r "$kept/." "$run/"; fi
-      resume=false
-      [ -f "$run/checkpoint.pt" ] && resume=true
       echo "seed $s: $( [ $resume = true ] && echo resuming || echo starting ) in $run"
       sail $train_args seed="$s" hydra.run.dir="$run" resume=$resume
       ;;
     keep)
       [ -d "$run" ] || { echo "seed $s: no run in $run"; continue; }
-      mkdir -p "$kept"
-      for f in checkpoint.pt bc_policy.pt sail_policy.pt results.json app.log; do
-        if [ -f "$run/$f" ]; then cp "$run/$f" "$kept/$f.tmp" && mv "$kept/$f.tmp" "$kept/$f"; fi
-      done
-      for d in .hydra logs policies; do
-        if [ -d "$run/$d" ]; then rm -rf "$kept/$d" && cp -r "$run/$d" "$kept/$d"; fi
-      done
+      keep_run "$run" "$kept" checkpoint.pt bc_policy.pt sail_policy.pt results.json app.log
       echo "seed $s: kept in $kept ($(du -sh "$kept" | cut -f1))"
       ;;
     eval)

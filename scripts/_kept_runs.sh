@@ -1,0 +1,26 @@
+# Shared by walker_seeds.sh and reuse_walker.sh (sourced): runs in runs/ that survive a fresh checkout
+# through a committed copy in checkpoints/.
+
+# restore_run RUN KEPT: bring back a kept run (finished, or with its checkpoint) into RUN; prints
+# "true" when RUN then has a checkpoint to resume from, else "false".
+restore_run() {
+  local run=$1 kept=$2
+  if [ ! -f "$run/results.json" ] && [ -f "$kept/results.json" ]; then mkdir -p "$run" && cp -r "$kept/." "$run/"; fi
+  mkdir -p "$run"
+  if [ ! -f "$run/checkpoint.pt" ] && [ -f "$kept/checkpoint.pt" ]; then cp -r "$kept/." "$run/"; fi
+  if [ -f "$run/checkpoint.pt" ]; then echo true; else echo false; fi
+}
+
+# keep_run RUN KEPT FILE...: copy FILEs (each atomically) and the .hydra, logs and policies folders
+# of RUN into KEPT.
+keep_run() {
+  local run=$1 kept=$2 f d
+  shift 2
+  mkdir -p "$kept"
+  for f in "$@"; do
+    if [ -f "$run/$f" ]; then cp "$run/$f" "$kept/$f.tmp" && mv "$kept/$f.tmp" "$kept/$f"; fi
+  done
+  for d in .hydra logs policies; do
+    if [ -d "$run/$d" ]; then rm -rf "$kept/$d" && cp -r "$run/$d" "$kept/$d"; fi
+  done
+}
