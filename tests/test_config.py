@@ -290,6 +290,17 @@ def test_device_options_are_checked_before_any_work_and_cuda_runs_when_present(t
                                                                        abs=0.05)
 
 
+def test_cuda_graph_td_step_needs_a_cuda_device():
+    """algo.td_cuda_graph on the CPU would be an ignored option: it is an error at load, naming the device;
+    with a CUDA device it loads."""
+    for algo in ("sail", "sail_reuse"):
+        with pytest.raises(ConfigError, match=r"algo.td_cuda_graph=true .* needs algo.device=cuda, got algo.device=cpu"):
+            typed(*WALKER_SMALL, f"algo={algo}", "algo.td_cuda_graph=true")
+    assert typed("domain=gym", "algo=sail").algo.td_cuda_graph is False
+    if torch.cuda.is_available():
+        assert typed(*WALKER_SMALL, "algo=sail", "algo.td_cuda_graph=true", "algo.device=cuda").algo.td_cuda_graph
+
+
 def test_track_options_mirror_the_racetrack_config():
     """domain.track's typed schema repeats RacetrackConfig's fields and defaults: they must not drift apart."""
     import dataclasses

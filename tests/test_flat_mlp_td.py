@@ -226,3 +226,58 @@ def test_strided_inputs_give_the_same_update(actor):
     ref(batch), flat(batch)
     ref.end_iteration(), flat.end_iteration()
     assert max_diff(f1, f2) < 1e-12
+
+
+def _captured_pair(actor, device="cpu"):
+    fs, tds = [], []
+    for graph in (False, True):
+        f = grad_net(actor, hidden=(6,)).to(device)
+        loss = StateDistGradLoss(f, actor.to(device))
+        loss.set_keys(weight="w", mask="valid")
+        fs.append(f)
+        tds.append(FlatMLPTD(loss, lr=1e-2, minibatch=8, lr_decay=0.5, cuda_graph=graph))
+    return fs, tds
+
+
+@pytest.mark.parametrize("device", ["cpu", pytest.param("cuda", marks=pytest.mark.skipif(
+    not torch.cuda.is_available(), reason="no CUDA device"))])
+def test_recorded_step_agrees_with_the_eager_one(actor, device):
+    """cuda_graph=True: full minibatches through CapturedStep's static buffers (recorded on CUDA), the short
+    last one eager, the learning rate from a device tensor; three iterations with a decaying rate."""
+    fs, tds = _captured_pair(actor, device)
+    batch = transitions(37).to(device)  # 4 full minibatches (through the recorded step) and one of 5
+    for _ in range(3):
+        assert tds[0](batch) == tds[1](batch) == {"td_steps": 5}
+        m = [td.end_iteration()["td_error"] for td in tds]
+        assert m[1] == pytest.approx(m[0], rel=1e-10)
+    assert tds[1].lr == tds[0].lr == pytest.approx(0.00125)
+    assert tds[1].steps == tds[0].steps == 15
+    moved = max((p - q).abs().max().item() for p, q in zip(fs[0].parameters(), grad_net(actor, hidden=(6,)).parameters()))
+    assert moved > 1e-3
+    assert max_diff(*fs) < 1e-12
+    captured = tds[1]._captured[8]
+    assert captured.calls == 12 and captured.captured == (device == "cuda")
+    # the step count and the averages survive a checkpoint into a fresh recorded updater
+    fresh = FlatMLPTD(StateDistGradLoss(grad_net(actor, hidden=(6,)).to(device), actor), lr=1.0, cuda_graph=True)
+    fresh.load_state_dict(tds[1].state_dict())
+    assert fresh.steps == 15 and fresh.lr == pytest.approx(0.00125)
+    assert fresh._lr_tensor.item() == pytest.approx(0.00125)
+
+
+def test_captured_step_names_a_changed_input():
+    from torchrl_sail.updaters.captured_step import CapturedStep
+
+    w = torch.zeros(3)
+    step = CapturedStep(lambda x, y: w.add_(x), [torch.empty(3), None])
+    step(torch.ones(3), None)
+    assert w.tolist() == [1.0, 1.0, 1.0]
+    with pytest.raises(ValueError, match=r"input 0 has shape \[4\]"):
+        step(torch.ones(4), None)
+    with pytest.raises(ValueError, match="input 1 was None when the step was built"):
+        step(torch.ones(3), torch.ones(3))
+    with pytest.raises(TypeError, match="expected 2 inputs"):
+        step(torch.ones(3))
+    with pytest.raises(ValueError, match="compile and cuda_graph"):
+        FlatMLPTD(StateDistGradLoss(grad_net(make_gaussian_actor(OBS, ACT, hidden=(4,)).to(DT)),
+                                    make_gaussian_actor(OBS, ACT, hidden=(4,)).to(DT)), lr=1e-3,
+                  compile=True, cuda_graph=True)

@@ -182,7 +182,8 @@ class _SAILBase(Algorithm):
             td = SequentialTabularTD(td_loss, lr=float(o.td_lr), lr_decay=float(o.td_lr_decay))
         else:
             td = make_minibatch_td(td_loss, lr=float(o.td_lr), minibatch=o.td_minibatch, lr_decay=float(o.td_lr_decay),
-                                   implementation=str(o.td_impl or "auto"), compile=bool(o.td_compile))
+                                   implementation=str(o.td_impl or "auto"), compile=bool(o.td_compile),
+                                   cuda_graph=bool(o.td_cuda_graph))
         return f, td_loss, mu, td
 
     def _train_split_half(self, actor, demos, results: dict) -> None:

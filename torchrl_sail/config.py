@@ -311,6 +311,8 @@ class SailCommon(Options):
     td_impl: Optional[str] = _opt(None, choices=("auto", "flat", "autograd"),
                                   doc="neural f_w: auto (FlatMLPTD where f is an MLP) | flat | autograd (MinibatchTD)")
     td_compile: Optional[bool] = _opt(None, doc="neural f_w: torch.compile FlatMLPTD's step (needs a C++ compiler)")
+    td_cuda_graph: Optional[bool] = _opt(None, doc="neural f_w on algo.device=cuda: replay FlatMLPTD's step as a "
+                                                   "CUDA graph (CapturedStep)")
     policy_lr: float = _opt(0.01, gt=0.0, doc="RMSprop for the policy")
     demo_batch_size: Optional[int] = _opt(None, ge=1, doc="demonstrated pairs per policy step (null: all)")
     state_coef: float = 1.0
@@ -603,6 +605,12 @@ def load_config(cfg) -> AppConfig:
     for key in ("device", "collector_device"):
         if key in getattr(algo, "__dataclass_fields__", {}):
             _check_device(f"algo.{key}", _peek(algo, key))
+    if "td_cuda_graph" in getattr(algo, "__dataclass_fields__", {}) and _peek(algo, "td_cuda_graph"):
+        import torch
+
+        if torch.device(str(_peek(algo, "device"))).type != "cuda":
+            raise ConfigError(f"algo.td_cuda_graph=true records the TD step as a CUDA graph: it needs algo.device=cuda, "
+                              f"got algo.device={_peek(algo, 'device')}")
     if algo.name not in domain.algorithms:
         raise ConfigError(f"algo={algo.name} is not available on domain={domain.name} "
                           f"(choose one of: {', '.join(domain.algorithms)})")

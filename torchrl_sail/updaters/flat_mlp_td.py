@@ -33,6 +33,7 @@ from torch import nn
 
 from .._validation import next_key, require_key
 from ..modules.standardize import Standardize
+from .captured_step import CapturedStep
 from .divergence import check_iteration
 from .minibatch_td import MinibatchTD
 
@@ -125,6 +126,14 @@ class FlatMLPTD:
             takes seconds to compile once per process, and agrees with the eager
             step to rounding (not bit for bit: fused arithmetic rounds differently).
             Default False.
+        cuda_graph (bool): on a CUDA device, record each full minibatch's step once
+            as a CUDA graph and replay it (:class:`~torchrl_sail.updaters.captured_step.CapturedStep`):
+            one launch per step instead of a few dozen kernels, and no host work per
+            step beyond copying the minibatch into the graph's input buffers. The
+            learning rate is read from a device tensor, so it agrees with the eager step
+            to rounding. On a CPU device the same static-buffer step runs without capture
+            (no speed-up; this is how it is tested without a GPU). Not with ``compile``.
+            Default False.
 
     Examples:
         >>> import torch
@@ -144,7 +153,8 @@ class FlatMLPTD:
     """
 
     def __init__(self, td_loss, *, lr: float, alpha: float = 0.99, eps: float = 1e-8,
-                 minibatch: int | None = None, lr_decay: float = 1.0, compile: bool = False) -> None:
+                 minibatch: int | None = None, lr_decay: float = 1.0, compile: bool = False,
+                 cuda_graph: bool = False) -> None:
         why = flat_mlp_support(td_loss)
         if why:
             raise TypeError(f"FlatMLPTD cannot run this TD loss: {why}; use MinibatchTD")
@@ -153,6 +163,8 @@ class FlatMLPTD:
         if lr <= 0 or lr_decay <= 0 or not 0.0 <= alpha < 1.0 or eps < 0:
             raise ValueError(f"FlatMLPTD needs lr > 0, lr_decay > 0, 0 <= alpha < 1, eps >= 0; got "
                              f"lr={lr}, lr_decay={lr_decay}, alpha={alpha}, eps={eps}")
+        if compile and cuda_graph:
+            raise ValueError("FlatMLPTD: compile and cuda_graph are two ways of fusing the step; choose one")
         self.td_loss = td_loss
         self.lr, self.alpha, self.eps = float(lr), float(alpha), float(eps)
         self.minibatch, self.lr_decay = minibatch, float(lr_decay)
@@ -191,10 +203,13 @@ class FlatMLPTD:
         self._buffers: dict[int, list[torch.Tensor]] = {}
         self._errors: list[torch.Tensor] = []
         self._inputs: list[TensorDictBase] = []
-        self.compile = bool(compile)
+        self.compile, self.cuda_graph = bool(compile), bool(cuda_graph)
         self._compiled = None
-        if self.compile:
+        self._captured: dict[int, CapturedStep] = {}  # one recorded step per minibatch size
+        self._lr_tensor = None  # the learning rate on the device, for the compiled or recorded step
+        if self.compile or self.cuda_graph:
             self._lr_tensor = torch.tensor(self.lr, dtype=self._flat.dtype, device=self._flat.device)
+        if self.compile:
             self._compiled = torch.compile(self._functional_step, fullgraph=True, dynamic=False)
 
     # ---------------------------------------------------------------- helpers
@@ -262,13 +277,14 @@ class FlatMLPTD:
         if full:
             stacked = torch.stack([x[:full * mb].reshape(full, mb, -1), xn[:full * mb].reshape(full, mb, -1)], 1)
             stacked = stacked.view(full, 2 * mb, -1)
-            step = self._step if self._compiled is None else self._run_compiled
+            step = self._run_compiled if self.compile else (self._run_captured if self.cuda_graph else self._step)
             for k in range(full):
                 a = k * mb
                 step(stacked[k], g[a:a + mb], None if c is None else c[a:a + mb], errs[a:a + mb], mb)
-        if full * mb < n:
+        if full * mb < n:  # the short last minibatch runs eagerly
             a = full * mb
             self._step(torch.cat([x[a:], xn[a:]]), g[a:], None if c is None else c[a:], errs[a:], n - a)
+        self.steps += full + int(full * mb < n)
         # the per-minibatch mean TD-error norm, as MinibatchTD reports it
         if m is None:
             means = [errs[:full * mb].reshape(full, mb).mean(1)] if full else []
@@ -287,8 +303,11 @@ class FlatMLPTD:
 
     @torch.no_grad()
     def _step(self, stacked: torch.Tensor, g: torch.Tensor, c: torch.Tensor | None, err_out: torch.Tensor,
-              b: int) -> None:
-        """One RMSprop step on the minibatch whose ``[s; s']`` inputs are ``stacked`` (``2b`` rows)."""
+              b: int, lr: torch.Tensor | None = None) -> None:
+        """One RMSprop step on the minibatch whose ``[s; s']`` inputs are ``stacked`` (``2b`` rows).
+
+        ``lr``: a 0-d tensor to read the learning rate from (the recorded step), else ``self.lr``.
+        """
         acts = self._activations(2 * b)
         h = stacked
         for (w, bias, act), out in zip(self._layers, acts):
@@ -324,8 +343,11 @@ class FlatMLPTD:
         sa.mul_(self.alpha).addcmul_(self._grad, self._grad, value=1.0 - self.alpha)
         torch.sqrt(sa, out=self._denom)
         self._denom.add_(self.eps)
-        self._flat.addcdiv_(self._grad, self._denom, value=-self.lr)
-        self.steps += 1
+        if lr is None:
+            self._flat.addcdiv_(self._grad, self._denom, value=-self.lr)
+        else:  # the same update with the rate from a tensor: lr * (grad / denom)
+            torch.div(self._grad, self._denom, out=self._denom)
+            self._flat.addcmul_(self._denom, lr, value=-1.0)
 
     def _functional_step(self, stacked: torch.Tensor, g: torch.Tensor, c: torch.Tensor | None, flat: torch.Tensor,
                          square_avg: torch.Tensor, lr: torch.Tensor, b: int) -> torch.Tensor:
@@ -364,7 +386,18 @@ class FlatMLPTD:
 
     def _run_compiled(self, stacked, g, c, err_out, b) -> None:
         err_out.copy_(self._compiled(stacked, g, c, self._flat, self._square_avg, self._lr_tensor, b))
-        self.steps += 1
+
+    def _run_captured(self, stacked, g, c, err_out, b) -> None:
+        captured = self._captured.get(b)
+        if captured is None:
+            errs = torch.empty(b, dtype=self._flat.dtype, device=self._flat.device)
+
+            def step(stacked_, g_, c_):
+                self._step(stacked_, g_, c_, errs, b, lr=self._lr_tensor)
+                return errs
+
+            captured = self._captured[b] = CapturedStep(step, [stacked, g, c])
+        err_out.copy_(captured(stacked, g, c))
 
     def end_iteration(self) -> dict:
         """One host sync: check the iteration's TD errors, decay the learning rate."""
@@ -373,7 +406,7 @@ class FlatMLPTD:
             errors, inputs, self._errors, self._inputs = self._errors, self._inputs, [], []
             metrics["td_error"] = check_iteration(type(self).__name__, self.td_loss, errors, inputs)
         self.lr *= self.lr_decay
-        if self._compiled is not None:
+        if self._lr_tensor is not None:
             self._lr_tensor.fill_(self.lr)
         return metrics
 
@@ -401,8 +434,11 @@ class FlatMLPTD:
                 raise ValueError(f"FlatMLPTD.load_state_dict: the saved RMSprop uses {name}={group[name]}")
         if group.get("centered", False):
             raise ValueError("FlatMLPTD.load_state_dict: the saved RMSprop is centered")
+        if (float(group["alpha"]), float(group["eps"])) != (self.alpha, self.eps) and self._captured:
+            raise ValueError("FlatMLPTD.load_state_dict: alpha and eps are part of the recorded CUDA-graph step; "
+                             "load the state before the first update")
         self.lr, self.alpha, self.eps = float(group["lr"]), float(group["alpha"]), float(group["eps"])
-        if self._compiled is not None:
+        if self._lr_tensor is not None:
             self._lr_tensor.fill_(self.lr)
         offset, steps = 0, 0
         with torch.no_grad():
@@ -420,20 +456,21 @@ class FlatMLPTD:
 
 
 def make_minibatch_td(td_loss, *, lr: float, minibatch: int | None = None, lr_decay: float = 1.0,
-                      implementation: str = "auto", compile: bool = False):
+                      implementation: str = "auto", compile: bool = False, cuda_graph: bool = False):
     """The RMSprop TD updater of a neural ``f``: :class:`FlatMLPTD` where it applies, else :class:`MinibatchTD`.
 
     ``implementation``: ``"auto"`` (flat where supported), ``"flat"`` (an error
     naming the reason where not) or ``"autograd"`` (``MinibatchTD`` with
-    ``torch.optim.RMSprop``). ``compile`` is :class:`FlatMLPTD`'s option (an error with
-    ``"autograd"``).
+    ``torch.optim.RMSprop``). ``compile`` and ``cuda_graph`` are :class:`FlatMLPTD`'s
+    options (an error with ``"autograd"``).
     """
     if implementation not in ("auto", "flat", "autograd"):
         raise ValueError(f"implementation must be 'auto', 'flat' or 'autograd', got {implementation!r}")
     if implementation == "flat" or (implementation == "auto" and flat_mlp_support(td_loss) is None):
-        return FlatMLPTD(td_loss, lr=lr, minibatch=minibatch, lr_decay=lr_decay, compile=compile)
-    if compile:
-        raise ValueError(f"compile=True needs the flat implementation; this TD loss runs on autograd "
-                         f"({flat_mlp_support(td_loss) or 'implementation=autograd'})")
+        return FlatMLPTD(td_loss, lr=lr, minibatch=minibatch, lr_decay=lr_decay, compile=compile, cuda_graph=cuda_graph)
+    for name, on in (("compile", compile), ("cuda_graph", cuda_graph)):
+        if on:
+            raise ValueError(f"{name}=True needs the flat implementation; this TD loss runs on autograd "
+                             f"({flat_mlp_support(td_loss) or 'implementation=autograd'})")
     return MinibatchTD(td_loss, torch.optim.RMSprop(td_loss.parameters(), lr=lr), minibatch=minibatch,
                        lr_decay=lr_decay)

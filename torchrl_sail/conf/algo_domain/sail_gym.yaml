@@ -4,6 +4,7 @@ algo:
   td_lr: 1.0e-4               # RMSprop for f_w
   td_impl: auto              # auto: FlatMLPTD (hand-written step on flat buffers) for an MLP f | flat | autograd
   td_compile: false           # torch.compile FlatMLPTD's step (needs a C++ compiler; ~15% faster here)
+  td_cuda_graph: false        # algo.device=cuda: replay FlatMLPTD's step as a CUDA graph (an error on the CPU)
   td_minibatch: 16            # transitions per f_w step (the paper's walker)
   policy_lr: 1.0e-5           # RMSprop for the policy during SAIL
   policy_start_episodes: 0

@@ -5,6 +5,7 @@ algo:
   td_lr: 1.0e-4
   td_impl: auto
   td_compile: false
+  td_cuda_graph: false
   td_minibatch: 16
   policy_lr: 1.0e-5
   policy_start_episodes: 0

@@ -14,6 +14,7 @@ algo:
   td_lr: 1.0e-4               # RMSprop for f_w (paper)
   td_impl: auto              # auto: FlatMLPTD for an MLP f | flat | autograd
   td_compile: false
+  td_cuda_graph: false
   td_minibatch: 16            # frames per f_w step (paper)
   policy_lr: 1.0e-6           # RMSprop for the policy (paper)
   policy_start_episodes: 250  # f_w's warm-up: about the TD transitions of on-policy SAIL's 1000 episodes
