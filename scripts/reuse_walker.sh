@@ -18,9 +18,12 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 cmd=${1:-run}
 runs=${2:-4:1 8:1 2:1 4:0 4:2 8:0 8:2 2:0 2:2}
-common="domain=walker algo=sail_reuse trainer.eval_interval=500 domain.train_eval_episodes=100 eval.episodes=100"
+common="domain=walker algo=sail_reuse domain.train_eval_episodes=100 eval.episodes=100"
 
 envs_for() { case $1 in 2) echo 16 ;; 4) echo 8 ;; 8) echo 4 ;; *) echo "ratio $1: not one of 2, 4, 8" >&2; exit 2 ;; esac; }
+# iterations between the 100-traversal training evaluations (about 49 s each here): every 192k frames at
+# ratios 4 and 8 (the same frame grid), every 384k at ratio 2
+eval_every() { case $1 in 8) echo 1000 ;; *) echo 500 ;; esac; }
 
 if [ "$cmd" = table ]; then
   for s in 0 1 2 3 4; do  # on-policy seeds beside the reuse runs of the same seed (the same BC start)
@@ -45,7 +48,7 @@ for rs in $runs; do
       if [ -f "$run/results.json" ]; then echo "r$ratio seed $seed: finished ($run/results.json)"; continue; fi
       echo "r$ratio seed $seed: $( [ $resume = true ] && echo resuming || echo starting ) in $run"
       sail $common seed="$seed" algo.replay_ratio="$ratio" domain.num_envs="$(envs_for "$ratio")" \
-        hydra.run.dir="$run" resume=$resume
+        trainer.eval_interval="$(eval_every "$ratio")" hydra.run.dir="$run" resume=$resume
       ;;
     keep)
       [ -d "$run" ] || { echo "r$ratio seed $seed: no run in $run"; continue; }
