@@ -7,7 +7,8 @@
 #                                         also checkpoint.pt, about 25 MB with its replay buffer) into
 #                                         checkpoints/reuse_walker/
 #   scripts/reuse_walker.sh table         python -m torchrl_sail.aggregate runs/reuse_walker --compare
-#                                         --metric failure_rate --lower-better (with the on-policy seeds of
+#                                         --metric failure_rate --lower-better, and docs/reuse_walker.png with
+#                                         failure and success rate against frames (with the on-policy seeds of
 #                                         runs/walker5 copied in beside them)
 #
 # Every run does the same TD work: 14800 iterations of 1536 TD transitions (about 70 min on a quiet
@@ -32,7 +33,7 @@ if [ "$cmd" = table ]; then
     fi
   done
   python -m torchrl_sail.aggregate runs/reuse_walker --compare --metric failure_rate --lower-better \
-    --figure docs/reuse_walker.png --reference "on-policy SAIL seed 1, 22.8M frames=0.095"
+    --figure docs/reuse_walker.png --also-plot success_rate --reference "on-policy SAIL seed 1, 22.8M frames=0.095"
   exit 0
 fi
 

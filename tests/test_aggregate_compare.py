@@ -79,3 +79,23 @@ def test_reference_lines_are_named_values(tmp_path, capsys):
     assert fig.stat().st_size > 10_000
     assert main([str(tmp_path), "--compare", "--figure", str(fig), "--reference", "no value"]) == 2
     assert "is not NAME=VALUE" in capsys.readouterr().err
+
+
+def _png_width(path) -> int:
+    return int.from_bytes(path.read_bytes()[16:20], "big")
+
+
+def test_also_plot_adds_a_panel_per_metric(tmp_path, capsys):
+    """--also-plot success_rate: a second panel with that metric's curves; a metric no run has is an error."""
+    for i, run in enumerate(_runs()[:2]):
+        for k, h in enumerate(run["history"]):
+            h["success_rate"] = 0.5 + 0.1 * k
+        d = tmp_path / f"run{i}"
+        d.mkdir()
+        (d / "results.json").write_text(json.dumps(run))
+    one, two = tmp_path / "one.png", tmp_path / "two.png"
+    assert main([str(tmp_path), "--compare", "--figure", str(one)]) == 0
+    assert main([str(tmp_path), "--compare", "--figure", str(two), "--also-plot", "success_rate"]) == 0
+    assert _png_width(two) == 2 * _png_width(one)
+    assert main([str(tmp_path), "--compare", "--figure", str(two), "--also-plot", "sucess_rate"]) == 2
+    assert "--also-plot sucess_rate: no run has a curve of it" in capsys.readouterr().err

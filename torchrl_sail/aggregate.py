@@ -395,9 +395,11 @@ def compare_markdown(table: dict) -> str:
 
 
 def plot_compare(table: dict, path: str, references: dict[str, float] | None = None,
-                 ylim: tuple[float, float] | None = None) -> None:
+                 ylim: tuple[float, float] | None = None, extra: list[dict] | tuple = ()) -> None:
     """Each method's mean curve (95% CI band) of the metric against environment frames (``ylim``: the y range;
-    a method that leaves it is named in the legend as off the chart where it does)."""
+    a method that leaves it is named in the legend as off the chart where it does). ``extra``: more
+    :func:`compare_table` results over the same runs, one panel each to the right (same colours per method;
+    ``references`` and ``ylim`` belong to the first panel)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -405,25 +407,31 @@ def plot_compare(table: dict, path: str, references: dict[str, float] | None = N
 
     import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(figsize=(7, 4.2))
-    for label, curve in table["curves"].items():
-        if not curve:
-            continue
-        f = [p[0] / 1e6 for p in curve]
-        mean = [p[1] for p in curve]
-        ci = [0.0 if math.isnan(p[2]) else p[2] for p in curve]
-        outside = ylim is not None and any(not ylim[0] <= m <= ylim[1] for m in mean)
-        line, = ax.plot(f, mean, label=label + (" (partly off the chart)" if outside else ""))
-        ax.fill_between(f, [a - b for a, b in zip(mean, ci)], [a + b for a, b in zip(mean, ci)],
-                        color=line.get_color(), alpha=0.2)
-    for name, value in (references or {}).items():
-        ax.axhline(value, ls="--", lw=1, color="grey")
-        ax.annotate(name, (0, value), fontsize=8, color="grey", va="bottom")
-    if ylim is not None:
-        ax.set_ylim(*ylim)
-    ax.set_xlabel("environment frames (millions)")
-    ax.set_ylabel(table["metric"])
-    ax.legend(fontsize=8)
+    tables = [table, *extra]
+    fig, axes = plt.subplots(1, len(tables), figsize=(7 * len(tables), 4.2), squeeze=False)
+    colours = {}
+    for k, (tab, ax) in enumerate(zip(tables, axes[0])):
+        lim = ylim if k == 0 else None
+        for label, curve in tab["curves"].items():
+            if not curve:
+                continue
+            f = [p[0] / 1e6 for p in curve]
+            mean = [p[1] for p in curve]
+            ci = [0.0 if math.isnan(p[2]) else p[2] for p in curve]
+            outside = lim is not None and any(not lim[0] <= m <= lim[1] for m in mean)
+            line, = ax.plot(f, mean, label=label + (" (partly off the chart)" if outside else ""),
+                            color=colours.get(label))
+            colours.setdefault(label, line.get_color())
+            ax.fill_between(f, [a - b for a, b in zip(mean, ci)], [a + b for a, b in zip(mean, ci)],
+                            color=line.get_color(), alpha=0.2)
+        for name, value in (references or {}).items() if k == 0 else ():
+            ax.axhline(value, ls="--", lw=1, color="grey")
+            ax.annotate(name, (0, value), fontsize=8, color="grey", va="bottom")
+        if lim is not None:
+            ax.set_ylim(*lim)
+        ax.set_xlabel("environment frames (millions)")
+        ax.set_ylabel(tab["metric"])
+        ax.legend(fontsize=8)
     fig.tight_layout()
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=110)
@@ -455,6 +463,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--reference", action="append", default=[], metavar="NAME=VALUE",
                         help="--compare: a horizontal reference line on the figure (repeatable), e.g. "
                              "'on-policy SAIL, 22.8M frames=0.095'")
+    parser.add_argument("--also-plot", action="append", default=[], metavar="METRIC",
+                        help="--compare --figure: one more panel with this metric's curves (repeatable), e.g. "
+                             "success_rate beside failure_rate")
     parser.add_argument("--ylim", type=float, nargs=2, default=None, metavar=("LO", "HI"),
                         help="--compare / --fig2: the figure's y range")
     args = parser.parse_args(argv)
@@ -495,7 +506,15 @@ def main(argv: list[str] | None = None) -> int:
                 if not sep or not name:
                     print(f"error: --reference {ref!r} is not NAME=VALUE with a number", file=sys.stderr)
                     return 2
-            plot_compare(table, args.figure, refs, ylim=None if args.ylim is None else tuple(args.ylim))
+            extra = []
+            for name in args.also_plot:
+                name = OLD_METRICS.get(name, name)
+                more = compare_table(runs, name)
+                if not any(more["curves"].values()):
+                    print(f"error: --also-plot {name}: no run has a curve of it", file=sys.stderr)
+                    return 2
+                extra.append(more)
+            plot_compare(table, args.figure, refs, ylim=None if args.ylim is None else tuple(args.ylim), extra=extra)
             print(f"figure: {args.figure}")
         return 0
     rows = aggregate(runs, metric)
