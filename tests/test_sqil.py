@@ -145,3 +145,35 @@ def test_critic_warmup_leaves_the_actor_unchanged_and_then_trains_it():
     sqil(_agent_batch(actor, seed=2))
     assert any(not torch.equal(a, b) for a, b in zip(start, actor.parameters()))
     assert sqil.state_dict()["steps"] == 15
+
+
+def test_q_reads_the_action_clipped_to_the_env_bounds(tmp_path):
+    """Q(s, a) = Q(s, clip(a)) where the env clips its actions (walker: [-1, 1]; gym: the action spec's box),
+    so an unbounded Gaussian actor gains nothing past the bounds (the SQIL walker divergence)."""
+    import warnings
+
+    from torchrl_sail.app import compose_config
+    from torchrl_sail.config import load_config
+    from torchrl_sail.domains import make_domain
+
+    q = make_mlp_qvalue(2, 1, (8,), action_bounds=(-1.0, 1.0))
+    s = torch.randn(5, 2)
+    far, edge, inside = torch.full((5, 1), 7.0), torch.ones(5, 1), torch.full((5, 1), 0.5)
+    assert torch.equal(q.module(s, far), q.module(s, edge))
+    assert not torch.equal(q.module(s, inside), q.module(s, edge))
+    assert "action_low" not in q.state_dict()  # rebuilt from the spec, not part of a checkpoint
+    with pytest.raises(ValueError, match="need low < high"):
+        make_mlp_qvalue(2, 1, (8,), action_bounds=(1.0, -1.0))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        walker = make_domain(load_config(compose_config(["domain=walker", "algo=sqil"])), str(tmp_path / "w"))
+        gym = make_domain(load_config(compose_config(["domain=gym", "algo=sqil", "demos.path=unused"])),
+                          str(tmp_path / "g"))
+    for domain, obs_dim, act_dim, bound in ((walker, 24, 4, 1.0), (gym, 3, 1, 2.0)):  # Pendulum: torque in [-2, 2]
+        demos = TensorDict({"observation": torch.randn(30, obs_dim), "action": torch.rand(30, act_dim) - 0.5}, [30])
+        net = domain.make_qvalue_net(demos).module
+        x = torch.randn(4, obs_dim)
+        torch.testing.assert_close(net(x, torch.full((4, act_dim), 10 * bound)), net(x, torch.full((4, act_dim), bound)))
+        torch.testing.assert_close(net(x, torch.full((4, act_dim), -10 * bound)),
+                                   net(x, torch.full((4, act_dim), -bound)))
+        assert not torch.equal(net(x, torch.full((4, act_dim), 0.9 * bound)), net(x, torch.full((4, act_dim), bound)))

@@ -387,7 +387,9 @@ class WalkerDomain(Domain):
     def make_qvalue_net(self, demos):
         from ..modules import make_mlp_qvalue
 
-        return make_mlp_qvalue(OBS_DIM, ACT_DIM, tuple(self.opts.qvalue_hidden), demonstrations=demos)
+        # BipedalWalker's torques are clipped to [-1, 1] (HeldTorqueNoise clips after adding its noise)
+        return make_mlp_qvalue(OBS_DIM, ACT_DIM, tuple(self.opts.qvalue_hidden), demonstrations=demos,
+                               action_bounds=(-1.0, 1.0))
 
     # ------------------------------------------------------- SAIL's pieces
     def make_grad_net(self, actor):

@@ -69,24 +69,43 @@ def make_mlp_value(in_features: int, hidden: Sequence[int] = (64, 64), *, demons
 
 
 class _ConcatInputs(nn.Module):
-    """``mlp(standardise([s, a]))``."""
+    """``mlp(standardise([s, clip(a)]))``."""
 
-    def __init__(self, observation_dim: int, action_dim: int, hidden: Sequence[int]) -> None:
+    def __init__(self, observation_dim: int, action_dim: int, hidden: Sequence[int], action_bounds=None) -> None:
         super().__init__()
         self.input_norm = Standardize(observation_dim + action_dim)
         self.net = MLP(in_features=observation_dim + action_dim, out_features=1, num_cells=list(hidden),
                        activation_class=nn.ReLU)
+        self.clip = action_bounds is not None
+        if self.clip:  # rebuilt from the action spec, not saved
+            low, high = (torch.as_tensor(b, dtype=torch.float32).reshape(-1) for b in action_bounds)
+            if {low.numel(), high.numel()} - {1, action_dim}:
+                raise ValueError(f"make_mlp_qvalue: action_bounds need 1 or {action_dim} values each, got "
+                                 f"{low.numel()} and {high.numel()}")
+            low, high = low.expand(action_dim).clone(), high.expand(action_dim).clone()
+            if not bool((low < high).all()):
+                raise ValueError(f"make_mlp_qvalue: action_bounds need low < high, got {low.tolist()}, {high.tolist()}")
+            self.register_buffer("action_low", low, persistent=False)
+            self.register_buffer("action_high", high, persistent=False)
 
     def forward(self, observation: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
-        return self.net(self.input_norm(torch.cat([observation, action.to(observation.dtype)], -1)))
+        action = action.to(observation.dtype)
+        if self.clip:
+            action = torch.clamp(action, self.action_low.to(action.dtype), self.action_high.to(action.dtype))
+        return self.net(self.input_norm(torch.cat([observation, action], -1)))
 
 
 def make_mlp_qvalue(observation_dim: int, action_dim: int, hidden: Sequence[int] = (256, 256), *,
                     demonstrations=None, observation_key="observation", action_key="action",
-                    device=None) -> TensorDictModule:
+                    action_bounds=None, device=None) -> TensorDictModule:
     """``Q(s, a) = mlp(standardise([s, a]))`` (ReLU) writing ``state_action_value``.
 
     ``demonstrations`` set the standardisation (their states' and actions' mean and std).
+    ``action_bounds=(low, high)`` (numbers or per-dimension tensors): ``Q`` reads the action
+    clipped to them, as an environment that clips its actions executes it. With an unbounded
+    Gaussian actor this matters: without it ``Q`` extrapolates beyond the box, the actor
+    follows, and the bootstrapped targets can diverge (a SQIL walker trial's Q loss went from
+    0.6 to 6e10 in 40 rounds); with it the actor gains nothing past the bounds.
 
     Examples:
         >>> import torch
@@ -95,8 +114,12 @@ def make_mlp_qvalue(observation_dim: int, action_dim: int, hidden: Sequence[int]
         >>> q = make_mlp_qvalue(3, 2, (8,))
         >>> q(TensorDict({"observation": torch.randn(4, 3), "action": torch.randn(4, 2)}, [4]))["state_action_value"].shape
         torch.Size([4, 1])
+        >>> qc = make_mlp_qvalue(3, 2, (8,), action_bounds=(-1.0, 1.0))
+        >>> s = torch.randn(1, 3)
+        >>> bool(qc.module(s, torch.tensor([[5.0, -3.0]])) == qc.module(s, torch.tensor([[1.0, -1.0]])))
+        True
     """
-    net = _ConcatInputs(observation_dim, action_dim, hidden)
+    net = _ConcatInputs(observation_dim, action_dim, hidden, action_bounds)
     if demonstrations is not None:
         net.input_norm.fit_(pair_inputs(demonstrations, observation_dim, action_dim, observation_key, action_key))
     module = TensorDictModule(net, in_keys=[observation_key, action_key], out_keys=["state_action_value"])
