@@ -177,3 +177,25 @@ def test_q_reads_the_action_clipped_to_the_env_bounds(tmp_path):
         torch.testing.assert_close(net(x, torch.full((4, act_dim), -10 * bound)),
                                    net(x, torch.full((4, act_dim), -bound)))
         assert not torch.equal(net(x, torch.full((4, act_dim), 0.9 * bound)), net(x, torch.full((4, act_dim), bound)))
+
+
+def test_actor_lr_sets_the_actors_step_alone():
+    """actor_lr: the actor's Adam group moves at its own rate, the Q networks and the temperature at lr."""
+    def moved(actor_lr):
+        torch.manual_seed(0)
+        actor = make_gaussian_actor(2, 1, (16,), std=0.3, learn_std=True)
+        sqil = _sqil(actor, updates_per_round=5, actor_lr=actor_lr)
+        a0 = [p.detach().clone() for p in sqil.loss.actor_network_params.values(True, True)]
+        q0 = [p.detach().clone() for p in sqil.loss.qvalue_network_params.values(True, True)]
+        sqil(_agent_batch(actor))
+        da = max((p - q).abs().max().item() for p, q in zip(sqil.loss.actor_network_params.values(True, True), a0))
+        dq = max((p - q).abs().max().item() for p, q in zip(sqil.loss.qvalue_network_params.values(True, True), q0))
+        return da, dq, [g["lr"] for g in sqil.optimizer.param_groups]
+
+    da, dq, lrs = moved(None)
+    da_slow, dq_slow, lrs_slow = moved(3e-6)
+    assert lrs == [3e-3, 3e-3] and lrs_slow == [3e-6, 3e-3]
+    assert da_slow < da / 100  # Adam's step is about lr per step: 1000x smaller
+    assert dq_slow == pytest.approx(dq, rel=0.5)  # the critic's rate is unchanged
+    with pytest.raises(ValueError, match="actor_lr must be > 0"):
+        _sqil(make_gaussian_actor(2, 1, (16,), learn_std=True), actor_lr=0.0)

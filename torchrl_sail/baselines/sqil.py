@@ -87,7 +87,9 @@ class SQILUpdater:
         batch_size (int): transitions per SAC step, half demonstrated and half the agent's.
         updates_per_round (int): SAC steps per call.
         buffer_capacity (int): the agent replay buffer's size (a TorchRL ``LazyTensorStorage``).
-        lr (float): Adam over the actor, the Q networks and the temperature.
+        lr (float): Adam over the Q networks and the temperature (and the actor, without ``actor_lr``).
+        actor_lr (float, optional): the actor's Adam learning rate, when it should move slower than the
+            critic (a BC start drifts from the demonstrations within a few thousand steps at 3e-4).
         gamma (float): discount; tau (float): the target networks' soft-update rate.
         alpha_init (float): SAC's initial temperature (learned toward ``-|A|`` entropy).
         critic_warmup_steps (int): the first SAC steps update only the Q networks, so a warm-started
@@ -114,7 +116,7 @@ class SQILUpdater:
     def __init__(self, actor, qvalue, demonstrations: TensorDictBase, *, batch_size: int = 256,
                  updates_per_round: int = 1, buffer_capacity: int = 1_000_000, lr: float = 3e-4,
                  gamma: float = 0.99, tau: float = 0.005, alpha_init: float = 1.0, critic_warmup_steps: int = 0,
-                 generator: torch.Generator | None = None) -> None:
+                 actor_lr: float | None = None, generator: torch.Generator | None = None) -> None:
         for name, value in (("batch_size", batch_size), ("updates_per_round", updates_per_round),
                             ("buffer_capacity", buffer_capacity)):
             if int(value) < 1:
@@ -132,7 +134,15 @@ class SQILUpdater:
         self.loss = SACLoss(actor, qvalue, num_qvalue_nets=2, alpha_init=float(alpha_init), loss_function="l2")
         self.loss.make_value_estimator(gamma=float(gamma))
         self.target_updater = SoftUpdate(self.loss, tau=float(tau))
-        self.optimizer = torch.optim.Adam(self.loss.parameters(), lr=float(lr))
+        if actor_lr is not None and not actor_lr > 0:
+            raise ValueError(f"actor_lr must be > 0 or None, got {actor_lr}")
+        actor_params = {id(p) for p in self.loss.actor_network_params.values(True, True)}
+        params = list(self.loss.parameters())
+        self.optimizer = torch.optim.Adam([
+            {"params": [p for p in params if id(p) in actor_params],
+             "lr": float(lr if actor_lr is None else actor_lr)},
+            {"params": [p for p in params if id(p) not in actor_params]},
+        ], lr=float(lr))
         self.replay = ReplayBuffer(storage=LazyTensorStorage(int(buffer_capacity), device=device),
                                    sampler=RandomSampler(), batch_size=self.batch_size - self.batch_size // 2)
         self.critic_warmup_steps = int(critic_warmup_steps)

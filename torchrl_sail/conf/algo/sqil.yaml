@@ -8,7 +8,8 @@ algo:
   batch_size: 256          # per SAC step: 128 demonstrated (reward 1) + 128 collected (reward 0)
   updates_per_round: 64    # SAC steps per collector batch
   buffer_capacity: 1000000 # the agent's replay buffer (TorchRL LazyTensorStorage)
-  lr: 3.0e-4               # Adam: actor, Q networks, temperature
+  lr: 3.0e-4               # Adam: Q networks, temperature (and the actor without actor_lr)
+  actor_lr: null           # Adam for the actor (null: lr)
   gamma: 0.99
   tau: 0.005               # target networks' soft-update rate
   alpha_init: 1.0          # SAC's initial temperature
