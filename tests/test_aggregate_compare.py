@@ -99,3 +99,10 @@ def test_also_plot_adds_a_panel_per_metric(tmp_path, capsys):
     assert _png_width(two) == 2 * _png_width(one)
     assert main([str(tmp_path), "--compare", "--figure", str(two), "--also-plot", "sucess_rate"]) == 2
     assert "--also-plot sucess_rate: no run has a curve of it" in capsys.readouterr().err
+
+
+def test_sqil_with_a_bc_term_is_its_own_method():
+    plain = _run("sqil", 0, [(0, 1.0), (10, 2.0)], 2.0, {"start": "bc", "bc_weight": 0.0})
+    with_bc = _run("sqil", 0, [(0, 1.0), (10, 2.0)], 2.0, {"start": "bc", "bc_weight": 2.5})
+    assert method_label(plain) == "sqil (start=bc)"
+    assert method_label(with_bc) == "sqil (start=bc, bc_weight=2.5)"

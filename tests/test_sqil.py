@@ -199,3 +199,26 @@ def test_actor_lr_sets_the_actors_step_alone():
     assert dq_slow == pytest.approx(dq, rel=0.5)  # the critic's rate is unchanged
     with pytest.raises(ValueError, match="actor_lr must be > 0"):
         _sqil(make_gaussian_actor(2, 1, (16,), learn_std=True), actor_lr=0.0)
+
+
+def test_bc_weight_adds_the_demonstrated_actions_error_to_the_actors_loss():
+    """SQIL + BC: loss_bc = w * ||mu(s) - a||^2 on the demonstrated half, only once the actor trains; it pulls the
+    deterministic action to the demonstrated one faster than SQIL alone."""
+    def run(bc_weight, rounds=3, **kw):
+        torch.manual_seed(0)
+        actor = make_gaussian_actor(2, 1, (16,), std=0.3, learn_std=True)
+        sqil = _sqil(actor, updates_per_round=10, bc_weight=bc_weight, **kw)
+        metrics = [sqil(_agent_batch(actor, seed=r)) for r in range(rounds)]
+        probe = TensorDict({"observation": torch.randn(200, 2)}, [200])
+        with set_exploration_type(ExplorationType.DETERMINISTIC), torch.no_grad():
+            err = (actor(probe)["action"] - 0.8).abs().mean().item()
+        return metrics, err
+
+    plain, err_plain = run(0.0)
+    bc, err_bc = run(10.0)
+    assert "loss_bc" not in plain[0] and bc[-1]["loss_bc"] > 0
+    assert err_bc < err_plain / 2
+    warm, _ = run(10.0, rounds=1, critic_warmup_steps=10)  # critic-only steps: no BC term either
+    assert "loss_bc" not in warm[0]
+    with pytest.raises(ValueError, match="bc_weight must be >= 0"):
+        _sqil(make_gaussian_actor(2, 1, (16,), learn_std=True), bc_weight=-1.0)

@@ -283,8 +283,10 @@ def walker_markdown(table: dict) -> str:
 
 # ------------------------------------------------------------- --compare
 #: The options that make two runs of one algorithm different methods in a comparison.
-METHOD_OPTIONS = {"gail": ("reward", "start"), "sqil": ("start",), "sail_uniform": ("split_half",),
+METHOD_OPTIONS = {"gail": ("reward", "start"), "sqil": ("start", "bc_weight"), "sail_uniform": ("split_half",),
                   "sail_reuse": ("replay_capacity", "replay_ratio")}
+#: Values of those options that leave the method as published: not named in its label.
+OPTION_OFF = {"bc_weight": 0.0}
 #: Methods that use information the others do not: labelled as references.
 REFERENCE_NOTES = {"dagger": "oracle as interactive expert: a reference"}
 
@@ -293,7 +295,8 @@ def method_label(run: dict) -> str:
     """``sail``, ``gail (reward=logit, start=bc)``, ...: the algorithm and the options that set it apart."""
     algo = run.get("config", {}).get("algo", {}) or {}
     name = OLD_NAMES.get(algo.get("name"), algo.get("name")) or str(run.get("algo"))
-    extra = [f"{k}={algo[k]}" for k in METHOD_OPTIONS.get(name, ()) if algo.get(k) is not None]
+    extra = [f"{k}={algo[k]}" for k in METHOD_OPTIONS.get(name, ())
+             if algo.get(k) is not None and algo.get(k) != OPTION_OFF.get(k)]
     if name in REFERENCE_NOTES:
         extra.append(REFERENCE_NOTES[name])
     return f"{name} ({', '.join(extra)})" if extra else name

@@ -470,6 +470,7 @@ class SQIL(Algorithm):
                               lr=float(o.lr), gamma=float(o.gamma), tau=float(o.tau), alpha_init=float(o.alpha_init),
                               critic_warmup_steps=int(o.critic_warmup_steps),
                               actor_lr=None if o.actor_lr is None else float(o.actor_lr),
+                              bc_weight=float(o.bc_weight),
                               generator=torch.Generator().manual_seed(self.seed))
         collector = d.make_collector(actor, **self.collector_devices())
         trainer = RoundTrainer(collector, updater, iterations=int(self.cfg.trainer.iterations))

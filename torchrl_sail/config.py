@@ -429,6 +429,8 @@ class SQILOptions(Options):
     buffer_capacity: int = _opt(1_000_000, ge=1, doc="the agent's replay buffer")
     lr: float = _opt(3e-4, gt=0.0, doc="Adam: Q networks, temperature (and the actor without actor_lr)")
     actor_lr: Optional[float] = _opt(None, gt=0.0, doc="Adam for the actor (null: lr)")
+    bc_weight: float = _opt(0.0, ge=0.0, doc="SQIL + BC: weight of the demonstrated actions' squared error in "
+                                              "the actor's loss (0: SQIL as published)")
     gamma: float = _opt(0.99, ge=0.0, le=1.0)
     tau: float = _opt(0.005, gt=0.0, le=1.0, doc="target networks' soft-update rate")
     alpha_init: float = _opt(1.0, gt=0.0, doc="SAC's initial temperature")

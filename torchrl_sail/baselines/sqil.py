@@ -15,6 +15,7 @@ import torch
 from tensordict import TensorDictBase
 from torchrl.data import LazyTensorStorage, ReplayBuffer
 from torchrl.data.replay_buffers import RandomSampler
+from torchrl.envs.utils import ExplorationType, set_exploration_type
 from torchrl.objectives import SACLoss, SoftUpdate
 
 from .._validation import require_finite, require_key
@@ -90,6 +91,9 @@ class SQILUpdater:
         lr (float): Adam over the Q networks and the temperature (and the actor, without ``actor_lr``).
         actor_lr (float, optional): the actor's Adam learning rate, when it should move slower than the
             critic (a BC start drifts from the demonstrations within a few thousand steps at 3e-4).
+        bc_weight (float): adds ``bc_weight * ||mu(s) - a||^2`` over the batch's demonstrated half to
+            the actor's loss (``loss_bc``; the deterministic action ``mu``, as TD3+BC does). 0 (the
+            default) is SQIL as published; above 0 it is a labelled variant, "SQIL + BC".
         gamma (float): discount; tau (float): the target networks' soft-update rate.
         alpha_init (float): SAC's initial temperature (learned toward ``-|A|`` entropy).
         critic_warmup_steps (int): the first SAC steps update only the Q networks, so a warm-started
@@ -116,7 +120,8 @@ class SQILUpdater:
     def __init__(self, actor, qvalue, demonstrations: TensorDictBase, *, batch_size: int = 256,
                  updates_per_round: int = 1, buffer_capacity: int = 1_000_000, lr: float = 3e-4,
                  gamma: float = 0.99, tau: float = 0.005, alpha_init: float = 1.0, critic_warmup_steps: int = 0,
-                 actor_lr: float | None = None, generator: torch.Generator | None = None) -> None:
+                 actor_lr: float | None = None, bc_weight: float = 0.0,
+                 generator: torch.Generator | None = None) -> None:
         for name, value in (("batch_size", batch_size), ("updates_per_round", updates_per_round),
                             ("buffer_capacity", buffer_capacity)):
             if int(value) < 1:
@@ -136,6 +141,9 @@ class SQILUpdater:
         self.target_updater = SoftUpdate(self.loss, tau=float(tau))
         if actor_lr is not None and not actor_lr > 0:
             raise ValueError(f"actor_lr must be > 0 or None, got {actor_lr}")
+        if not bc_weight >= 0:
+            raise ValueError(f"bc_weight must be >= 0, got {bc_weight}")
+        self.bc_weight = float(bc_weight)
         actor_params = {id(p) for p in self.loss.actor_network_params.values(True, True)}
         params = list(self.loss.parameters())
         self.optimizer = torch.optim.Adam([
@@ -174,8 +182,11 @@ class SQILUpdater:
         self.extend(batch)
         sums: dict = {}
         for _ in range(self.updates_per_round):
-            losses = self.loss(self.sample())
+            sample = self.sample()
+            losses = self.loss(sample)
             warm = self.steps < self.critic_warmup_steps
+            if self.bc_weight and not warm:
+                losses.set("loss_bc", self.bc_weight * self._bc_error(sample[: self.batch_size // 2]))
             total = losses["loss_qvalue"] if warm else sum(v for k, v in losses.items() if k.startswith("loss_"))
             self.optimizer.zero_grad(set_to_none=True)
             total.backward()
@@ -186,6 +197,12 @@ class SQILUpdater:
                 if k.startswith("loss_") or k in ("alpha", "entropy"):
                     sums[k] = sums.get(k, 0.0) + v.detach()
         return {k: float(v) / self.updates_per_round for k, v in sums.items()}
+
+    def _bc_error(self, expert: TensorDictBase) -> torch.Tensor:
+        """Mean squared distance of the actor's deterministic action from the demonstrated one."""
+        with set_exploration_type(ExplorationType.DETERMINISTIC):
+            out = self.actor(expert.select("observation").clone())
+        return (out.get("action") - expert.get("action")).pow(2).sum(-1).mean()
 
     def state_dict(self) -> dict:
         return {"loss": self.loss.state_dict(), "optimizer": self.optimizer.state_dict(),

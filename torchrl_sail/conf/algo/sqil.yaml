@@ -10,6 +10,7 @@ algo:
   buffer_capacity: 1000000 # the agent's replay buffer (TorchRL LazyTensorStorage)
   lr: 3.0e-4               # Adam: Q networks, temperature (and the actor without actor_lr)
   actor_lr: null           # Adam for the actor (null: lr)
+  bc_weight: 0.0           # SQIL + BC: bc_weight * ||mu(s) - a||^2 on the demonstrated half in the actor's loss (0: SQIL)
   gamma: 0.99
   tau: 0.005               # target networks' soft-update rate
   alpha_init: 1.0          # SAC's initial temperature
