@@ -6,6 +6,9 @@
 #   scripts/reuse_walker.sh keep [RUNS]   copy each run's files (the policies, results, logs; for an unfinished run
 #                                         also checkpoint.pt, about 25 MB with its replay buffer) into
 #                                         checkpoints/reuse_walker/
+#   scripts/reuse_walker.sh eval [RUNS]   each finished run's BC and SAIL policies on 1000 noisy traversals at
+#                                         evaluation seed S + 10000 (the on-policy seeds' traversals) into
+#                                         runs/reuse_walker/eval_rRATIO_seedS_evalE/ (keep copies it)
 #   scripts/reuse_walker.sh table         python -m torchrl_sail.aggregate runs/reuse_walker --compare
 #                                         --metric failure_rate --lower-better, and docs/reuse_walker.png with
 #                                         failure and success rate against frames (with the on-policy seeds of
@@ -51,8 +54,20 @@ for rs in $runs; do
       sail $common seed="$seed" algo.replay_ratio="$ratio" domain.num_envs="$(envs_for "$ratio")" \
         trainer.eval_interval="$(eval_every "$ratio")" hydra.run.dir="$run" resume=$resume
       ;;
+    eval)
+      [ -f "$run/results.json" ] || { echo "r$ratio seed $seed: not finished ($run)"; continue; }
+      ev=$((seed + 10000)); out=runs/reuse_walker/eval_r${ratio}_seed${seed}_eval$ev
+      if [ -f "$out/results.json" ]; then echo "r$ratio seed $seed: evaluated ($out/results.json)"; continue; fi
+      sail domain=walker algo=sail mode=eval seed="$seed" eval.episodes=1000 'domain.eval_policies=[bc,sail]' \
+        domain.checkpoints.bc="$PWD/$run/bc_policy.pt" domain.checkpoints.sail="$PWD/$run/sail_policy.pt" \
+        trainer.progress=false hydra.run.dir="$out"
+      ;;
     keep)
       [ -d "$run" ] || { echo "r$ratio seed $seed: no run in $run"; continue; }
+      ev=$((seed + 10000)); evdir=runs/reuse_walker/eval_r${ratio}_seed${seed}_eval$ev
+      if [ -f "$evdir/results.json" ]; then
+        mkdir -p "checkpoints/reuse_walker/${evdir##*/}" && cp "$evdir/results.json" "checkpoints/reuse_walker/${evdir##*/}/"
+      fi
       files="checkpoint.pt bc_policy.pt sail_policy.pt results.json app.log fig3.png"
       if [ -f "$run/results.json" ]; then  # finished: the 25 MB checkpoint (its replay buffer) is not kept
         files="bc_policy.pt sail_policy.pt results.json app.log fig3.png"
@@ -62,6 +77,6 @@ for rs in $runs; do
       keep_run "$run" "$kept" $files
       echo "r$ratio seed $seed: kept in $kept ($(du -sh "$kept" | cut -f1))"
       ;;
-    *) echo "usage: $0 run|keep|table [RATIO:SEED ...]" >&2; exit 2 ;;
+    *) echo "usage: $0 run|eval|keep|table [RATIO:SEED ...]" >&2; exit 2 ;;
   esac
 done
