@@ -434,7 +434,8 @@ class FlatMLPTD:
                 raise ValueError(f"FlatMLPTD.load_state_dict: the saved RMSprop uses {name}={group[name]}")
         if group.get("centered", False):
             raise ValueError("FlatMLPTD.load_state_dict: the saved RMSprop is centered")
-        if (float(group["alpha"]), float(group["eps"])) != (self.alpha, self.eps) and self._captured:
+        recorded = any(step.captured for step in self._captured.values())
+        if (float(group["alpha"]), float(group["eps"])) != (self.alpha, self.eps) and recorded:
             raise ValueError("FlatMLPTD.load_state_dict: alpha and eps are part of the recorded CUDA-graph step; "
                              "load the state before the first update")
         self.lr, self.alpha, self.eps = float(group["lr"]), float(group["alpha"]), float(group["eps"])
