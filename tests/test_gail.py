@@ -193,3 +193,27 @@ def test_dagger_with_the_oracle_reaches_the_oracle_on_a_small_track(tmp_path):
     assert [h["iteration"] for h in res["history"]] == [0, 30, 60, 90]
     frames = [h["frames"] for h in res["history"]]
     assert frames == sorted(frames) and res["timings"]["frames"] == frames[-1] > 0
+
+
+def test_critic_warmup_rounds_leave_the_actor_and_then_train_it():
+    """critic_warmup_rounds=2: two rounds move V and D but not the policy; the third moves the policy; the count is
+    part of the state."""
+    mdp, _ = random_mdp(S, A, seed=3)
+    actor = make_tabular_actor(S, A)
+    gail = _updater(actor, critic_warmup_rounds=2, ppo_epochs=2)
+    logits0 = actor.module[0].module.logits.detach().clone()
+    values0 = gail.critic.module.values.detach().clone()
+    d0 = gail.discriminator.module.logits.detach().clone()
+    for r in range(2):
+        gail(_batch(actor, mdp, seed=r))
+    assert torch.equal(actor.module[0].module.logits.detach(), logits0)
+    assert not torch.equal(gail.critic.module.values.detach(), values0)
+    assert not torch.equal(gail.discriminator.module.logits.detach(), d0)
+    assert gail.state_dict()["rounds"] == 2
+    gail(_batch(actor, mdp, seed=2))
+    assert not torch.equal(actor.module[0].module.logits.detach(), logits0)
+    restored = _updater(make_tabular_actor(S, A), critic_warmup_rounds=5)
+    restored.load_state_dict(gail.state_dict())
+    assert restored.rounds == 3
+    with pytest.raises(ValueError, match="critic_warmup_rounds must be >= 0"):
+        _updater(make_tabular_actor(S, A), critic_warmup_rounds=-1)

@@ -434,6 +434,7 @@ class GAIL(Algorithm):
                               policy_lr=float(o.policy_lr), clip_epsilon=float(o.clip_epsilon),
                               entropy_coef=float(o.entropy_coef), critic_coef=float(o.critic_coef),
                               max_grad_norm=float(o.max_grad_norm), gamma=float(o.gamma), lmbda=float(o.lmbda),
+                              critic_warmup_rounds=int(o.critic_warmup_rounds),
                               generator=torch.Generator().manual_seed(self.seed))
         collector = d.make_collector(actor, **self.collector_devices())
         trainer = RoundTrainer(collector, updater, iterations=int(self.cfg.trainer.iterations))

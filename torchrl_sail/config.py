@@ -412,6 +412,7 @@ class GAILOptions(Options):
     max_grad_norm: float = _opt(0.5, gt=0.0)
     gamma: float = _opt(0.99, ge=0.0, le=1.0, doc="GAE's discount")
     lmbda: float = _opt(0.95, ge=0.0, le=1.0, doc="GAE's lambda")
+    critic_warmup_rounds: int = _opt(0, ge=0, doc="the first rounds' PPO epochs train only the critic")
     device: str = _opt("cpu", doc="where the actor, the critics and the updates run: cpu | cuda[:N]")
     collector_device: Optional[str] = _opt(None, doc="where collected batches are stored (null: device); "
                                                      "the environments step on the CPU")

@@ -77,6 +77,9 @@ class GAILUpdater:
         policy_lr (float): Adam's learning rate for the actor and the critic.
         clip_epsilon, entropy_coef, critic_coef, max_grad_norm: PPO's usual knobs.
         gamma, lmbda: GAE's discount and trace.
+        critic_warmup_rounds (int): the first rounds' PPO epochs update only the critic (the
+            discriminator trains from the first round), so an untrained value function does not
+            push a warm-started actor around with noise advantages.
         generator (torch.Generator, optional): draws the demonstration batches and minibatches.
 
     Examples:
@@ -104,7 +107,8 @@ class GAILUpdater:
                  disc_steps: int = 1, disc_batch: int = 256, disc_lr: float = 3e-4, grad_penalty: float = 0.0,
                  ppo_epochs: int = 4, ppo_minibatch: int = 256, policy_lr: float = 3e-4, clip_epsilon: float = 0.2,
                  entropy_coef: float = 0.0, critic_coef: float = 0.5, max_grad_norm: float = 0.5,
-                 gamma: float = 0.99, lmbda: float = 0.95, generator: torch.Generator | None = None) -> None:
+                 gamma: float = 0.99, lmbda: float = 0.95, critic_warmup_rounds: int = 0,
+                 generator: torch.Generator | None = None) -> None:
         if reward not in GAIL_REWARDS:
             raise ValueError(f"reward must be one of {GAIL_REWARDS}, got {reward!r}")
         for name, value in (("disc_steps", disc_steps), ("disc_batch", disc_batch), ("ppo_epochs", ppo_epochs),
@@ -113,6 +117,8 @@ class GAILUpdater:
                 raise ValueError(f"{name} must be >= 1, got {value}")
         if grad_penalty < 0:
             raise ValueError(f"grad_penalty must be >= 0, got {grad_penalty}")
+        if int(critic_warmup_rounds) < 0:
+            raise ValueError(f"critic_warmup_rounds must be >= 0, got {critic_warmup_rounds}")
         if demonstrations.batch_size.numel() == 0:
             raise ValueError("GAILUpdater: the demonstrations are empty")
         demos = demonstrations.reshape(-1)
@@ -128,6 +134,7 @@ class GAILUpdater:
         self.disc_steps, self.disc_batch = int(disc_steps), int(disc_batch)
         self.ppo_epochs, self.ppo_minibatch = int(ppo_epochs), int(ppo_minibatch)
         self.max_grad_norm = float(max_grad_norm)
+        self.critic_warmup_rounds, self.rounds = int(critic_warmup_rounds), 0
         self.gail_loss = GAILLoss(discriminator, use_grad_penalty=grad_penalty > 0, gp_lambda=float(grad_penalty))
         self.ppo_loss = ClipPPOLoss(actor, critic, clip_epsilon=float(clip_epsilon), entropy_bonus=entropy_coef > 0,
                                     entropy_coeff=float(entropy_coef) if entropy_coef > 0 else None,
@@ -177,7 +184,7 @@ class GAILUpdater:
         self.ppo_loss.value_estimator(batch)
         return batch
 
-    def ppo_epoch(self, flat: TensorDictBase) -> dict:
+    def ppo_epoch(self, flat: TensorDictBase, critic_only: bool = False) -> dict:
         n, mb = flat.numel(), self.ppo_minibatch
         perm = torch.randperm(n, generator=self.generator).to(flat.device)
         sums: dict = {}
@@ -185,7 +192,7 @@ class GAILUpdater:
         for start in range(0, n, mb):
             part = flat[perm[start:start + mb]]
             losses = self.ppo_loss(part)
-            total = sum(v for k, v in losses.items() if k.startswith("loss_"))
+            total = losses["loss_critic"] if critic_only else sum(v for k, v in losses.items() if k.startswith("loss_"))
             self.policy_optimizer.zero_grad(set_to_none=True)
             total.backward()
             torch.nn.utils.clip_grad_norm_(self.ppo_loss.parameters(), self.max_grad_norm)
@@ -211,15 +218,18 @@ class GAILUpdater:
                        reward_mean=labelled.get(("next", "reward")).mean(),
                        env_reward_mean=labelled.get(("next", "env_reward")).float().mean())
         flat = labelled.reshape(-1)
+        critic_only = self.rounds < self.critic_warmup_rounds
         for _ in range(self.ppo_epochs):
-            metrics.update(self.ppo_epoch(flat))
+            metrics.update(self.ppo_epoch(flat, critic_only=critic_only))
+        self.rounds += 1
         return {k: float(v) for k, v in metrics.items()}
 
     # --------------------------------------------------------------- state
     def state_dict(self) -> dict:
         return {"gail_loss": self.gail_loss.state_dict(), "ppo_loss": self.ppo_loss.state_dict(),
                 "disc_optimizer": self.disc_optimizer.state_dict(),
-                "policy_optimizer": self.policy_optimizer.state_dict(), "generator": self.generator.get_state()}
+                "policy_optimizer": self.policy_optimizer.state_dict(), "generator": self.generator.get_state(),
+                "rounds": self.rounds}
 
     def load_state_dict(self, state: dict) -> None:
         self.gail_loss.load_state_dict(state["gail_loss"])
@@ -227,3 +237,4 @@ class GAILUpdater:
         self.disc_optimizer.load_state_dict(state["disc_optimizer"])
         self.policy_optimizer.load_state_dict(state["policy_optimizer"])
         self.generator.set_state(state["generator"])
+        self.rounds = int(state.get("rounds", 0))  # checkpoints before critic_warmup_rounds had no count

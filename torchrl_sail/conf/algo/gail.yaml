@@ -19,6 +19,7 @@ algo:
   max_grad_norm: 0.5
   gamma: 0.99           # GAE
   lmbda: 0.95
+  critic_warmup_rounds: 0  # the first rounds' PPO epochs train only the critic (protects a BC start)
   device: cpu           # the actor, critics and updates: cpu | cuda[:N]
   collector_device: null  # where collected batches are stored (null: device); envs step on the CPU
 resume: false           # continue from <run dir>/checkpoint.pt (same hydra.run.dir)
