@@ -430,6 +430,8 @@ def plot_compare(table: dict, path: str, references: dict[str, float] | None = N
         for name, value in (references or {}).items() if k == 0 else ():
             ax.axhline(value, ls="--", lw=1, color="grey")
             ax.annotate(name, (0, value), fontsize=8, color="grey", va="bottom")
+        if lim is None and tab["metric"].endswith("_rate"):  # a rate lives in [0, 1]: a 2-seed t band need not
+            lim = (0.0, 1.0)
         if lim is not None:
             ax.set_ylim(*lim)
         ax.set_xlabel("environment frames (millions)")
