@@ -135,18 +135,14 @@ class GymDomain(Domain):
                                       demonstrations=demos)
 
     def make_qvalue_net(self, demos):
-        from ..modules import make_mlp_qvalue
+        from ..modules import make_mlp_qvalue, spec_action_bounds
 
         spec = self.eval_env.action_spec
         if isinstance(spec, Categorical):
             raise ConfigError(f"algo=sqil on domain=gym needs continuous actions; {self.env_id} has discrete ones")
-        bounds = None
-        low, high = getattr(getattr(spec, "space", None), "low", None), getattr(getattr(spec, "space", None), "high", None)
-        if low is not None and high is not None and bool(torch.isfinite(low).all() and torch.isfinite(high).all()):
-            n = spec.shape[-1]  # Q reads the action as the bounded env executes it (the spec may carry a batch dim)
-            bounds = (low.float().cpu().reshape(-1)[-n:], high.float().cpu().reshape(-1)[-n:])
+        # Q reads the action as the bounded env executes it
         return make_mlp_qvalue(self.obs_dim, spec.shape[-1], tuple(self.opts.qvalue_hidden), demonstrations=demos,
-                               action_bounds=bounds)
+                               action_bounds=spec_action_bounds(spec))
 
     # ------------------------------------------------------- SAIL's pieces
     def make_grad_net(self, actor):

@@ -385,11 +385,11 @@ class WalkerDomain(Domain):
         return make_mlp_discriminator(OBS_DIM, ACT_DIM, tuple(self.opts.disc_hidden), demonstrations=demos)
 
     def make_qvalue_net(self, demos):
-        from ..modules import make_mlp_qvalue
+        from ..modules import make_mlp_qvalue, spec_action_bounds
 
-        # BipedalWalker's torques are clipped to [-1, 1] (HeldTorqueNoise clips after adding its noise)
+        # BipedalWalker's torques are clipped to the spec's [-1, 1] (HeldTorqueNoise clips after adding its noise)
         return make_mlp_qvalue(OBS_DIM, ACT_DIM, tuple(self.opts.qvalue_hidden), demonstrations=demos,
-                               action_bounds=(-1.0, 1.0))
+                               action_bounds=spec_action_bounds(WALKER_ACTION_SPEC))
 
     # ------------------------------------------------------- SAIL's pieces
     def make_grad_net(self, actor):

@@ -1,7 +1,7 @@
 """Networks: policies SAIL trains, gradient networks ``f_w``, and the peers' critics and discriminators."""
 from .grad_nets import TabularGradNet, find_tabular_grad_net, make_mlp_grad_net, make_tabular_grad_net
 from .exploration import HeldGaussianExploration
-from .critics import TabularValue, make_mlp_qvalue, make_mlp_value, make_tabular_value
+from .critics import TabularValue, make_mlp_qvalue, make_mlp_value, make_tabular_value, spec_action_bounds
 from .discriminators import (MLPDiscriminator, TabularDiscriminator, make_mlp_discriminator,
                              make_tabular_discriminator)
 from .standardize import Standardize
@@ -24,6 +24,7 @@ __all__ = [
     "make_mlp_discriminator",
     "make_mlp_grad_net",
     "make_mlp_qvalue",
+    "spec_action_bounds",
     "make_mlp_value",
     "make_tabular_actor",
     "make_tabular_discriminator",

@@ -15,7 +15,7 @@ from torchrl.modules import MLP
 
 from .standardize import Standardize, pair_inputs
 
-__all__ = ["TabularValue", "make_tabular_value", "make_mlp_value", "make_mlp_qvalue"]
+__all__ = ["TabularValue", "make_tabular_value", "make_mlp_value", "make_mlp_qvalue", "spec_action_bounds"]
 
 
 class TabularValue(nn.Module):
@@ -95,13 +95,38 @@ class _ConcatInputs(nn.Module):
         return self.net(self.input_norm(torch.cat([observation, action], -1)))
 
 
+def spec_action_bounds(spec) -> tuple[torch.Tensor, torch.Tensor] | None:
+    """``(low, high)`` of a TorchRL action spec's last dimension where they are finite (a ``Bounded``
+    box), else None: the ``action_bounds`` :func:`make_mlp_qvalue` takes. A batch dimension of the
+    spec is dropped.
+
+    Examples:
+        >>> from torchrl.data import Bounded, Unbounded
+        >>> from torchrl_sail.modules import spec_action_bounds
+        >>> [b.tolist() for b in spec_action_bounds(Bounded(-2.0, 2.0, shape=(1, 3)))]
+        [[-2.0, -2.0, -2.0], [2.0, 2.0, 2.0]]
+        >>> spec_action_bounds(Unbounded(shape=(3,))) is None
+        True
+    """
+    from torchrl.data import Bounded
+
+    if not isinstance(spec, Bounded):  # an Unbounded spec's box is +-float max, not a bound
+        return None
+    low, high = spec.space.low, spec.space.high
+    if not bool(torch.isfinite(low).all() and torch.isfinite(high).all()):
+        return None
+    n = spec.shape[-1]
+    return low.float().cpu().reshape(-1)[-n:], high.float().cpu().reshape(-1)[-n:]
+
+
 def make_mlp_qvalue(observation_dim: int, action_dim: int, hidden: Sequence[int] = (256, 256), *,
                     demonstrations=None, observation_key="observation", action_key="action",
                     action_bounds=None, device=None) -> TensorDictModule:
     """``Q(s, a) = mlp(standardise([s, a]))`` (ReLU) writing ``state_action_value``.
 
     ``demonstrations`` set the standardisation (their states' and actions' mean and std).
-    ``action_bounds=(low, high)`` (numbers or per-dimension tensors): ``Q`` reads the action
+    ``action_bounds=(low, high)`` (numbers or per-dimension tensors; :func:`spec_action_bounds`
+    reads them from an action spec): ``Q`` reads the action
     clipped to them, as an environment that clips its actions executes it. With an unbounded
     Gaussian actor this matters: without it ``Q`` extrapolates beyond the box, the actor
     follows, and the bootstrapped targets can diverge (a SQIL walker trial's Q loss went from
