@@ -1,5 +1,5 @@
 # Shared by walker_seeds.sh and reuse_walker.sh (sourced): runs in runs/ that survive a fresh checkout
-# through a committed copy in checkpoints/.
+# through a committed copy in checkpoints/, and their 1000-traversal evaluation.
 
 # restore_run RUN KEPT: bring back a kept run (finished, or with its checkpoint) into RUN; prints
 # "true" when RUN then has a checkpoint to resume from, else "false".
@@ -23,4 +23,13 @@ keep_run() {
   for d in .hydra logs policies; do
     if [ -d "$run/$d" ]; then rm -rf "$kept/$d" && cp -r "$run/$d" "$kept/$d"; fi
   done
+}
+
+# eval_run RUN OUT SEED EVAL_SEED: RUN's BC and SAIL policies on 1000 noisy walker traversals at evaluation seed
+# EVAL_SEED (mode=eval, no training) into OUT/results.json.
+eval_run() {
+  local run=$1 out=$2 seed=$3 eseed=$4
+  sail domain=walker algo=sail mode=eval seed="$seed" eval.episodes=1000 eval.seed="$eseed" \
+    'domain.eval_policies=[bc,sail]' domain.checkpoints.bc="$PWD/$run/bc_policy.pt" \
+    domain.checkpoints.sail="$PWD/$run/sail_policy.pt" trainer.progress=false hydra.run.dir="$out"
 }

@@ -58,9 +58,7 @@ for rs in $runs; do
       [ -f "$run/results.json" ] || { echo "r$ratio seed $seed: not finished ($run)"; continue; }
       ev=$((seed + 10000)); out=runs/reuse_walker/eval_r${ratio}_seed${seed}_eval$ev
       if [ -f "$out/results.json" ]; then echo "r$ratio seed $seed: evaluated ($out/results.json)"; continue; fi
-      sail domain=walker algo=sail mode=eval seed="$seed" eval.episodes=1000 'domain.eval_policies=[bc,sail]' \
-        domain.checkpoints.bc="$PWD/$run/bc_policy.pt" domain.checkpoints.sail="$PWD/$run/sail_policy.pt" \
-        trainer.progress=false hydra.run.dir="$out"
+      eval_run "$run" "$out" "$seed" "$ev"
       ;;
     keep)
       [ -d "$run" ] || { echo "r$ratio seed $seed: no run in $run"; continue; }

@@ -40,9 +40,7 @@ for s in $seeds; do
     eval)
       [ -f "$run/results.json" ] || { echo "seed $s: not finished"; continue; }
       for eseed in $((s + 10000)) 20000; do
-        sail domain=walker algo=sail mode=eval seed="$s" eval.episodes=1000 eval.seed=$eseed "domain.eval_policies=[bc,sail]" \
-          domain.checkpoints.bc="$PWD/$run/bc_policy.pt" domain.checkpoints.sail="$PWD/$run/sail_policy.pt" \
-          hydra.run.dir="runs/walker5/eval_seed${s}_eval${eseed}"
+        eval_run "$run" "runs/walker5/eval_seed${s}_eval${eseed}" "$s" "$eseed"
       done
       ;;
     *) echo "usage: $0 run|keep|eval [SEEDS]" >&2; exit 2 ;;
