@@ -30,20 +30,12 @@ import sys
 import _common  # noqa: F401  (puts the checkout on sys.path)
 import torch
 from _common import interleaved, machine_line, print_table
-from tensordict import TensorDict
+from bench_td_neural import ACT, ITER, MB, OBS, STD, make_batches
 
 from torchrl_sail.modules import make_gaussian_actor, make_mlp_grad_net
 from torchrl_sail.objectives import StateDistGradLoss
 from torchrl_sail.scores import num_parameters
 from torchrl_sail.updaters import FlatMLPTD, MinibatchTD
-
-OBS, ACT, ITER, MB = 24, 4, 1520, 16
-
-
-def iteration_batch(gen: torch.Generator) -> TensorDict:
-    x = torch.randn(ITER, OBS, generator=gen)
-    return TensorDict({"observation": x, "action": torch.randn(ITER, ACT, generator=gen).clamp(-1, 1),
-                       "next": {"observation": x + 0.1 * torch.randn(ITER, OBS, generator=gen)}}, [ITER])
 
 
 def make_f(P: int, device: torch.device, seed: int = 1):
@@ -72,10 +64,10 @@ def main() -> None:
     print(f"device: {torch.cuda.get_device_name(dev) if dev.type == 'cuda' else 'cpu (a dry run)'}, "
           f"torch {torch.__version__}")
     torch.manual_seed(0)
-    actor_cpu = make_gaussian_actor(OBS, ACT, hidden=(100,), std=0.1)
+    actor_cpu = make_gaussian_actor(OBS, ACT, hidden=(100,), std=STD)
     actor_gpu = copy.deepcopy(actor_cpu).to(dev)
     P = num_parameters(actor_cpu)
-    batch_cpu = iteration_batch(torch.Generator().manual_seed(0))
+    batch_cpu = torch.cat(make_batches(ITER // MB, MB, torch.Generator().manual_seed(0)))  # bench_td_neural's iteration
     batch_gpu = batch_cpu.to(dev)
 
     # the recorded step must compute the eager one's update
