@@ -33,3 +33,14 @@ eval_run() {
     'domain.eval_policies=[bc,sail]' domain.checkpoints.bc="$PWD/$run/bc_policy.pt" \
     domain.checkpoints.sail="$PWD/$run/sail_policy.pt" trainer.progress=false hydra.run.dir="$out"
 }
+
+# eval_best RUN OUT SEED EVAL_SEED: choose RUN's best policy snapshot by its training-time evaluations
+# (python -m torchrl_sail.best_snapshot: lowest failure rate over a window of 3 evaluations) and run it
+# on 1000 noisy traversals at EVAL_SEED into OUT/results.json (policies.sail_best).
+eval_best() {
+  local run=$1 out=$2 seed=$3 eseed=$4
+  python -m torchrl_sail.best_snapshot "$run"
+  sail domain=walker algo=sail mode=eval seed="$seed" eval.episodes=1000 eval.seed="$eseed" \
+    'domain.eval_policies=[sail_best]' domain.checkpoints.sail_best="$PWD/$run/sail_best_policy.pt" \
+    trainer.progress=false hydra.run.dir="$out"
+}

@@ -9,6 +9,9 @@
 #   scripts/reuse_walker.sh eval [RUNS]   each finished run's BC and SAIL policies on 1000 noisy traversals at
 #                                         evaluation seed S + 10000 (the on-policy seeds' traversals) into
 #                                         runs/reuse_walker/eval_rRATIO_seedS_evalE/ (keep copies it)
+#   scripts/reuse_walker.sh best [RUNS]   each finished run's best snapshot by its training-time evaluations
+#                                         (python -m torchrl_sail.best_snapshot) on the same 1000 traversals, into
+#                                         runs/reuse_walker/best_rRATIO_seedS_evalE/ (keep copies it)
 #   scripts/reuse_walker.sh table         python -m torchrl_sail.aggregate runs/reuse_walker --compare
 #                                         --metric failure_rate --lower-better, and docs/reuse_walker.png with
 #                                         failure and success rate against frames (with the on-policy seeds of
@@ -60,21 +63,29 @@ for rs in $runs; do
       if [ -f "$out/results.json" ]; then echo "r$ratio seed $seed: evaluated ($out/results.json)"; continue; fi
       eval_run "$run" "$out" "$seed" "$ev"
       ;;
+    best)
+      [ -f "$run/results.json" ] || { echo "r$ratio seed $seed: not finished ($run)"; continue; }
+      ev=$((seed + 10000)); out=runs/reuse_walker/best_r${ratio}_seed${seed}_eval$ev
+      if [ -f "$out/results.json" ]; then echo "r$ratio seed $seed: evaluated ($out/results.json)"; continue; fi
+      eval_best "$run" "$out" "$seed" "$ev"
+      ;;
     keep)
       [ -d "$run" ] || { echo "r$ratio seed $seed: no run in $run"; continue; }
-      ev=$((seed + 10000)); evdir=runs/reuse_walker/eval_r${ratio}_seed${seed}_eval$ev
-      if [ -f "$evdir/results.json" ]; then
-        mkdir -p "checkpoints/reuse_walker/${evdir##*/}" && cp "$evdir/results.json" "checkpoints/reuse_walker/${evdir##*/}/"
-      fi
+      ev=$((seed + 10000))
+      for evdir in runs/reuse_walker/eval_r${ratio}_seed${seed}_eval$ev runs/reuse_walker/best_r${ratio}_seed${seed}_eval$ev; do
+        if [ -f "$evdir/results.json" ]; then
+          mkdir -p "checkpoints/reuse_walker/${evdir##*/}" && cp "$evdir/results.json" "checkpoints/reuse_walker/${evdir##*/}/"
+        fi
+      done
       files="checkpoint.pt bc_policy.pt sail_policy.pt results.json app.log fig3.png"
       if [ -f "$run/results.json" ]; then  # finished: the 25 MB checkpoint (its replay buffer) is not kept
-        files="bc_policy.pt sail_policy.pt results.json app.log fig3.png"
+        files="bc_policy.pt sail_policy.pt sail_best_policy.pt best_snapshot.json results.json app.log fig3.png"
         rm -f "$kept/checkpoint.pt"
       fi
       # shellcheck disable=SC2086
       keep_run "$run" "$kept" $files
       echo "r$ratio seed $seed: kept in $kept ($(du -sh "$kept" | cut -f1))"
       ;;
-    *) echo "usage: $0 run|eval|keep|table [RATIO:SEED ...]" >&2; exit 2 ;;
+    *) echo "usage: $0 run|eval|best|keep|table [RATIO:SEED ...]" >&2; exit 2 ;;
   esac
 done

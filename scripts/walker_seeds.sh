@@ -9,6 +9,9 @@
 #   scripts/walker_seeds.sh eval [SEEDS]   1000 noisy traversals of each finished seed's BC and SAIL
 #                                          policies, at evaluation seeds S + 10000 and 20000; then
 #                                          python -m torchrl_sail.aggregate runs/walker5 --walker
+#   scripts/walker_seeds.sh best [SEEDS]   the same for each finished seed's best snapshot by its training-time
+#                                          evaluations (python -m torchrl_sail.best_snapshot), into
+#                                          runs/walker5/best_seedS_evalE/
 #                                          prints the table per seed and the mean +- 95% CI over seeds
 #
 # One seed is about 22.8M frames: 3-5 h on a 2-core machine (Box2D bounds it). runs/ is ignored by git;
@@ -34,7 +37,8 @@ for s in $seeds; do
       ;;
     keep)
       [ -d "$run" ] || { echo "seed $s: no run in $run"; continue; }
-      keep_run "$run" "$kept" checkpoint.pt bc_policy.pt sail_policy.pt results.json app.log
+      keep_run "$run" "$kept" checkpoint.pt bc_policy.pt sail_policy.pt sail_best_policy.pt best_snapshot.json \
+        results.json app.log
       echo "seed $s: kept in $kept ($(du -sh "$kept" | cut -f1))"
       ;;
     eval)
@@ -43,6 +47,12 @@ for s in $seeds; do
         eval_run "$run" "runs/walker5/eval_seed${s}_eval${eseed}" "$s" "$eseed"
       done
       ;;
-    *) echo "usage: $0 run|keep|eval [SEEDS]" >&2; exit 2 ;;
+    best)
+      [ -f "$run/results.json" ] || { echo "seed $s: not finished"; continue; }
+      for eseed in $((s + 10000)) 20000; do
+        eval_best "$run" "runs/walker5/best_seed${s}_eval${eseed}" "$s" "$eseed"
+      done
+      ;;
+    *) echo "usage: $0 run|keep|eval|best [SEEDS]" >&2; exit 2 ;;
   esac
 done

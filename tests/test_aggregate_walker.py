@@ -49,3 +49,18 @@ def test_cli_writes_the_table_and_fails_clearly_without_walker_evaluations(tmp_p
     write(empty, "race", 0, 10000, (1, 1), domain="racetrack")
     assert main([str(empty), "--walker"]) == 2
     assert "no walker evaluation" in capsys.readouterr().err
+
+
+def test_a_best_snapshot_evaluation_is_its_own_row_beside_the_final_sail(tmp_path):
+    write(tmp_path, "own0", 0, 10000, (80, 190))
+    d = tmp_path / "best0"
+    d.mkdir()
+    best = {"failure_rate": 0.05, "success_rate": 0.9, "timeouts": 50, "return_mean": 260.0, "falls": 50,
+            "reached_end": 900, "episodes": 1000, "eval_seed": 10000}
+    (d / "results.json").write_text(json.dumps({"domain": "walker", "mode": "eval", "config": {"seed": 0},
+                                                "policies": {"sail_best": best}}))
+    table = walker_seed_table(collect_runs(str(tmp_path)))
+    by = {r["policy"]: r for r in table["rows"]}
+    assert by["sail"]["falls"] == 190 and by["sail_best"]["falls"] == 50  # neither overwrites the other
+    assert main([str(tmp_path), "--walker"]) == 0
+    assert "| 0 | 10000 | SAIL, best snapshot | 50 / 1000 (0.050)" in (tmp_path / "walker_seeds.md").read_text()

@@ -231,11 +231,15 @@ def plot_fig2(rows: list[dict], path: str, ylim: tuple[float, float] | None = No
 _WALKER_METRICS = ("failure_rate", "success_rate", "timeouts", "return_mean")
 
 
+#: The walker policies --walker tabulates, and their names in its tables.
+_WALKER_POLICY_LABELS = {"bc": "BC", "sail": "SAIL", "sail_best": "SAIL, best snapshot"}
+
+
 def walker_seed_table(runs: list[dict], min_episodes: int = 1000) -> dict:
     """Walker evaluations per (training seed, evaluation set, policy) and their mean +- CI over training seeds.
 
-    Only BC and SAIL evaluations of at least ``min_episodes`` traversals count; a
-    repeated (training seed, evaluation seed, policy) keeps the last one read.
+    Only evaluations of BC, SAIL and SAIL's best snapshot (``sail_best``, from
+    :mod:`torchrl_sail.best_snapshot`) of at least ``min_episodes`` traversals count; a repeated (training seed, evaluation seed, policy) keeps the last one read.
     Returns ``{"rows": [...], "summary": [...]}``; an evaluation set is ``"own"`` when its
     seed is the training seed + 10000, else its seed.
     """
@@ -245,7 +249,7 @@ def walker_seed_table(runs: list[dict], min_episodes: int = 1000) -> dict:
             continue
         seed = run.get("config", {}).get("seed")
         for name, pol in run.get("policies", {}).items():
-            if name not in ("bc", "sail") or int(pol.get("episodes", 0)) < min_episodes or seed is None:
+            if name not in _WALKER_POLICY_LABELS or int(pol.get("episodes", 0)) < min_episodes or seed is None:
                 continue
             eval_seed = pol.get("eval_seed")
             if eval_seed is None:
@@ -268,14 +272,14 @@ def walker_markdown(table: dict) -> str:
     lines = ["| training seed | evaluation seed | policy | falls (failure rate) | reached the end (success rate) "
              "| timeouts | mean return |", "|---|---|---|---|---|---|---|"]
     for r in table["rows"]:
-        lines.append(f"| {r['seed']} | {r['eval_seed']} | {r['policy'].upper() if r['policy'] == 'bc' else 'SAIL'} "
+        lines.append(f"| {r['seed']} | {r['eval_seed']} | {_WALKER_POLICY_LABELS[r['policy']]} "
                      f"| {r['falls']} / {r['episodes']} ({r['failure_rate']:.3f}) | {r['reached_end']} "
                      f"({r['success_rate']:.3f}) | {r['timeouts']} | {r['return_mean']:.1f} |")
     lines += ["", "| evaluation set | policy | training seeds | failure rate | success rate | timeouts | mean return |",
               "|---|---|---|---|---|---|---|"]
     for r in table["summary"]:
         label = "each seed's own (seed + 10000)" if r["eval_set"] == "own" else f"common, seed {r['eval_set']}"
-        lines.append(f"| {label} | {r['policy'].upper() if r['policy'] == 'bc' else 'SAIL'} | "
+        lines.append(f"| {label} | {_WALKER_POLICY_LABELS[r['policy']]} | "
                      f"{','.join(map(str, r['seeds']))} | {_fmt(*r['failure_rate'])} | {_fmt(*r['success_rate'])} | "
                      f"{_fmt(*r['timeouts'])} | {_fmt(*r['return_mean'])} |")
     return "\n".join(lines) + "\n"

@@ -449,7 +449,7 @@ class WalkerDomain(Domain):
         """``mode=eval``: the failure rates of the shipped (or given) checkpoints, no training."""
         ck = self.opts.checkpoints
         paths = {"bc": str(ck.bc), "sail": str(ck.sail), "oracle": str(ck.oracle), "gail": str(ck.gail),
-                 "sqil": str(ck.sqil)}
+                 "sqil": str(ck.sqil), "sail_best": str(ck.sail_best)}
         results = {"domain": self.name, "mode": "eval", "checkpoints": {}, "policies": {}}
         for name in [str(w) for w in self.opts.eval_policies]:
             if not paths[name]:
