@@ -1,0 +1,47 @@
+"""Means of a run's training scalars over blocks of iterations, runs side by side.
+
+    python scripts/train_log_means.py RUN [RUN ...] [--scalars loss_likelihood loss_state] [--block 1000]
+
+Reads TorchRL's CSVLogger files ``RUN/logs/scalars/train/<name>.csv`` (rows ``iteration,value``)
+and prints one line per block of ``--block`` iterations: the mean of each scalar in each run.
+The README's account of the walker's late drift (issue 14) was made with it.
+"""
+from __future__ import annotations
+
+import argparse
+import csv
+import os
+import sys
+
+
+def read_scalar(run: str, name: str) -> dict[int, float]:
+    path = os.path.join(run, "logs", "scalars", "train", f"{name}.csv")
+    if not os.path.exists(path):
+        have = sorted(f[:-4] for f in os.listdir(os.path.dirname(path))) if os.path.isdir(os.path.dirname(path)) else []
+        raise SystemExit(f"{path}: no such log (the run logs: {have or 'nothing under logs/scalars/train'})")
+    with open(path) as fh:
+        return {int(float(row[0])): float(row[1]) for row in csv.reader(fh) if row}
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("runs", nargs="+")
+    parser.add_argument("--scalars", nargs="+", default=["loss_likelihood", "loss_state"])
+    parser.add_argument("--block", type=int, default=1000)
+    args = parser.parse_args(argv)
+    data = {(r, s): read_scalar(r, s) for r in args.runs for s in args.scalars}
+    last = max(max(d, default=0) for d in data.values())
+    cols = [(r, s) for r in args.runs for s in args.scalars]
+    print("| iterations | " + " | ".join(f"{os.path.basename(os.path.normpath(r))} {s}" for r, s in cols) + " |")
+    print("|---|" + "---|" * len(cols))
+    for lo in range(0, last + 1, args.block):
+        cells = []
+        for key in cols:
+            vals = [v for it, v in data[key].items() if lo <= it < lo + args.block]
+            cells.append(f"{sum(vals) / len(vals):.4g}" if vals else "")
+        print(f"| {lo}-{lo + args.block - 1} | " + " | ".join(cells) + " |")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
