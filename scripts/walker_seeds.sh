@@ -7,7 +7,8 @@
 #                                          and SAIL policies, the config, the logs) into checkpoints/walker5/
 #                                          so a later session, on a fresh checkout, resumes from them
 #   scripts/walker_seeds.sh eval [SEEDS]   1000 noisy traversals of each finished seed's BC and SAIL
-#                                          policies, at evaluation seeds S + 10000 and 20000; then
+#                                          policies (seed 1: the shipped ones), at evaluation seeds S + 10000
+#                                          and 20000, each skipped once its results.json exists; then
 #                                          python -m torchrl_sail.aggregate runs/walker5 --walker
 #   scripts/walker_seeds.sh best [SEEDS]   the same for each finished seed's best snapshot by its training-time
 #                                          evaluations (python -m torchrl_sail.best_snapshot), into
@@ -42,9 +43,16 @@ for s in $seeds; do
       echo "seed $s: kept in $kept ($(du -sh "$kept" | cut -f1))"
       ;;
     eval)
-      [ -f "$run/results.json" ] || { echo "seed $s: not finished"; continue; }
+      src=$run
+      if [ "$s" = 1 ] && [ ! -f "$run/results.json" ]; then
+        src=torchrl_sail/assets/walker  # seed 1 is the shipped run: its BC and SAIL policies
+      elif [ ! -f "$run/results.json" ]; then
+        echo "seed $s: not finished"; continue
+      fi
       for eseed in $((s + 10000)) 20000; do
-        eval_run "$run" "runs/walker5/eval_seed${s}_eval${eseed}" "$s" "$eseed"
+        out=runs/walker5/eval_seed${s}_eval${eseed}
+        if [ -f "$out/results.json" ]; then echo "seed $s: evaluated at $eseed ($out)"; continue; fi
+        eval_run "$src" "$out" "$s" "$eseed"
       done
       ;;
     best)
