@@ -4,7 +4,8 @@
 #   scripts/walker_seeds.sh run  [SEEDS]   train each seed in turn (default "0 2 3 4"; seed 1 is the
 #                                          shipped run), resuming from its kept checkpoint if there is one
 #   scripts/walker_seeds.sh keep [SEEDS]   copy each run's small files (checkpoint.pt about 2 MB, the BC
-#                                          and SAIL policies, the config, the logs) into checkpoints/walker5/
+#                                          and SAIL policies, the config, the logs, the 1000-traversal evaluations'
+#                                          results.json) into checkpoints/walker5/
 #                                          so a later session, on a fresh checkout, resumes from them
 #   scripts/walker_seeds.sh eval [SEEDS]   1000 noisy traversals of each finished seed's BC and SAIL
 #                                          policies (seed 1: the shipped ones), at evaluation seeds S + 10000
@@ -40,6 +41,11 @@ for s in $seeds; do
       [ -d "$run" ] || { echo "seed $s: no run in $run"; continue; }
       keep_run "$run" "$kept" checkpoint.pt bc_policy.pt sail_policy.pt sail_best_policy.pt best_snapshot.json \
         results.json app.log
+      for evdir in runs/walker5/eval_seed${s}_eval* runs/walker5/best_seed${s}_eval*; do  # the 1000-traversal tables
+        if [ -f "$evdir/results.json" ]; then
+          mkdir -p "checkpoints/walker5/${evdir##*/}" && cp "$evdir/results.json" "checkpoints/walker5/${evdir##*/}/"
+        fi
+      done
       echo "seed $s: kept in $kept ($(du -sh "$kept" | cut -f1))"
       ;;
     eval)
