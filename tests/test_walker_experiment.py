@@ -287,6 +287,14 @@ def test_app_trains_bc_and_sail_and_writes_fig3(tmp_path, monkeypatch):
     assert meta["iteration"] == 3
     # SAIL moved the policy away from its BC start
     assert not torch.equal(gaussian_mlp(bc).net[0].weight, gaussian_mlp(sail).net[0].weight)
+    # the run's snapshots are what best_snapshot reads: equal evaluations keep the earliest, a loadable policy
+    from torchrl_sail.best_snapshot import select_best_snapshot
+
+    rec = select_best_snapshot(str(tmp_path))
+    assert (rec["policy"], rec["iteration"], rec["evaluations"]) == ("sail", 0, 3)
+    best, best_meta = load_walker_policy(str(tmp_path / "sail_best_policy.pt"))
+    assert best_meta["iteration"] == 0
+    assert torch.equal(gaussian_mlp(best).net[0].weight, gaussian_mlp(bc).net[0].weight)
 
 
 def test_app_rejects_unknown_collector_and_algo(tmp_path):
