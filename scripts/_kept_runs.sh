@@ -35,7 +35,7 @@ eval_run() {
 }
 
 # eval_best RUN OUT SEED EVAL_SEED: choose RUN's best policy snapshot by its training-time evaluations
-# (python -m torchrl_sail.best_snapshot: lowest failure rate over a window of 3 evaluations) and run it
+# (python -m torchrl_sail.best_snapshot: highest success rate over a window of 3 evaluations) and run it
 # on 1000 noisy traversals at EVAL_SEED into OUT/results.json (policies.sail_best).
 eval_best() {
   local run=$1 out=$2 seed=$3 eseed=$4

@@ -9,36 +9,50 @@ import pytest
 from torchrl_sail.best_snapshot import SnapshotSelectionError, choose_iteration, main, select_best_snapshot
 
 
-def _history(values, step=500):
-    return [{"iteration": i * step, "frames": i * step * 384, "failure_rate": v, "success_rate": 1 - v}
-            for i, v in enumerate(values)]
+def _history(values, step=500, success=None):
+    success = [1 - v for v in values] if success is None else success
+    return [{"iteration": i * step, "frames": i * step * 384, "failure_rate": v, "success_rate": w}
+            for i, (v, w) in enumerate(zip(values, success))]
+
+
+FALLS = {"metric": "failure_rate", "lower_better": True}  # the falls-only rule
 
 
 def test_the_window_passes_over_a_lucky_single_evaluation():
     # one lucky 0.0 among 0.12s, and a steady stretch of 0.03-0.05 later
     hist = _history([0.10, 0.12, 0.0, 0.12, 0.10, 0.05, 0.03, 0.04, 0.10])
-    assert choose_iteration(hist, window=1) == (1000, 0.0)
-    it, mean = choose_iteration(hist, window=3)
+    assert choose_iteration(hist, window=1, **FALLS) == (1000, 0.0)
+    it, mean = choose_iteration(hist, window=3, **FALLS)
     assert it == 3000 and mean == pytest.approx(0.04)  # (0.05 + 0.03 + 0.04) / 3
 
 
 def test_ties_keep_the_earlier_iteration_and_higher_better_flips_the_order():
     hist = _history([0.2, 0.1, 0.2, 0.1, 0.2])
-    assert choose_iteration(hist, window=1)[0] == 500
-    assert choose_iteration(hist, metric="success_rate", lower_better=False, window=1)[0] == 500
-    assert choose_iteration(hist, window=1, lower_better=False)[0] == 0
+    assert choose_iteration(hist, window=1, **FALLS)[0] == 500
+    assert choose_iteration(hist, window=1)[0] == 500  # success 0.9 there, first
+    assert choose_iteration(hist, metric="failure_rate", window=1, lower_better=False)[0] == 0
 
 
 def test_the_window_is_cut_at_the_ends_of_the_history():
     hist = _history([0.0, 0.3, 0.3, 0.3])
-    assert choose_iteration(hist, window=3) == (0, pytest.approx(0.15))
+    assert choose_iteration(hist, window=3, **FALLS) == (0, pytest.approx(0.15))
 
 
 def test_only_iterations_with_a_snapshot_can_be_chosen():
     hist = _history([0.3, 0.0, 0.3])
-    assert choose_iteration(hist, window=1, available={0, 1000})[0] == 0
+    assert choose_iteration(hist, window=1, available={0, 1000}, **FALLS)[0] == 0
     with pytest.raises(SnapshotSelectionError, match="no evaluated iteration has a kept policy snapshot"):
         choose_iteration(hist, window=1, available={7})
+
+
+def test_the_default_rule_does_not_choose_walkers_that_stand_still():
+    """A policy that stands until the time limit never falls: the falls-only rule picks it, the default
+    (highest success rate, i.e. reached the end) does not (the walker's sail_reuse seed 2 did exactly this)."""
+    falls = [0.20, 0.10, 0.09, 0.10, 0.15, 0.05, 0.03, 0.02, 0.03]
+    success = [0.80, 0.90, 0.91, 0.88, 0.60, 0.20, 0.02, 0.00, 0.00]  # the rest time out
+    hist = _history(falls, success=success)
+    assert choose_iteration(hist, **FALLS)[0] == 4000  # (0.02 + 0.03) / 2, the window cut at the end
+    assert choose_iteration(hist) == (1000, pytest.approx((0.90 + 0.91 + 0.88) / 3))
 
 
 @pytest.mark.parametrize("window", [0, 2, -3])
@@ -66,7 +80,7 @@ def _run_dir(tmp_path, values, names=("sail",), missing=()):
 
 def test_select_copies_the_chosen_snapshot_and_records_the_rule(tmp_path):
     run = _run_dir(tmp_path, [0.2, 0.1, 0.05, 0.06, 0.3], missing={1500})
-    rec = select_best_snapshot(str(run))
+    rec = select_best_snapshot(str(run), **FALLS)
     # window 3: 1000 -> (0.1+0.05+0.06)/3 = 0.07 is best; 1500's snapshot is missing anyway
     assert rec["iteration"] == 1000 and rec["frames"] == 1000 * 384
     assert (run / "sail_best_policy.pt").read_bytes() == b"sail@1000"
@@ -81,7 +95,7 @@ def test_several_policy_names_need_a_choice(tmp_path):
     run = _run_dir(tmp_path, [0.2, 0.1], names=("sail", "gail"))
     with pytest.raises(SnapshotSelectionError, match=r"\['gail', 'sail'\]: give --policy"):
         select_best_snapshot(str(run))
-    assert select_best_snapshot(str(run), policy="gail", window=1)["policy"] == "gail"
+    assert select_best_snapshot(str(run), policy="gail", window=1, **FALLS)["policy"] == "gail"
     assert (run / "gail_best_policy.pt").read_bytes() == b"gail@500"
     with pytest.raises(SnapshotSelectionError, match="no sqil_policy"):
         select_best_snapshot(str(run), policy="sqil")

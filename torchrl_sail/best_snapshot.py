@@ -2,16 +2,21 @@
 
 Usage::
 
-    python -m torchrl_sail.best_snapshot RUN_DIR [--metric failure_rate] [--higher-better] [--window 3]
+    python -m torchrl_sail.best_snapshot RUN_DIR [--metric success_rate] [--lower-better] [--window 3]
 
 A walker (or gym) run evaluates its policy every ``trainer.eval_interval`` iterations on
 traversals of its own (evaluation seed = training seed + 10001, disjoint from the test sets at
 seed + 10000 and 20000) and keeps each evaluated policy in ``policies/<name>_policy_<iteration>.pt``;
 ``results.json`` records the evaluations in ``history``. This command chooses the iteration
 whose evaluations were best, averaged over a centred window of ``--window`` consecutive
-evaluations (a single 100-traversal evaluation of a failure rate near 0.05 has a standard error
-of about 0.02, so the minimum of 30 of them mostly picks luck; the window trades that for a
-delay of a point or two), ties going to the earlier iteration. It copies that snapshot to
+evaluations (a single 100-traversal evaluation of a rate near 0.05 or 0.95 has a standard error
+of about 0.02, so the best of 30 of them mostly picks luck; the window trades that for a
+delay of a point or two), ties going to the earlier iteration.
+
+The default is the highest success rate (traversals that reached the end), not the lowest
+failure rate: a walker that stands still until the time limit never falls, and on the walker's
+``sail_reuse`` seed 2 the lowest-falls rule chose exactly such a policy (0.03 falls, no traversal
+finished). Pass ``--metric failure_rate --lower-better`` for the falls-only rule. It copies that snapshot to
 ``<name>_best_policy.pt`` and writes ``best_snapshot.json`` (the rule, the chosen iteration, its
 frames and the window's mean) beside it, both atomically.
 
@@ -38,7 +43,7 @@ class SnapshotSelectionError(ValueError):
     """The run cannot be searched for a best snapshot (no history, no snapshots, unknown metric)."""
 
 
-def choose_iteration(history: list[dict], metric: str = "failure_rate", lower_better: bool = True,
+def choose_iteration(history: list[dict], metric: str = "success_rate", lower_better: bool = False,
                      window: int = 3, available: set[int] | None = None) -> tuple[int, float]:
     """The iteration whose centred ``window`` of evaluations has the best mean ``metric``.
 
@@ -86,7 +91,7 @@ def _snapshots(run_dir: str, name: str | None) -> tuple[str, dict[int, str]]:
     return name, found[name]
 
 
-def select_best_snapshot(run_dir: str, metric: str = "failure_rate", lower_better: bool = True,
+def select_best_snapshot(run_dir: str, metric: str = "success_rate", lower_better: bool = False,
                          window: int = 3, policy: str | None = None) -> dict:
     """Choose and copy ``run_dir``'s best snapshot (see the module's docstring); returns the record."""
     path = os.path.join(run_dir, "results.json")
@@ -115,13 +120,13 @@ def select_best_snapshot(run_dir: str, metric: str = "failure_rate", lower_bette
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m torchrl_sail.best_snapshot", description=__doc__.split("\n")[1])
     parser.add_argument("run_dir", help="a finished training run (results.json and policies/)")
-    parser.add_argument("--metric", default="failure_rate", help="a key of results.json's history entries")
-    parser.add_argument("--higher-better", action="store_true", help="a larger metric is better (e.g. success_rate)")
+    parser.add_argument("--metric", default="success_rate", help="a key of results.json's history entries")
+    parser.add_argument("--lower-better", action="store_true", help="a smaller metric is better (e.g. failure_rate)")
     parser.add_argument("--window", type=int, default=3, help="odd number of consecutive evaluations averaged")
     parser.add_argument("--policy", default=None, help="snapshot name when policies/ holds several")
     args = parser.parse_args(argv)
     try:
-        rec = select_best_snapshot(args.run_dir, args.metric, not args.higher_better, args.window, args.policy)
+        rec = select_best_snapshot(args.run_dir, args.metric, args.lower_better, args.window, args.policy)
     except SnapshotSelectionError as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
