@@ -41,6 +41,7 @@ domain:
     oracle: ${sail_asset:walker/oracle_actor.pt}
     gail: ''
     sqil: ''
+    sail_best: ''
   exploration_hold: 8
   f_hidden:
   - 80
@@ -69,5 +70,6 @@ algo:
   first_state: restart
   td_impl: auto
   td_compile: false
+  td_cuda_graph: false
   td_minibatch: 16
 resume: true
