@@ -25,22 +25,26 @@ keep_run() {
   done
 }
 
-# eval_run RUN OUT SEED EVAL_SEED: RUN's BC and SAIL policies on 1000 noisy walker traversals at evaluation seed
-# EVAL_SEED (mode=eval, no training) into OUT/results.json.
-eval_run() {
-  local run=$1 out=$2 seed=$3 eseed=$4
+# walker_eval OUT SEED EVAL_SEED POLICIES [OVERRIDE ...]: mode=eval of the walker policies POLICIES (e.g.
+# "[bc,sail]") on 1000 noisy traversals at evaluation seed EVAL_SEED, no training, into OUT/results.json;
+# the OVERRIDEs name their checkpoints (domain.checkpoints.NAME=PATH).
+walker_eval() {
+  local out=$1 seed=$2 eseed=$3 policies=$4
+  shift 4
   sail domain=walker algo=sail mode=eval seed="$seed" eval.episodes=1000 eval.seed="$eseed" \
-    'domain.eval_policies=[bc,sail]' domain.checkpoints.bc="$PWD/$run/bc_policy.pt" \
-    domain.checkpoints.sail="$PWD/$run/sail_policy.pt" trainer.progress=false hydra.run.dir="$out"
+    "domain.eval_policies=$policies" "$@" trainer.progress=false hydra.run.dir="$out"
+}
+
+# eval_run RUN OUT SEED EVAL_SEED: RUN's BC and SAIL policies through walker_eval.
+eval_run() {
+  walker_eval "$2" "$3" "$4" "[bc,sail]" domain.checkpoints.bc="$PWD/$1/bc_policy.pt" \
+    domain.checkpoints.sail="$PWD/$1/sail_policy.pt"
 }
 
 # eval_best RUN OUT SEED EVAL_SEED: choose RUN's best policy snapshot by its training-time evaluations
 # (python -m torchrl_sail.best_snapshot: highest success rate over a window of 3 evaluations) and run it
-# on 1000 noisy traversals at EVAL_SEED into OUT/results.json (policies.sail_best).
+# through walker_eval (policies.sail_best in OUT/results.json).
 eval_best() {
-  local run=$1 out=$2 seed=$3 eseed=$4
-  python -m torchrl_sail.best_snapshot "$run"
-  sail domain=walker algo=sail mode=eval seed="$seed" eval.episodes=1000 eval.seed="$eseed" \
-    'domain.eval_policies=[sail_best]' domain.checkpoints.sail_best="$PWD/$run/sail_best_policy.pt" \
-    trainer.progress=false hydra.run.dir="$out"
+  python -m torchrl_sail.best_snapshot "$1"
+  walker_eval "$2" "$3" "$4" "[sail_best]" domain.checkpoints.sail_best="$PWD/$1/sail_best_policy.pt"
 }

@@ -39,7 +39,7 @@ if [ "$cmd" = table ]; then
     fi
   done
   python -m torchrl_sail.aggregate runs/reuse_walker --compare --metric failure_rate --lower-better \
-    --figure docs/reuse_walker.png --also-plot success_rate --ylim 0 0.5 --reference "on-policy SAIL seed 1, 22.8M frames=0.095"
+    --figure docs/reuse_walker.png --also-plot success_rate --ylim 0 0.5 --reference "on-policy SAIL seed 1, 22.8M frames (1000 traversals, this machine)=0.103"
   exit 0
 fi
 

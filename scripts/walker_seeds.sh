@@ -11,10 +11,10 @@
 #                                          policies (seed 1: the shipped ones), at evaluation seeds S + 10000
 #                                          and 20000, each skipped once its results.json exists; then
 #                                          python -m torchrl_sail.aggregate runs/walker5 --walker
+#                                          prints the table per seed and the mean +- 95% CI over seeds
 #   scripts/walker_seeds.sh best [SEEDS]   the same for each finished seed's best snapshot by its training-time
 #                                          evaluations (python -m torchrl_sail.best_snapshot), into
 #                                          runs/walker5/best_seedS_evalE/
-#                                          prints the table per seed and the mean +- 95% CI over seeds
 #
 # One seed is about 22.8M frames: 3-5 h on a 2-core machine (Box2D bounds it). runs/ is ignored by git;
 # checkpoints/walker5/ is committed. A finished run is marked by its results.json.
@@ -64,7 +64,9 @@ for s in $seeds; do
     best)
       [ -f "$run/results.json" ] || { echo "seed $s: not finished"; continue; }
       for eseed in $((s + 10000)) 20000; do
-        eval_best "$run" "runs/walker5/best_seed${s}_eval${eseed}" "$s" "$eseed"
+        out=runs/walker5/best_seed${s}_eval${eseed}
+        if [ -f "$out/results.json" ]; then echo "seed $s: best snapshot evaluated at $eseed ($out)"; continue; fi
+        eval_best "$run" "$out" "$s" "$eseed"
       done
       ;;
     *) echo "usage: $0 run|keep|eval|best [SEEDS]" >&2; exit 2 ;;

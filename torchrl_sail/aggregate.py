@@ -239,7 +239,8 @@ def walker_seed_table(runs: list[dict], min_episodes: int = 1000) -> dict:
     """Walker evaluations per (training seed, evaluation set, policy) and their mean +- CI over training seeds.
 
     Only evaluations of BC, SAIL and SAIL's best snapshot (``sail_best``, from
-    :mod:`torchrl_sail.best_snapshot`) of at least ``min_episodes`` traversals count; a repeated (training seed, evaluation seed, policy) keeps the last one read.
+    :mod:`torchrl_sail.best_snapshot`) of at least ``min_episodes`` traversals count; a
+    repeated (training seed, evaluation seed, policy) keeps the last one read.
     Returns ``{"rows": [...], "summary": [...]}``; an evaluation set is ``"own"`` when its
     seed is the training seed + 10000, else its seed.
     """

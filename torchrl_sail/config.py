@@ -248,8 +248,8 @@ class WalkerOptions(Options):
                                                       "loss (needs bc_holdout > 0)")
     eval_num_envs: int = _opt(16, ge=1)
     eval_workers: int = _opt(2, ge=1)
-    eval_policies: List[str] = _opt(["bc", "sail", "oracle"], each_choice=("bc", "sail", "oracle", "gail", "sqil",
-                                                                                "sail_best"))
+    eval_policies: List[str] = _opt(["bc", "sail", "oracle"],
+                                    each_choice=("bc", "sail", "oracle", "gail", "sqil", "sail_best"))
     checkpoints: WalkerCheckpoints = _sub(WalkerCheckpoints)
     # SAIL on the walker (conf/algo_domain/sail_walker.yaml)
     exploration_hold: Optional[int] = _opt(None, ge=1, doc="SAIL's exploration noise is held this many frames")
