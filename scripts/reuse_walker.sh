@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # Neural off-policy SAIL on the walker (issue 14, part 1): the sample-efficiency study, across sessions.
 #
-#   scripts/reuse_walker.sh run  [RUNS]   train each RATIO:SEED in turn (default "4:1 8:1 2:1 4:0 4:2 8:0 8:2 2:0 2:2"),
+#   scripts/reuse_walker.sh run  [RUNS]   train each RATIO:SEED[:FRAMES] in turn (FRAMES: algo.replay_frames, run
+#                                         folder rRATIO_fFRAMES_seedS; default 100000, folder rRATIO_seedS) (default "4:1 8:1 2:1 4:0 4:2 8:0 8:2 2:0 2:2"),
 #                                         resuming from its kept checkpoint if there is one
 #   scripts/reuse_walker.sh keep [RUNS]   copy each run's files (the policies, results, logs; for an unfinished run
 #                                         also checkpoint.pt, about 25 MB with its replay buffer) into
@@ -46,33 +47,34 @@ fi
 . scripts/_kept_runs.sh
 
 for rs in $runs; do
-  ratio=${rs%%:*}; seed=${rs##*:}
-  run=runs/reuse_walker/r${ratio}_seed$seed
-  kept=checkpoints/reuse_walker/r${ratio}_seed$seed
+  IFS=: read -r ratio seed frames <<< "$rs"
+  tag=r$ratio${frames:+_f$frames}; extra=${frames:+algo.replay_frames=$frames}
+  run=runs/reuse_walker/${tag}_seed$seed
+  kept=checkpoints/reuse_walker/${tag}_seed$seed
   case $cmd in
     run)
       resume=$(restore_run "$run" "$kept")
-      if [ -f "$run/results.json" ]; then echo "r$ratio seed $seed: finished ($run/results.json)"; continue; fi
-      echo "r$ratio seed $seed: $( [ $resume = true ] && echo resuming || echo starting ) in $run"
+      if [ -f "$run/results.json" ]; then echo "$tag seed $seed: finished ($run/results.json)"; continue; fi
+      echo "$tag seed $seed: $( [ $resume = true ] && echo resuming || echo starting ) in $run"
       sail $common seed="$seed" algo.replay_ratio="$ratio" domain.num_envs="$(envs_for "$ratio")" \
-        trainer.eval_interval="$(eval_every "$ratio")" hydra.run.dir="$run" resume=$resume
+        trainer.eval_interval="$(eval_every "$ratio")" $extra hydra.run.dir="$run" resume=$resume
       ;;
     eval)
-      [ -f "$run/results.json" ] || { echo "r$ratio seed $seed: not finished ($run)"; continue; }
-      ev=$((seed + 10000)); out=runs/reuse_walker/eval_r${ratio}_seed${seed}_eval$ev
-      if [ -f "$out/results.json" ]; then echo "r$ratio seed $seed: evaluated ($out/results.json)"; continue; fi
+      [ -f "$run/results.json" ] || { echo "$tag seed $seed: not finished ($run)"; continue; }
+      ev=$((seed + 10000)); out=runs/reuse_walker/eval_${tag}_seed${seed}_eval$ev
+      if [ -f "$out/results.json" ]; then echo "$tag seed $seed: evaluated ($out/results.json)"; continue; fi
       eval_run "$run" "$out" "$seed" "$ev"
       ;;
     best)
-      [ -f "$run/results.json" ] || { echo "r$ratio seed $seed: not finished ($run)"; continue; }
-      ev=$((seed + 10000)); out=runs/reuse_walker/best_r${ratio}_seed${seed}_eval$ev
-      if [ -f "$out/results.json" ]; then echo "r$ratio seed $seed: evaluated ($out/results.json)"; continue; fi
+      [ -f "$run/results.json" ] || { echo "$tag seed $seed: not finished ($run)"; continue; }
+      ev=$((seed + 10000)); out=runs/reuse_walker/best_${tag}_seed${seed}_eval$ev
+      if [ -f "$out/results.json" ]; then echo "$tag seed $seed: evaluated ($out/results.json)"; continue; fi
       eval_best "$run" "$out" "$seed" "$ev"
       ;;
     keep)
-      [ -d "$run" ] || { echo "r$ratio seed $seed: no run in $run"; continue; }
+      [ -d "$run" ] || { echo "$tag seed $seed: no run in $run"; continue; }
       ev=$((seed + 10000))
-      for evdir in runs/reuse_walker/eval_r${ratio}_seed${seed}_eval$ev runs/reuse_walker/best_r${ratio}_seed${seed}_eval$ev; do
+      for evdir in runs/reuse_walker/eval_${tag}_seed${seed}_eval$ev runs/reuse_walker/best_${tag}_seed${seed}_eval$ev; do
         if [ -f "$evdir/results.json" ]; then
           mkdir -p "checkpoints/reuse_walker/${evdir##*/}" && cp "$evdir/results.json" "checkpoints/reuse_walker/${evdir##*/}/"
         fi
@@ -84,7 +86,7 @@ for rs in $runs; do
       fi
       # shellcheck disable=SC2086
       keep_run "$run" "$kept" $files
-      echo "r$ratio seed $seed: kept in $kept ($(du -sh "$kept" | cut -f1))"
+      echo "$tag seed $seed: kept in $kept ($(du -sh "$kept" | cut -f1))"
       ;;
     *) echo "usage: $0 run|eval|best|keep|table [RATIO:SEED ...]" >&2; exit 2 ;;
   esac
