@@ -106,3 +106,13 @@ def test_sqil_with_a_bc_term_is_its_own_method():
     with_bc = _run("sqil", 0, [(0, 1.0), (10, 2.0)], 2.0, {"start": "bc", "bc_weight": 2.5})
     assert method_label(plain) == "sqil (start=bc)"
     assert method_label(with_bc) == "sqil (start=bc, bc_weight=2.5)"
+
+
+def test_a_smaller_replay_buffer_or_a_discount_is_its_own_reuse_method():
+    opts = {"replay_ratio": 4.0, "replay_frames": 100000, "gamma": 1.0}
+    default = _run("sail_reuse", 0, [(0, 1.0)], 1.0, dict(opts))
+    small = _run("sail_reuse", 0, [(0, 1.0)], 1.0, dict(opts, replay_frames=25000))
+    discounted = _run("sail_reuse", 0, [(0, 1.0)], 1.0, dict(opts, gamma=0.99))
+    assert method_label(default) == "sail_reuse (replay_ratio=4.0)"
+    assert method_label(small) == "sail_reuse (replay_ratio=4.0, replay_frames=25000)"
+    assert method_label(discounted) == "sail_reuse (replay_ratio=4.0, gamma=0.99)"

@@ -289,9 +289,9 @@ def walker_markdown(table: dict) -> str:
 # ------------------------------------------------------------- --compare
 #: The options that make two runs of one algorithm different methods in a comparison.
 METHOD_OPTIONS = {"gail": ("reward", "start"), "sqil": ("start", "bc_weight"), "sail_uniform": ("split_half",),
-                  "sail_reuse": ("replay_capacity", "replay_ratio")}
-#: Values of those options that leave the method as published: not named in its label.
-OPTION_OFF = {"bc_weight": 0.0}
+                  "sail_reuse": ("replay_capacity", "replay_ratio", "replay_frames", "gamma")}
+#: Values of those options that leave the method as published (or at its default): not named in its label.
+OPTION_OFF = {"bc_weight": 0.0, "replay_frames": 100000, "gamma": 1.0}
 #: Methods that use information the others do not: labelled as references.
 REFERENCE_NOTES = {"dagger": "oracle as interactive expert: a reference"}
 
