@@ -1,8 +1,9 @@
 #!/usr/bin/env bash
 # Neural off-policy SAIL on the walker (issue 14, part 1): the sample-efficiency study, across sessions.
 #
-#   scripts/reuse_walker.sh run  [RUNS]   train each RATIO:SEED[:FRAMES] in turn (FRAMES: algo.replay_frames, run
-#                                         folder rRATIO_fFRAMES_seedS; default 100000, folder rRATIO_seedS) (default "4:1 8:1 2:1 4:0 4:2 8:0 8:2 2:0 2:2"),
+#   scripts/reuse_walker.sh run  [RUNS]   train each RATIO:SEED[:FRAMES[:GAMMA]] in turn (FRAMES: algo.replay_frames,
+#                                         default 100000; GAMMA: algo.gamma, default 1; run folder
+#                                         rRATIO[_fFRAMES][_gGAMMA]_seedS, e.g. 4:2:25000 or 4:2::0.99) (default "4:1 8:1 2:1 4:0 4:2 8:0 8:2 2:0 2:2"),
 #                                         resuming from its kept checkpoint if there is one
 #   scripts/reuse_walker.sh keep [RUNS]   copy each run's files (the policies, results, logs; for an unfinished run
 #                                         also checkpoint.pt, about 25 MB with its replay buffer) into
@@ -47,8 +48,9 @@ fi
 . scripts/_kept_runs.sh
 
 for rs in $runs; do
-  IFS=: read -r ratio seed frames <<< "$rs"
-  tag=r$ratio${frames:+_f$frames}; extra=${frames:+algo.replay_frames=$frames}
+  IFS=: read -r ratio seed frames gamma <<< "$rs"
+  tag=r$ratio${frames:+_f$frames}${gamma:+_g$gamma}
+  extra="${frames:+algo.replay_frames=$frames} ${gamma:+algo.gamma=$gamma}"
   run=runs/reuse_walker/${tag}_seed$seed
   kept=checkpoints/reuse_walker/${tag}_seed$seed
   case $cmd in
