@@ -1,10 +1,11 @@
 #!/usr/bin/env bash
 # Neural off-policy SAIL on the walker (issue 14, part 1): the sample-efficiency study, across sessions.
 #
-#   scripts/reuse_walker.sh run  [RUNS]   train each RATIO:SEED[:FRAMES[:GAMMA]] in turn (default "4:1 8:1 2:1 4:0
-#                                         4:2 8:0 8:2 2:0 2:2"), resuming from its kept checkpoint if there is one;
-#                                         FRAMES is algo.replay_frames (default 100000), GAMMA algo.gamma (default 1),
-#                                         run folder rRATIO[_fFRAMES][_gGAMMA]_seedS (e.g. 4:2:25000, 4:2::0.99)
+#   scripts/reuse_walker.sh run  [RUNS]   train each RATIO:SEED[:FRAMES[:GAMMA[:RADIUS]]] in turn (default "4:1 8:1
+#                                         2:1 4:0 4:2 8:0 8:2 2:0 2:2"), resuming from its kept checkpoint if there is
+#                                         one; FRAMES is algo.replay_frames (default 100000), GAMMA algo.gamma (default
+#                                         1), RADIUS algo.trust_radius (default none); run folder
+#                                         rRATIO[_fFRAMES][_gGAMMA][_tRADIUS]_seedS (e.g. 4:2:25000, 4:2::0.99, 4:2:::0.25)
 #   scripts/reuse_walker.sh keep [RUNS]   copy each run's files (the policies, results, logs; for an unfinished run
 #                                         also checkpoint.pt, about 25 MB with its replay buffer) into
 #                                         checkpoints/reuse_walker/
@@ -48,9 +49,9 @@ fi
 . scripts/_kept_runs.sh
 
 for rs in $runs; do
-  IFS=: read -r ratio seed frames gamma <<< "$rs"
-  tag=r$ratio${frames:+_f$frames}${gamma:+_g$gamma}
-  extra="${frames:+algo.replay_frames=$frames} ${gamma:+algo.gamma=$gamma}"
+  IFS=: read -r ratio seed frames gamma radius <<< "$rs"
+  tag=r$ratio${frames:+_f$frames}${gamma:+_g$gamma}${radius:+_t$radius}
+  extra="${frames:+algo.replay_frames=$frames} ${gamma:+algo.gamma=$gamma} ${radius:+algo.trust_radius=$radius}"
   run=runs/reuse_walker/${tag}_seed$seed
   kept=checkpoints/reuse_walker/${tag}_seed$seed
   case $cmd in
@@ -90,6 +91,6 @@ for rs in $runs; do
       keep_run "$run" "$kept" $files
       echo "$tag seed $seed: kept in $kept ($(du -sh "$kept" | cut -f1))"
       ;;
-    *) echo "usage: $0 run|eval|best|keep|table [RATIO:SEED[:FRAMES[:GAMMA]] ...]" >&2; exit 2 ;;
+    *) echo "usage: $0 run|eval|best|keep|table [RATIO:SEED[:FRAMES[:GAMMA[:RADIUS]]] ...]" >&2; exit 2 ;;
   esac
 done

@@ -116,3 +116,10 @@ def test_a_smaller_replay_buffer_or_a_discount_is_its_own_reuse_method():
     assert method_label(default) == "sail_reuse (replay_ratio=4.0)"
     assert method_label(small) == "sail_reuse (replay_ratio=4.0, replay_frames=25000)"
     assert method_label(discounted) == "sail_reuse (replay_ratio=4.0, gamma=0.99)"
+
+
+def test_a_trust_radius_is_its_own_sail_method():
+    bounded = _run("sail_reuse", 0, [(0, 1.0)], 1.0, {"replay_ratio": 4.0, "trust_radius": 0.25})
+    assert method_label(bounded) == "sail_reuse (replay_ratio=4.0, trust_radius=0.25)"
+    assert method_label(_run("sail", 0, [(0, 1.0)], 1.0, {"trust_radius": None})) == "sail"
+    assert method_label(_run("sail", 0, [(0, 1.0)], 1.0, {"trust_radius": 0.25})) == "sail (trust_radius=0.25)"

@@ -289,7 +289,8 @@ def walker_markdown(table: dict) -> str:
 # ------------------------------------------------------------- --compare
 #: The options that make two runs of one algorithm different methods in a comparison.
 METHOD_OPTIONS = {"gail": ("reward", "start"), "sqil": ("start", "bc_weight"), "sail_uniform": ("split_half",),
-                  "sail_reuse": ("replay_capacity", "replay_ratio", "replay_frames", "gamma")}
+                  "sail": ("trust_radius",),
+                  "sail_reuse": ("replay_capacity", "replay_ratio", "replay_frames", "gamma", "trust_radius")}
 #: Values of those options that leave the method as published (or at its default): not named in its label.
 OPTION_OFF = {"bc_weight": 0.0, "replay_frames": 100000, "gamma": 1.0}
 #: Methods that use information the others do not: labelled as references.

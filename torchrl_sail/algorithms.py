@@ -148,21 +148,25 @@ class _SAILBase(Algorithm):
     def train(self, demos, supervised, results: dict) -> None:
         from .objectives import SAILObjective
         from .trainer import SAILStep
+        from .updaters import ParameterTrustRegion
 
         o, d = self.opts, self.domain
         self.read_devices()
         actor = d.sail_start(demos, supervised).to(self.device)
         demos = demos.to(self.device)
         if self.split_half() != "off":
+            if o.trust_radius is not None:
+                raise ConfigError("algo.trust_radius is not available with algo.split_half (set one of them)")
             self._train_split_half(actor, demos, results)
             return
         f, td_loss, mu, td = self._estimator(actor)
         objective = SAILObjective(actor, f, state_dist_mean=mu, state_coef=float(o.state_coef),
                                   prior_weight=float(o.prior_weight))
         policy_opt = torch.optim.RMSprop(objective.parameters(), lr=float(o.policy_lr))
+        trust = None if o.trust_radius is None else ParameterTrustRegion(objective.parameters(), float(o.trust_radius))
         source = self.make_source(actor, td_loss)
         step = SAILStep(td, objective, policy_opt, demos, grad_net=f, demo_batch_size=o.demo_batch_size,
-                        generator=torch.Generator().manual_seed(self.seed))
+                        generator=torch.Generator().manual_seed(self.seed), trust_region=trust)
         self._run_with_diagnostics(source, step, actor, f, mu, demos, results)
 
     def split_half(self) -> str:

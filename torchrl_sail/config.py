@@ -320,6 +320,8 @@ class SailCommon(Options):
     demo_batch_size: Optional[int] = _opt(None, ge=1, doc="demonstrated pairs per policy step (null: all)")
     state_coef: float = 1.0
     prior_weight: float = _opt(0.0, ge=0.0)
+    trust_radius: Optional[float] = _opt(None, gt=0.0, doc="the policy is projected back within this L2 distance "
+                                                           "of its start after each step (null: unbounded, the paper)")
     mu_mode: str = _opt("batch", choices=("batch", "ema"))
     mu_decay: float = _opt(0.99, ge=0.0, lt=1.0)
     device: str = _opt("cpu", doc="where the policy, f_w, mu, the scores and the TD/policy steps run: cpu | cuda[:N]")

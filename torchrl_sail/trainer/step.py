@@ -32,11 +32,14 @@ class SAILStep:
         demo_batch_size (int, optional): demonstration pairs per policy step,
             drawn with replacement (None: all of them).
         generator (torch.Generator, optional): draws the demonstration batches.
+        trust_region (ParameterTrustRegion, optional): projects the policy back within its
+            radius of the start after every policy step (the step then also reports
+            ``policy_drift``, the distance before projection). None: unbounded (the paper).
     """
 
     def __init__(self, td_updater, objective: SAILObjective, policy_optimizer: torch.optim.Optimizer,
                  demonstrations: TensorDictBase, *, grad_net=None, demo_batch_size: int | None = None,
-                 generator: torch.Generator | None = None) -> None:
+                 generator: torch.Generator | None = None, trust_region=None) -> None:
         if demonstrations.batch_size.numel() == 0:
             raise ValueError("SAILStep: the demonstrations are empty")
         from .._validation import require_finite, require_key
@@ -54,6 +57,7 @@ class SAILStep:
         self.grad_net = grad_net
         self.demo_batch_size = demo_batch_size
         self.generator = generator if generator is not None else torch.Generator().manual_seed(0)
+        self.trust_region = trust_region
 
     # ------------------------------------------------------------- line 5
     def td_step(self, transitions: TensorDictBase) -> dict:
@@ -95,7 +99,10 @@ class SAILStep:
         self.policy_optimizer.zero_grad(set_to_none=True)
         total.backward()
         self.policy_optimizer.step()
-        return {k: v.detach() for k, v in losses.items()}
+        out = {k: v.detach() for k, v in losses.items()}
+        if self.trust_region is not None:
+            out["policy_drift"] = self.trust_region.project_()
+        return out
 
     # --------------------------------------------------------------- state
     def state_dict(self) -> dict:
@@ -106,6 +113,7 @@ class SAILStep:
             "td_updater": self.td_updater.state_dict(),
             "policy_optimizer": self.policy_optimizer.state_dict(),
             "generator": self.generator.get_state(),
+            "trust_region": None if self.trust_region is None else self.trust_region.state_dict(),
         }
 
     def load_state_dict(self, state: dict) -> None:
@@ -116,6 +124,12 @@ class SAILStep:
         self.td_updater.load_state_dict(state["td_updater"])
         self.policy_optimizer.load_state_dict(state["policy_optimizer"])
         self.generator.set_state(state["generator"])
+        saved = state.get("trust_region")  # absent in checkpoints written before the option existed
+        if (saved is None) != (self.trust_region is None):
+            raise ValueError(f"SAILStep: the checkpoint was written {'without' if saved is None else 'with'} a "
+                             f"trust region and this step has {'one' if saved is None else 'none'}")
+        if saved is not None:
+            self.trust_region.load_state_dict(saved)
 
 
 def _states_and_weights(parts) -> tuple:

@@ -10,5 +10,6 @@ from .flat_mlp_td import FlatMLPTD, flat_mlp_support, make_minibatch_td
 from .minibatch_td import MinibatchTD
 from .state_dist_mean import StateDistMean
 from .tabular_td import SequentialTabularTD
+from .trust_region import ParameterTrustRegion
 
-__all__ = ["FlatMLPTD", "flat_mlp_support", "make_minibatch_td", "MinibatchTD", "SequentialTabularTD", "StateDistMean", "TDDivergenceError"]
+__all__ = ["FlatMLPTD", "flat_mlp_support", "make_minibatch_td", "MinibatchTD", "ParameterTrustRegion", "SequentialTabularTD", "StateDistMean", "TDDivergenceError"]

@@ -12,6 +12,7 @@ algo:
   episodes_per_iteration: 20 # finished episodes that end an iteration (null: one collector batch)
   state_coef: 1.0            # weight of the state term
   prior_weight: 0.0          # Gaussian prior precision (weight decay)
+  trust_radius: null         # the policy stays within this L2 distance of its start (null: unbounded, the paper)
   mu_mode: batch             # batch | ema
   mu_decay: 0.99
   device: cpu                # policy, f_w, mu, scores, TD and policy steps: cpu | cuda[:N]
