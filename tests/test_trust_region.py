@@ -147,3 +147,29 @@ def test_trust_radius_with_split_half_is_a_config_error(tmp_path):
     with pytest.raises(ConfigError, match="trust_radius is not available with algo.split_half"):
         run_app(compose_config([*TRACK, "algo=sail_uniform", "algo.iterations=2", "algo.sample_episodes=4",
                                 "algo.replay_episodes=2", "algo.trust_radius=0.1"]), str(tmp_path))
+
+
+def test_on_the_walker_policy_the_region_bounds_exactly_the_stepped_weights():
+    from torchrl_sail.domains.walker import make_walker_policy
+    from torchrl_sail.modules import make_mlp_grad_net
+
+    gen = torch.Generator().manual_seed(0)
+    demos = TensorDict({"observation": torch.randn(20, 24, generator=gen),
+                        "action": torch.rand(20, 4, generator=gen) * 2 - 1}, [20])
+    actor = make_walker_policy(demonstrations=demos)
+    f = make_mlp_grad_net(24, sum(p.numel() for p in actor.parameters() if p.requires_grad), (8,))
+    objective = SAILObjective(actor, f)
+    region = ParameterTrustRegion(objective.parameters(), radius=1e-3)
+    assert sum(p.numel() for p in region.params) == objective.num_params  # the fixed log-std is not bounded
+    objective.update_mu(demos[:5])
+    opt = torch.optim.RMSprop(objective.parameters(), lr=1e-2)
+    for _ in range(3):
+        losses = objective(demos)
+        opt.zero_grad()
+        sum(v for k, v in losses.items() if k.startswith("loss_")).backward()
+        opt.step()
+        region.project_()
+    assert float(region.distance()) == pytest.approx(1e-3, rel=1e-4)
+    with torch.no_grad():  # the actor itself (what the collector runs) moved with the objective's weights
+        moved = torch.cat([p.flatten() for p in actor.parameters() if p.requires_grad])
+        assert float((moved - torch.cat([c.flatten() for c in region.center])).norm()) == pytest.approx(1e-3, rel=1e-4)
