@@ -23,7 +23,9 @@ fraction of the floor it reaches (floor time per step / its time per step; 1.0 =
   ``nn.Sequential`` ``f``, the closed-form scores inline, the loss by hand,
   ``torch.optim.RMSprop``), per minibatch;
 * ``README path``: ``StateDistGradLoss`` + ``torch.optim.RMSprop`` (default and
-  ``foreach=True``), per minibatch: what a TorchRL user writes;
+  ``foreach=True``) or :class:`~torchrl_sail.optim.FlatRMSprop`, per minibatch: what a
+  TorchRL user writes; and the same update wrapped in ``torch.compile`` (as TorchRL's sota
+  scripts compile theirs; compiled before the timing) where a compiler is present;
 * ``trainer: FlatMLPTD``: what the trainer runs (``make_minibatch_td``, the default for an
   MLP ``f``), called on an iteration's 1,520 transitions (95 minibatches, scores included);
   ``compile=True`` too where a compiler is present; and ``MinibatchTD`` + RMSprop, the
@@ -51,6 +53,7 @@ from torch import nn
 
 from torchrl_sail.modules import GaussianMLP, make_gaussian_actor, make_mlp_grad_net
 from torchrl_sail.objectives import StateDistGradLoss
+from torchrl_sail.optim import FlatRMSprop
 from torchrl_sail.scores import FuncScore, GaussianMLPScore, num_parameters
 from torchrl_sail.updaters import FlatMLPTD, MinibatchTD, make_minibatch_td
 
@@ -111,16 +114,28 @@ class PlainTD:
 
 
 class OursTD:
-    def __init__(self, actor, P: int, opt_kwargs: dict, gamma: float = 1.0):
+    """The README path: ``StateDistGradLoss`` and a torch optimiser, one minibatch per call.
+
+    ``optimizer`` is ``torch.optim.RMSprop`` or :class:`~torchrl_sail.optim.FlatRMSprop`;
+    ``compile=True`` wraps the whole update (loss, backward, step) in ``torch.compile``, the
+    way TorchRL's sota scripts compile theirs.
+    """
+
+    def __init__(self, actor, P: int, opt_kwargs: dict, gamma: float = 1.0, optimizer=torch.optim.RMSprop,
+                 compile: bool = False):
         self.f = make_mlp_grad_net(OBS, P, hidden=(80, 80))
         self.loss = StateDistGradLoss(self.f, actor, gamma=gamma)
-        self.opt = torch.optim.RMSprop(self.loss.parameters(), lr=1e-4, **opt_kwargs)
+        self.opt = optimizer(self.loss.parameters(), lr=1e-4, **opt_kwargs)
+        self._update = torch.compile(self._eager) if compile else self._eager
 
-    def step(self, td: TensorDict) -> None:
+    def _eager(self, td: TensorDict) -> None:
         out = self.loss(td)
         self.opt.zero_grad(set_to_none=True)
         out["loss_state_dist_grad"].backward()
         self.opt.step()
+
+    def step(self, td: TensorDict) -> None:
+        self._update(td)
 
 
 def per_sample_autograd_scores(net: GaussianMLP, x, a) -> torch.Tensor:
@@ -220,6 +235,23 @@ def check_flat_agreement(actor64, P: int) -> float:
     return max((p - q).abs().max().item() for p, q in zip(*(f.parameters() for f in fs)))
 
 
+def check_flat_optimizer_agreement(actor64, P: int) -> float:
+    """Max weight difference of the README path with FlatRMSprop and with torch.optim.RMSprop, 20 minibatches, float64."""
+    fs = []
+    batches = [b.to(torch.float64) for b in make_batches(20, MB, torch.Generator().manual_seed(6))]
+    for opt_cls in (torch.optim.RMSprop, FlatRMSprop):
+        torch.manual_seed(7)
+        f = make_mlp_grad_net(OBS, P, hidden=(80, 80), zero_last=False).to(torch.float64)
+        loss = StateDistGradLoss(f, actor64)
+        opt = opt_cls(loss.parameters(), lr=1e-4)
+        for b in batches:
+            opt.zero_grad()
+            loss(b)["loss_state_dist_grad"].backward()
+            opt.step()
+        fs.append(f)
+    return max((p - q).abs().max().item() for p, q in zip(*(f.parameters() for f in fs)))
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--quick", action="store_true", help="fewer steps and repeats")
@@ -240,9 +272,11 @@ def main() -> None:
     P = num_parameters(actor)
     ds, dl = check_agreement(actor, net, P)
     dflat = check_flat_agreement(copy.deepcopy(actor).to(torch.float64), P)
+    dopt = check_flat_optimizer_agreement(copy.deepcopy(actor).to(torch.float64), P)
     print(f"agreement: max score difference {ds:.1e}, loss difference {dl:.1e} (ours vs plain torch); "
-          f"FlatMLPTD vs MinibatchTD + RMSprop after 3 iterations at float64: max weight difference {dflat:.1e}")
-    if not (ds < 1e-3 and dl < 1e-3 * 10 and dflat < 1e-10):
+          f"FlatMLPTD vs MinibatchTD + RMSprop after 3 iterations at float64: max weight difference {dflat:.1e}; "
+          f"FlatRMSprop vs torch.optim.RMSprop after 20 minibatches at float64: {dopt:.1e}")
+    if not (ds < 1e-3 and dl < 1e-3 * 10 and dflat < 1e-10 and dopt < 1e-10):
         raise SystemExit("the variants disagree: the timings below would be meaningless")
     print(f"|theta| = {P}, f: {OBS}-80-80-{P} ({sum(q.numel() for q in make_mlp_grad_net(OBS, P).parameters()):,} weights); "
           f"{torch.get_num_threads()} torch thread(s); median of {repeats} alternated repeats")
@@ -278,9 +312,17 @@ def main() -> None:
     batches = make_batches(per_mb, MB, gen)
     iteration = torch.cat(make_batches(ITER // MB, MB, gen))
     variants = {}
-    for label, okw in (("plain torch (autograd), RMSprop", {}), ("README path: StateDistGradLoss + RMSprop", {}),
-                       ("README path: StateDistGradLoss + RMSprop(foreach)", {"foreach": True})):
-        runner = PlainTD(net, P, okw) if label.startswith("plain") else OursTD(actor, P, okw)
+    readme = [("README path: StateDistGradLoss + RMSprop", {}, {}),
+              ("README path: StateDistGradLoss + RMSprop(foreach)", {"foreach": True}, {}),
+              ("README path: StateDistGradLoss + FlatRMSprop", {}, {"optimizer": FlatRMSprop})]
+    if compile_ok:
+        readme += [("README path, torch.compile(update): + RMSprop", {}, {"compile": True}),
+                   ("README path, torch.compile(update): + FlatRMSprop", {}, {"compile": True, "optimizer": FlatRMSprop})]
+    for label, okw, kw in [("plain torch (autograd), RMSprop", {}, {})] + readme:
+        runner = PlainTD(net, P, okw) if label.startswith("plain") else OursTD(actor, P, okw, **kw)
+        if kw.get("compile"):
+            for b in batches[:3]:  # compile outside the timing
+                runner.step(b)
 
         def run(runner=runner):
             for b in batches:

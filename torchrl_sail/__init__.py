@@ -8,6 +8,7 @@ The public API:
   :func:`make_tabular_grad_net`, :func:`make_mlp_grad_net`;
 * per-sample scores: :func:`make_score_function`;
 * updaters: :class:`SequentialTabularTD`, :class:`MinibatchTD`, :class:`StateDistMean`;
+* optimisers: :class:`FlatRMSprop` (``torch.optim.RMSprop`` on one flat buffer);
 * the trainer: :class:`SAILTrainer`, :class:`SAILStep`, :class:`OnPolicySource`,
   :class:`EpisodeReplaySource` and the hooks in :mod:`torchrl_sail.trainer`;
 * tabular tools: :class:`TabularMDP`, :class:`TabularEnv` and the exact references
@@ -29,6 +30,7 @@ _EXPORTS = {
     "TabularEnv": ".tabular", "TabularMDP": ".tabular",
     "EpisodeReplaySource": ".trainer", "OnPolicySource": ".trainer", "SAILStep": ".trainer",
     "SAILTrainer": ".trainer",
+    "FlatRMSprop": ".optim",
     "MinibatchTD": ".updaters", "SequentialTabularTD": ".updaters", "StateDistMean": ".updaters",
 }
 

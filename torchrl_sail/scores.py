@@ -221,6 +221,7 @@ class GaussianMLPScore(ScoreFunction):
         z = a - loc
         out = torch.empty(B, self.num_params, dtype=loc.dtype, device=loc.device)
         col = self._columns()
+        compiling = torch.compiler.is_compiling()
         delta = z * inv_var  # d logp / d loc
         for i in range(len(layers) - 1, -1, -1):
             layer = layers[i]
@@ -229,7 +230,11 @@ class GaussianMLPScore(ScoreFunction):
                 w = layer.weight
                 o = col.get(id(w))
                 if o is not None:
-                    torch.mul(delta.unsqueeze(2), acts[i].unsqueeze(1), out=out.narrow(1, o, w.numel()).view(B, *w.shape))
+                    dest = out.narrow(1, o, w.numel())
+                    if compiling:  # Dynamo cannot trace out= into a strided view; the copy fuses away there
+                        dest.copy_((delta.unsqueeze(2) * acts[i].unsqueeze(1)).reshape(B, -1))
+                    else:
+                        torch.mul(delta.unsqueeze(2), acts[i].unsqueeze(1), out=dest.view(B, *w.shape))
                 b = layer.bias
                 if b is not None:
                     o = col.get(id(b))
