@@ -197,14 +197,16 @@ def main():
     def make_trainer(collector_kind: str):
         actor, f = make_tabular_actor(S, A, logits0), make_tabular_grad_net(S, S * A)
         objective = SAILObjective(actor, f)
-        step = SAILStep(SequentialTabularTD(StateDistGradLoss(f, actor), lr=0.1), objective,
+        td_loss = StateDistGradLoss(f, actor)
+        step = SAILStep(SequentialTabularTD(td_loss, lr=0.1), objective,
                         torch.optim.RMSprop(objective.parameters(), lr=0.01), demos, grad_net=f)
         if collector_kind == "model":
             collector = TabularModelCollector(rt.mdp, actor, num_envs=20, frames_per_batch=20 * 5, max_steps=500, seed=0)
         else:
             collector = ResumableCollector(rt.make_env(num_envs=20, seed=0), actor, frames_per_batch=20 * 5,
                                            total_frames=-1)
-        return SAILTrainer(OnPolicySource(collector, episodes_per_iteration=20), step, iterations=10**9)
+        return SAILTrainer(OnPolicySource(collector, episodes_per_iteration=20, transition_keys=td_loss.in_keys),
+                           step, iterations=10**9)
 
     # the tuned reference must compute our update: one batch of transitions through both TD rules
     check = TunedPlainSAIL(rt.mdp, logits0, demos["observation"], demos["action"])

@@ -396,3 +396,31 @@ def test_resume_mid_run_continues_exactly(tmp_path, kind):
     assert torch.equal(logits_of(actor_a), logits_of(actor_b))
     assert torch.equal(f_a.module.table, f_b.module.table)
     assert torch.equal(full.step.objective.mu, resumed.step.objective.mu)
+
+
+def test_on_policy_source_transition_keys_keep_what_td_reads():
+    """transition_keys: the linked transitions carry only the TD's keys and the flags, with the
+    same values as with every key kept; a key the batch lacks is a KeyError that names it."""
+    mdp = episodic_mdp()
+    batches = [fixed_batch(mdp, seed=s) for s in (3, 4, 5)]
+    actor = make_tabular_actor(mdp.num_states, mdp.num_actions)
+    td_loss = StateDistGradLoss(make_tabular_grad_net(mdp.num_states, mdp.num_states * mdp.num_actions), actor)
+    full = OnPolicySource(_FixedBatches(batches))
+    lean = OnPolicySource(_FixedBatches(batches), transition_keys=td_loss.in_keys)
+    n_parts = 0
+    for a, b in zip(full.iteration(), lean.iteration()):
+        keys = set(b.transitions.keys(True, True))
+        assert keys == {"observation", "action", ("next", "observation"), ("next", "done"),
+                        ("next", "terminated"), ("next", "restart")}
+        assert len(set(a.transitions.keys(True, True))) > len(keys)  # the env writes more (reward, step_count, ...)
+        for k in keys:
+            assert torch.equal(a.transitions.get(k), b.transitions.get(k)), k
+        assert torch.equal(a.states.get("observation"), b.states.get("observation"))
+        assert (a.episodes, a.frames) == (b.episodes, b.frames)
+        n_parts += 1
+    assert n_parts == 1
+    for a, b in zip(full.iteration(), lean.iteration()):  # the held transitions link across batches too
+        assert torch.equal(a.transitions.get(("next", "observation")), b.transitions.get(("next", "observation")))
+    bad = OnPolicySource(_FixedBatches(batches), transition_keys=["observation", "sail_weight"])
+    with pytest.raises(KeyError, match="has no .*sail_weight.* \\(transition_keys\\)"):
+        next(bad.iteration())

@@ -264,7 +264,7 @@ class SAIL(_SAILBase):
         n = self.opts.episodes_per_iteration
         return OnPolicySource(self.domain.make_collector(actor, **self.collector_devices()),
                               episodes_per_iteration=None if n is None else int(n),
-                              first_state=str(self.opts.first_state))
+                              first_state=str(self.opts.first_state), transition_keys=td_loss.in_keys)
 
 
 class _Replay(_SAILBase):

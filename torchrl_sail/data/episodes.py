@@ -2,8 +2,8 @@
 from __future__ import annotations
 
 import torch
-from tensordict import TensorDictBase
-from tensordict.utils import NestedKey
+from tensordict import TensorDict, TensorDictBase
+from tensordict.utils import NestedKey, unravel_key
 
 from .._validation import next_key as _next
 from ..utils.state import tensordict_from_state, tensordict_state
@@ -172,27 +172,54 @@ class RestartLinker:
         if batch.batch_dims != 2:
             batch = batch.reshape(-1, batch.shape[-1]) if batch.batch_dims > 2 else batch.unsqueeze(0)
         N, T = batch.shape
-        out, last_term = link_inner_restarts(batch, self.observation_keys, terminated_key=self.terminated_key)
-        keep = torch.ones(N, T, dtype=torch.bool, device=last_term.device)
-        keep[:, -1] = ~last_term
-        parts = []
-        if self._held is not None:
-            held = self._held.copy()
-            hn = held.get("next").copy()
-            for key in self.observation_keys:
-                hn.set(key, batch.get(key)[self._held_rows, 0])
-            hn.set("restart", torch.ones(held.shape[0], 1, dtype=torch.bool, device=held.device))
-            held.set("next", hn)
-            parts.append(held)
-        if last_term.any():
-            self._held = out[:, -1][last_term]
-            self._held_rows = last_term.nonzero().squeeze(-1)
+        # on the leaves as plain tensors, one TensorDict built at the end: per-op TensorDict
+        # overhead was most of this call's cost (bench_trainer_racetrack.py)
+        leaves = dict(batch.items(True, True))
+        term = leaves[unravel_key(_next(self.terminated_key))].reshape(N, T)
+        inner = term.clone()
+        inner[:, -1] = False
+        for key in self.observation_keys:
+            obs, nk = leaves[unravel_key(key)], unravel_key(_next(key))
+            shifted = torch.cat([obs[:, 1:], obs[:, -1:]], 1)
+            leaves[nk] = torch.where(inner.reshape(N, T, *([1] * (obs.ndim - 2))), shifted, leaves[nk])
+        leaves[("next", "restart")] = inner.unsqueeze(-1)
+        flat = {k: v.reshape(N * T, *v.shape[2:]) for k, v in leaves.items()}
+        held, held_rows = self._held, self._held_rows
+        rows = term[:, -1].nonzero().squeeze(-1)
+        if rows.numel():  # terminated in the last column: linked by the next batch's first states
+            at = rows * T + (T - 1)
+            keep = torch.ones(N * T, dtype=torch.bool, device=term.device)
+            keep[at] = False
+            self._held = _nested_tensordict({k: v[at] for k, v in flat.items()}, rows.numel(), batch.device)
+            self._held_rows = rows
+            flat = {k: v[keep] for k, v in flat.items()}
         else:
             self._held, self._held_rows = None, None
-        parts.append(out[keep] if not keep.all() else out.reshape(-1))
-        if len(parts) == 1:
-            return parts[0]
-        return torch.cat([p.select(*parts[-1].keys(True, True)) for p in parts], 0)
+        if held is not None:
+            old = dict(held.items(True, True))
+            for key in self.observation_keys:
+                old[unravel_key(_next(key))] = leaves[unravel_key(key)][held_rows, 0]
+            old[("next", "restart")] = torch.ones(held_rows.numel(), 1, dtype=torch.bool, device=term.device)
+            missing = [k for k in flat if k not in old]
+            if missing:
+                raise KeyError(f"RestartLinker: this batch has keys {missing} that the previous batch's held "
+                               "transitions lack; every batch must carry the same keys")
+            flat = {k: torch.cat([old[k], v]) for k, v in flat.items()}
+        return _nested_tensordict(flat, next(iter(flat.values())).shape[0], batch.device)
+
+
+def _nested_tensordict(leaves: dict, n: int, device) -> TensorDict:
+    """A ``[n]`` TensorDict from ``{nested key: tensor}`` (one constructor call)."""
+    root: dict = {}
+    for key, value in leaves.items():
+        if isinstance(key, tuple):
+            d = root
+            for part in key[:-1]:
+                d = d.setdefault(part, {})
+            d[key[-1]] = value
+        else:
+            root[key] = value
+    return TensorDict(root, batch_size=[n], device=device)
 
 
 def flat_episode_steps(episodes: list[TensorDictBase]) -> TensorDictBase:

@@ -9,12 +9,12 @@ unfinished episodes, the replay buffer) and expose it through ``state_dict``.
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
 
 import torch
 from tensordict import TensorDictBase
-from tensordict.utils import NestedKey
+from tensordict.utils import NestedKey, unravel_key
 
 from ..data.episode_buffer import EpisodeAssembler, EpisodeReplayBuffer
 from ..data.episodes import RestartLinker
@@ -131,10 +131,16 @@ class OnPolicySource(_CollectorStream):
         episodes_per_iteration (int, optional): finished episodes that end an iteration.
         first_state (str): ``"restart"`` or ``"none"``.
         observation_keys: the keys ``f_w`` reads.
+        transition_keys (sequence of NestedKey, optional): the keys the TD update reads (for
+            example ``td_loss.in_keys``); only these, and the done and terminated flags the
+            restart link needs, are kept in the transitions, which makes linking a batch
+            cheaper (the racetrack collector writes 14 leaves, the TD reads 3). A key the
+            batch lacks is an error. None (default) keeps every key.
     """
 
     def __init__(self, collector, *, episodes_per_iteration: int | None = None, first_state: str = "restart",
-                 observation_keys: tuple[NestedKey, ...] = ("observation",)) -> None:
+                 observation_keys: tuple[NestedKey, ...] = ("observation",),
+                 transition_keys: Sequence[NestedKey] | None = None) -> None:
         if episodes_per_iteration is not None and episodes_per_iteration < 1:
             raise ValueError(f"episodes_per_iteration must be >= 1 or None, got {episodes_per_iteration}")
         self.collector = collector
@@ -142,13 +148,30 @@ class OnPolicySource(_CollectorStream):
         self.first_state = check_first_state(first_state)
         self.observation_keys = tuple(observation_keys)
         self.linker = RestartLinker(self.observation_keys)
+        if transition_keys is None:
+            self.transition_keys = None
+        else:
+            keep = [unravel_key(k) for k in transition_keys]
+            keep += [unravel_key(k) for k in self.observation_keys] + [("next", unravel_key(k)) for k in self.observation_keys]
+            keep += [("next", "done"), ("next", self.linker.terminated_key)]
+            self.transition_keys = list(dict.fromkeys(keep))
         self._stream = None
+
+    def _select(self, batch: TensorDictBase) -> TensorDictBase:
+        if self.transition_keys is None:
+            return batch
+        try:
+            return batch.select(*self.transition_keys)
+        except KeyError:
+            missing = [k for k in self.transition_keys if k not in batch.keys(True)]
+            raise KeyError(f"OnPolicySource: the collector's batch has no {missing} (transition_keys); it has "
+                           f"{sorted(map(str, batch.keys(True, True)))}") from None
 
     def iteration(self) -> Iterator[Transitions]:
         """The parts of one iteration: one per collector batch."""
         episodes = 0
         while True:
-            batch = self._next_batch()
+            batch = self._select(self._next_batch())
             n = int(batch.get(("next", "done")).sum())
             episodes += n
             linked = self.linker(batch) if self.first_state == "restart" else batch.reshape(-1)
