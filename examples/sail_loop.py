@@ -2,6 +2,7 @@
 
     python examples/sail_loop.py                       # a short run (200 iterations)
     python examples/sail_loop.py --iterations 15000    # the paper's length
+    python examples/sail_loop.py --compile             # the TD update under torch.compile (same update)
 
 Algorithm 1 of the paper, written out with the package's pieces and nothing hidden:
 behaviour cloning (line 2), then per iteration: collect until an episode ends (line 4),
@@ -22,6 +23,7 @@ from torchrl_sail.domains.walker import (evaluate_failure_rate, gaussian_mlp, lo
 from torchrl_sail.envs.bipedal import make_walker_env
 from torchrl_sail.modules import make_mlp_grad_net
 from torchrl_sail.objectives import SAILObjective, StateDistGradLoss
+from torchrl_sail.optim import FlatRMSprop
 from torchrl_sail.scores import num_parameters
 
 
@@ -34,6 +36,7 @@ def main():
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--device", default="cpu")
     parser.add_argument("--log-dir", default="runs/sail_loop")
+    parser.add_argument("--compile", action="store_true", help="torch.compile the TD update (loss, backward, step)")
     args = parser.parse_args()
     torch.set_num_threads(1)  # process-wide settings belong to the entry point
     torch.manual_seed(args.seed)
@@ -52,7 +55,7 @@ def main():
     f.module[0].set_(norm.loc, norm.scale)
     td_loss = StateDistGradLoss(f, actor, gamma=1.0)            # eq. 5, a pure TorchRL loss
     objective = SAILObjective(actor, f)                         # likelihood + state term + prior
-    f_opt = torch.optim.RMSprop(td_loss.parameters(), lr=1e-4)
+    f_opt = FlatRMSprop(td_loss.parameters(), lr=1e-4)         # torch.optim.RMSprop's update on one flat buffer
     pi_opt = torch.optim.RMSprop(objective.parameters(), lr=1e-6)
 
     # ---- line 4: the agent's own episodes (held exploration noise), 16 walkers per batch
@@ -60,6 +63,16 @@ def main():
     policy = make_exploration_policy(actor, hold=8, seed=args.seed + 7)
     collector = Collector(env, policy, frames_per_batch=16 * 50, total_frames=-1, device=device)
     linker = RestartLinker()                                    # terminal -> the reset state that follows
+
+    def td_update(mb):                                          # line 5 on one minibatch
+        out = td_loss(mb)
+        out["loss_state_dist_grad"].backward()
+        f_opt.step()
+        f_opt.zero_grad()
+        return out["td_error"].detach()
+
+    if args.compile:
+        td_update = torch.compile(td_update)
     stream, episodes = iter(collector), 0
 
     for iteration in range(1, args.iterations + 1):
@@ -70,11 +83,7 @@ def main():
             ended += int(batch["next", "done"].sum())
             with timeit("td"):                                  # line 5, sequential minibatches of 16
                 for mb in linker(batch).split(16):
-                    out = td_loss(mb)
-                    f_opt.zero_grad(set_to_none=True)
-                    out["loss_state_dist_grad"].backward()
-                    f_opt.step()
-                    td_errors.append(out["td_error"])
+                    td_errors.append(td_update(mb))
             states.append(batch.select("observation").reshape(-1))
         episodes += ended
         with timeit("mu"):                                      # line 6
