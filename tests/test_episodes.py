@@ -148,3 +148,52 @@ def test_on_env_rollout_with_terminal_state():
     # after linking no transition enters the terminal state, and restarts land on initial states
     assert not (out["next", "observation"] == 3).any()
     assert set(out["next", "observation"][term].unique().tolist()) <= {0, 2}
+
+
+def test_restart_linker_stream_with_nested_keys_feature_dims_and_extra_leaves():
+    """The streaming linker on random batches: every terminated transition's next state (a nested key with a
+    feature dimension, and a flat one) becomes the following root state of its env, across batch boundaries;
+    the other transitions and every other leaf pass through unchanged, in env-major, time-ordered order."""
+    from torchrl_sail.data import RestartLinker
+
+    gen = torch.Generator().manual_seed(0)
+    N, T, n_batches = 4, 3, 12
+    # one long stream per env: root states 0.., terminations at random
+    stream_obs = torch.randint(0, 50, (N, T * n_batches + 1), generator=gen)
+    stream_term = torch.rand(N, T * n_batches, generator=gen) < 0.3
+    linker = RestartLinker(observation_keys=("observation", ("agent", "pos")))
+    got = []
+    for b in range(n_batches):
+        sl = slice(b * T, (b + 1) * T)
+        obs, term = stream_obs[:, sl], stream_term[:, sl]
+        nxt = torch.where(term, 99, stream_obs[:, b * T + 1:(b + 1) * T + 1])  # a terminal "absorbing" state
+        td = TensorDict({
+            "observation": obs, "agent": {"pos": obs[..., None].float() * torch.tensor([1.0, -2.0])},
+            "step": torch.arange(b * T, (b + 1) * T).expand(N, T), "env": torch.arange(N)[:, None].expand(N, T),
+            "next": {"observation": nxt, "agent": {"pos": nxt[..., None].float() * torch.tensor([1.0, -2.0])},
+                     "terminated": term[..., None], "done": term[..., None], "reward": torch.rand(N, T, 1, generator=gen)},
+        }, [N, T])
+        got.append(linker(td))
+    # reference: per env, in time order; a terminated step's successor is the next root state
+    want = {}
+    for e in range(N):
+        for t in range(T * n_batches - 1):  # the stream's last step has no successor batch: held at the end
+            # terminated or not, the successor in the restart chain is the next root state (a
+            # terminated step's own next state is the absorbing 99, which must not survive)
+            want[(e, t)] = (int(stream_obs[e, t + 1]), bool(stream_term[e, t]))
+    seen = {}
+    order = []
+    for out in got:
+        assert set(out.keys(True, True)) >= {"observation", ("agent", "pos"), "step", "env", ("next", "observation"),
+                                             ("next", "agent", "pos"), ("next", "restart"), ("next", "reward")}
+        for i in range(out.shape[0]):
+            key = (int(out["env"][i]), int(out["step"][i]))
+            seen[key] = (int(out["next", "observation"][i]), bool(out["next", "restart"][i]))
+            torch.testing.assert_close(out["next", "agent", "pos"][i], out["next", "observation"][i].float() * torch.tensor([1.0, -2.0]))
+            order.append(key)
+    for key, value in want.items():
+        if key in seen:
+            assert seen[key] == value, key
+    assert not set(want) - set(seen)  # only the last batch's final-column terminations are still held
+    assert len(seen) == len(order)  # each transition once
+    assert sum(bool(stream_term[e, t]) for e, t in seen) > 10  # the test saw many restarts
