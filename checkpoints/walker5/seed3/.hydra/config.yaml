@@ -63,6 +63,7 @@ algo:
   episodes_per_iteration: 1
   state_coef: 1.0
   prior_weight: 0.0
+  trust_radius: null
   mu_mode: batch
   mu_decay: 0.99
   device: cpu
@@ -72,4 +73,4 @@ algo:
   td_compile: false
   td_cuda_graph: false
   td_minibatch: 16
-resume: false
+resume: true

@@ -1,0 +1,12 @@
+- domain=walker
+- algo=gail
+- seed=1
+- trainer.iterations=800
+- trainer.eval_interval=50
+- domain.train_eval_episodes=32
+- eval.episodes=64
+- domain.collector=local
+- algo.critic_warmup_rounds=20
+- algo.policy_lr=5e-5
+- algo.ppo_epochs=4
+- resume=true
