@@ -109,15 +109,24 @@ def link_inner_restarts(batch: TensorDictBase, observation_keys=("observation",)
     out = batch.copy()
     nxt = out.get("next").copy()
     out.set("next", nxt)
-    inner = term.clone()
-    inner[:, -1] = False
+    inner = _inner_terminations(term)
     for key in observation_keys:
-        obs = batch.get(key)
-        shifted = torch.cat([obs[:, 1:], obs[:, -1:]], 1)
-        mask = inner.reshape(N, T, *([1] * (obs.ndim - 2)))
-        nxt.set(key, torch.where(mask, shifted, nxt.get(key)))
+        nxt.set(key, _linked_next(batch.get(key), nxt.get(key), inner))
     nxt.set("restart", inner.unsqueeze(-1))
     return out, term[:, -1].clone()
+
+
+def _inner_terminations(term: torch.Tensor) -> torch.Tensor:
+    """``[N, T]`` terminations whose reset state is in the same batch (all but the last column)."""
+    inner = term.clone()
+    inner[:, -1] = False
+    return inner
+
+
+def _linked_next(obs: torch.Tensor, next_obs: torch.Tensor, inner: torch.Tensor) -> torch.Tensor:
+    """``next_obs`` with each inner termination's entry replaced by the root observation one step later."""
+    shifted = torch.cat([obs[:, 1:], obs[:, -1:]], 1)
+    return torch.where(inner.reshape(*inner.shape, *([1] * (obs.ndim - 2))), shifted, next_obs)
 
 
 class RestartLinker:
@@ -176,12 +185,10 @@ class RestartLinker:
         # overhead was most of this call's cost (bench_trainer_racetrack.py)
         leaves = dict(batch.items(True, True))
         term = leaves[unravel_key(_next(self.terminated_key))].reshape(N, T)
-        inner = term.clone()
-        inner[:, -1] = False
+        inner = _inner_terminations(term)
         for key in self.observation_keys:
-            obs, nk = leaves[unravel_key(key)], unravel_key(_next(key))
-            shifted = torch.cat([obs[:, 1:], obs[:, -1:]], 1)
-            leaves[nk] = torch.where(inner.reshape(N, T, *([1] * (obs.ndim - 2))), shifted, leaves[nk])
+            nk = unravel_key(_next(key))
+            leaves[nk] = _linked_next(leaves[unravel_key(key)], leaves[nk], inner)
         leaves[("next", "restart")] = inner.unsqueeze(-1)
         flat = {k: v.reshape(N * T, *v.shape[2:]) for k, v in leaves.items()}
         held, held_rows = self._held, self._held_rows
@@ -190,7 +197,7 @@ class RestartLinker:
             at = rows * T + (T - 1)
             keep = torch.ones(N * T, dtype=torch.bool, device=term.device)
             keep[at] = False
-            self._held = _nested_tensordict({k: v[at] for k, v in flat.items()}, rows.numel(), batch.device)
+            self._held = TensorDict({k: v[at] for k, v in flat.items()}, batch_size=[rows.numel()], device=batch.device)
             self._held_rows = rows
             flat = {k: v[keep] for k, v in flat.items()}
         else:
@@ -205,21 +212,8 @@ class RestartLinker:
                 raise KeyError(f"RestartLinker: this batch has keys {missing} that the previous batch's held "
                                "transitions lack; every batch must carry the same keys")
             flat = {k: torch.cat([old[k], v]) for k, v in flat.items()}
-        return _nested_tensordict(flat, next(iter(flat.values())).shape[0], batch.device)
-
-
-def _nested_tensordict(leaves: dict, n: int, device) -> TensorDict:
-    """A ``[n]`` TensorDict from ``{nested key: tensor}`` (one constructor call)."""
-    root: dict = {}
-    for key, value in leaves.items():
-        if isinstance(key, tuple):
-            d = root
-            for part in key[:-1]:
-                d = d.setdefault(part, {})
-            d[key[-1]] = value
-        else:
-            root[key] = value
-    return TensorDict(root, batch_size=[n], device=device)
+        # TensorDict takes nested keys as tuples directly
+        return TensorDict(flat, batch_size=[next(iter(flat.values())).shape[0]], device=batch.device)
 
 
 def flat_episode_steps(episodes: list[TensorDictBase]) -> TensorDictBase:

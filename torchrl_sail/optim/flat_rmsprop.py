@@ -5,7 +5,25 @@ from collections.abc import Iterable
 
 import torch
 
-__all__ = ["FlatRMSprop"]
+__all__ = ["FlatRMSprop", "rmsprop_update_"]
+
+
+def rmsprop_update_(flat: torch.Tensor, grad: torch.Tensor, square_avg: torch.Tensor, denom: torch.Tensor, *,
+                    lr: float | torch.Tensor, alpha: float, eps: float) -> None:
+    """``torch.optim.RMSprop``'s update (no momentum, not centred) in place on flat buffers, in its order.
+
+    ``denom`` is scratch space of ``flat``'s shape (preallocated: no allocation per step). ``lr`` may be
+    a 0-d tensor (read at run time, as a recorded CUDA graph needs). Shared by :class:`FlatRMSprop` and
+    :class:`~torchrl_sail.updaters.FlatMLPTD`.
+    """
+    square_avg.mul_(alpha).addcmul_(grad, grad, value=1.0 - alpha)
+    torch.sqrt(square_avg, out=denom)
+    denom.add_(eps)
+    if isinstance(lr, torch.Tensor):  # the same update with the rate from a tensor: lr * (grad / denom)
+        torch.div(grad, denom, out=denom)
+        flat.addcmul_(denom, lr, value=-1.0)
+    else:
+        flat.addcdiv_(grad, denom, value=-lr)
 
 
 _FIXED = {"weight_decay": 0, "momentum": 0, "centered": False, "foreach": None, "maximize": False,
@@ -89,6 +107,7 @@ class FlatRMSprop(torch.optim.Optimizer):
             self._flat = torch.cat([p.detach().reshape(-1) for p in ps])
         self._grad = torch.zeros_like(self._flat)
         self._square_avg = torch.zeros_like(self._flat)
+        self._denom = torch.empty_like(self._flat)
         self._step = torch.zeros((), dtype=torch.float32)
         self._views: list[tuple[torch.Tensor, torch.Tensor, torch.Tensor]] = []
         off = 0
@@ -142,8 +161,7 @@ class FlatRMSprop(torch.optim.Optimizer):
         group = self.param_groups[0]
         alpha, lr, eps = group["alpha"], group["lr"], group["eps"]
         self._step.add_(1)
-        self._square_avg.mul_(alpha).addcmul_(self._grad, self._grad, value=1 - alpha)
-        self._flat.addcdiv_(self._grad, self._square_avg.sqrt().add_(eps), value=-lr)
+        rmsprop_update_(self._flat, self._grad, self._square_avg, self._denom, lr=lr, alpha=alpha, eps=eps)
         return loss
 
     def state_dict(self) -> dict:

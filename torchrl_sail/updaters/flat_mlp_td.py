@@ -33,6 +33,7 @@ from torch import nn
 
 from .._validation import next_key, require_key
 from ..modules.standardize import Standardize
+from ..optim.flat_rmsprop import rmsprop_update_
 from .captured_step import CapturedStep
 from .divergence import check_iteration
 from .minibatch_td import MinibatchTD
@@ -339,15 +340,8 @@ class FlatMLPTD:
                 elif act is nn.Tanh:
                     d = torch.ops.aten.tanh_backward(d, below)
         # RMSprop (torch.optim.RMSprop's arithmetic, in the same order)
-        sa = self._square_avg
-        sa.mul_(self.alpha).addcmul_(self._grad, self._grad, value=1.0 - self.alpha)
-        torch.sqrt(sa, out=self._denom)
-        self._denom.add_(self.eps)
-        if lr is None:
-            self._flat.addcdiv_(self._grad, self._denom, value=-self.lr)
-        else:  # the same update with the rate from a tensor: lr * (grad / denom)
-            torch.div(self._grad, self._denom, out=self._denom)
-            self._flat.addcmul_(self._denom, lr, value=-1.0)
+        rmsprop_update_(self._flat, self._grad, self._square_avg, self._denom, lr=self.lr if lr is None else lr,
+                        alpha=self.alpha, eps=self.eps)
 
     def _functional_step(self, stacked: torch.Tensor, g: torch.Tensor, c: torch.Tensor | None, flat: torch.Tensor,
                          square_avg: torch.Tensor, lr: torch.Tensor, b: int) -> torch.Tensor:
