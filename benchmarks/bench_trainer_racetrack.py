@@ -12,8 +12,11 @@ dense 7426 x 37130 f, RMSprop lr 0.01 on the policy):
   successor arrays, a Python loop of row updates, the closed-form policy
   gradient, the same optimiser. No TensorDict, no TorchRL.
 
-Each round runs ``--chunk`` iterations of each variant (alternating), continuing
-its own run. Printed: iterations/s and env steps/s, and their ratio to plain.
+Each variant first runs ``--warmup`` untimed iterations (first touches of the 1.1 GB table's
+pages and the TD's one-time check of each row it meets are start-up costs, at most about
+0.5 s in a whole run), then each round runs ``--chunk`` iterations of each variant
+(alternating), continuing its own run. Printed: iterations/s and env steps/s, and their
+ratio to plain.
 
 Run: ``python benchmarks/bench_trainer_racetrack.py [--quick]``.
 """
@@ -111,7 +114,8 @@ class TunedPlainSAIL(PlainSAIL):
     ``SequentialTabularTD`` (Python lists, one cached row view per state, one
     ``lerp_`` per transition for gamma = 1, self-loops skipped, the score added as
     one pre-scaled ``A``-wide block of the flat table). ``mu`` and the
-    demonstrations' mean of ``f`` by ``embedding_bag`` (no gathered rows).
+    demonstrations' mean of ``f`` by ``embedding_bag`` (no gathered rows), each distinct
+    state read once with its count as weight (as ``TabularGradNet.weighted_mean``).
     """
 
     def td_update(self, ss, aa, nn_, logits, row=None) -> None:
@@ -129,7 +133,9 @@ class TunedPlainSAIL(PlainSAIL):
             flat[o:o + A].add_(v)
 
     def _mean_rows(self, idx: torch.Tensor) -> torch.Tensor:
-        bag = torch.nn.functional.embedding_bag(idx, self.table, torch.zeros(1, dtype=torch.long), mode="sum")[0]
+        rows, counts = torch.unique(idx, return_counts=True)  # each distinct row read once
+        bag = torch.nn.functional.embedding_bag(rows, self.table, torch.zeros(1, dtype=torch.long), mode="sum",
+                                                per_sample_weights=counts.to(self.table.dtype))[0]
         return bag / idx.numel()
 
     def iteration(self):
@@ -184,9 +190,10 @@ def main():
     parser.add_argument("--quick", action="store_true")
     parser.add_argument("--chunk", type=int, default=50)
     parser.add_argument("--rounds", type=int, default=5)
+    parser.add_argument("--warmup", type=int, default=20, help="untimed iterations per variant first")
     args = parser.parse_args()
     torch.set_num_threads(1)
-    chunk, rounds = (10, 2) if args.quick else (args.chunk, args.rounds)
+    chunk, rounds, warmup = (10, 2, 2) if args.quick else (args.chunk, args.rounds, args.warmup)
     from types import SimpleNamespace
 
     rt, oracle = build_racetrack(SimpleNamespace(track={"max_steps": 500}, oracle_gamma=0.99))
@@ -247,11 +254,15 @@ def main():
 
     print(machine_line())
     names = list(runners)
+    for name in names:
+        for _ in range(warmup):
+            runners[name].run_iteration() if isinstance(runners[name], SAILTrainer) else runners[name].iteration()
     for r in range(rounds):
         for name in (names if r % 2 == 0 else names[::-1]):
             run(name)
     ref = "plain torch, tuned (reference)"
-    print(f"\nracetrack SAIL, {rounds} rounds x {chunk} iterations per variant (medians; alternated)")
+    print(f"\nracetrack SAIL, {warmup} warm-up iterations, then {rounds} rounds x {chunk} iterations per variant "
+          "(medians; alternated)")
     print(f"{'variant':<38}{'iterations/s':>14}{'env steps/s':>14}{'it/s vs ref':>13}{'steps/s vs ref':>16}")
     med = {n: {k: sorted(v)[len(v) // 2] for k, v in d.items()} for n, d in rates.items()}
     for n in names:

@@ -225,3 +225,23 @@ def test_batched_demonstrations_are_flattened():
     g_flat, _ = total_grad(objective, demos)
     g_2d, _ = total_grad(objective, demos.reshape(2, 3))
     torch.testing.assert_close(g_2d, g_flat)
+
+
+@pytest.mark.parametrize("weighted", [False, True])
+def test_tabular_mean_reads_repeated_states_once_with_their_weight(weighted):
+    # TabularGradNet.weighted_mean folds repeated states into one weighted row: the same mean as
+    # averaging the gathered rows (float64, so only the summation order differs)
+    gen = torch.Generator().manual_seed(3)
+    f = make_tabular_grad_net(6, 4).double()
+    with torch.no_grad():
+        f.module.table.copy_(torch.randn(6, 4, generator=gen, dtype=torch.float64))
+    states = torch.tensor([5, 0, 5, 5, 2, 0, 1, 5])
+    w = torch.rand(8, generator=gen, dtype=torch.float64) if weighted else torch.ones(8, dtype=torch.float64)
+    rows = f.module.table.detach()[states]
+    expected = (w[:, None] * rows).sum(0) / w.sum()
+    got = f.module.weighted_mean(states, w if weighted else None)
+    torch.testing.assert_close(got, expected, rtol=1e-12, atol=1e-12)
+    # all distinct, and a single state: no folding, the same answer
+    torch.testing.assert_close(f.module.weighted_mean(torch.tensor([3, 1])), rows.new_tensor(
+        f.module.table.detach()[[3, 1]].mean(0)), rtol=1e-12, atol=1e-12)
+    torch.testing.assert_close(f.module.weighted_mean(torch.tensor([4])), f.module.table.detach()[4])

@@ -77,7 +77,12 @@ class TabularGradNet(nn.Module):
         return F.embedding(idx, self.table, sparse=self.sparse_grad)
 
     def weighted_mean(self, observation: torch.Tensor, weights: torch.Tensor | None = None) -> torch.Tensor:
-        """``sum_i w_i f[s_i] / sum_i w_i`` without materialising the gathered rows."""
+        """``sum_i w_i f[s_i] / sum_i w_i`` without materialising the gathered rows.
+
+        A state that repeats is read once, weighted by its count (or its summed weights):
+        sampled and demonstrated racetrack states repeat a lot (the 920 demonstrated pairs
+        visit 34 states), and reading a row is the cost (a racetrack row is 148 kB).
+        """
         table = self.table.detach()
         idx = observation.reshape(-1).long().to(table.device)
         if weights is not None:
@@ -85,6 +90,13 @@ class TabularGradNet(nn.Module):
             total = weights.sum()
         else:
             total = torch.tensor(float(idx.numel()), dtype=table.dtype, device=table.device)
+        if idx.numel() > 1:
+            rows, inverse = torch.unique(idx, return_inverse=True)
+            if rows.numel() < idx.numel():
+                per_row = torch.ones_like(idx, dtype=table.dtype) if weights is None else weights
+                weights = torch.zeros(rows.numel(), dtype=table.dtype, device=table.device).index_add_(
+                    0, inverse, per_row)
+                idx = rows
         out = F.embedding_bag(
             idx, table, torch.zeros(1, dtype=torch.long, device=table.device),
             mode="sum", per_sample_weights=weights,
