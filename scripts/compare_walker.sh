@@ -1,0 +1,100 @@
+#!/usr/bin/env bash
+# The walker comparison (issue 13): GAIL and SQIL + BC from each seed's BC start, across sessions.
+#
+#   scripts/compare_walker.sh run  [RUNS]   train each METHOD:SEED in turn (default "gail:1 gail:0 gail:2"),
+#                                           resuming from its kept checkpoint if there is one
+#   scripts/compare_walker.sh eval [RUNS]   each finished run's BC and final policy on 1000 noisy traversals at
+#                                           evaluation seeds S + 10000 and 20000 (issue 12's test sets) into
+#                                           runs/compare_walker/eval_METHOD_seedS_evalE/
+#   scripts/compare_walker.sh keep [RUNS]   copy each run's small files (checkpoint.pt, the policies, results,
+#                                           logs) and its evaluations into checkpoints/compare_walker/
+#   scripts/compare_walker.sh table         python -m torchrl_sail.aggregate --compare over these runs, the
+#                                           on-policy SAIL seeds (runs/walker5) and the bounded replay runs
+#                                           (runs/reuse_walker r4_t0.25), failure and success rate against frames:
+#                                           docs/compare_walker.png
+#
+# METHOD is one of
+#   gail     GAIL, logit reward, from BC: lr 5e-5, 4 PPO epochs, 20 critic-only rounds, 1400 rounds of 4096
+#            frames (5.73M frames, the bounded replay runs' budget); the settings of the one walker trial that
+#            beat its BC start (README); seed 1 continues that trial (checkpoints/gail_walker/, 800 rounds)
+#   sqil_bc  SQIL + BC (bc_weight 100, actor lr 3e-4, 2560 critic-only SAC steps), 16 SAC steps per 256 frames,
+#            4000 rounds (1.02M frames): the variant that held its BC start where SQIL alone collapsed
+#
+# One GAIL seed is about 2-3 h on a quiet 2-core machine (Box2D and PPO); runs/ is ignored by git,
+# checkpoints/compare_walker/ is committed. A finished run is marked by its results.json.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+cmd=${1:-run}
+runs=${2:-gail:1 gail:0 gail:2}
+common="domain=walker domain.collector=local domain.train_eval_episodes=32 eval.episodes=64"
+
+args_for() {
+  case $1 in
+    gail) echo "algo=gail algo.critic_warmup_rounds=20 algo.policy_lr=5e-5 algo.ppo_epochs=4 trainer.iterations=1400 trainer.eval_interval=50" ;;
+    sqil_bc) echo "algo=sqil algo.bc_weight=100 algo.actor_lr=3e-4 algo.critic_warmup_steps=2560 algo.updates_per_round=16 trainer.iterations=4000 trainer.eval_interval=250 trainer.checkpoint_interval=250" ;;
+    *) echo "method $1: not one of gail, sqil_bc" >&2; exit 2 ;;
+  esac
+}
+algo_of() { case $1 in sqil_bc) echo sqil ;; *) echo "$1" ;; esac; }
+# finished RUN METHOD: RUN's results.json shows the method's whole budget (a kept run may have stopped at a
+# smaller one, e.g. the 800-round GAIL trial: it resumes)
+finished() {
+  local want
+  want=$(args_for "$2" | tr ' ' '\n' | sed -n 's/^trainer.iterations=//p')
+  [ -f "$1/results.json" ] && [ "$(python -c 'import json, sys; print(json.load(open(sys.argv[1] + "/results.json"))["timings"]["iterations"])' "$1")" -ge "$want" ]
+}
+
+if [ "$cmd" = table ]; then
+  mkdir -p runs/compare_walker
+  for s in 0 1 2 3 4; do  # the SAIL rows: on-policy (issue 12's seeds) and bounded replay (issue 14's)
+    [ -f "runs/walker5/seed$s/results.json" ] && mkdir -p "runs/compare_walker/sail_seed$s" &&
+      cp "runs/walker5/seed$s/results.json" "runs/compare_walker/sail_seed$s/"
+    [ -f "runs/reuse_walker/r4_t0.25_seed$s/results.json" ] && mkdir -p "runs/compare_walker/sail_reuse_seed$s" &&
+      cp "runs/reuse_walker/r4_t0.25_seed$s/results.json" "runs/compare_walker/sail_reuse_seed$s/"
+  done
+  python -m torchrl_sail.aggregate runs/compare_walker --compare --metric failure_rate --lower-better \
+    --figure docs/compare_walker.png --also-plot success_rate --ylim 0 0.6
+  exit 0
+fi
+
+. scripts/_kept_runs.sh
+
+for ms in $runs; do
+  IFS=: read -r method seed <<< "$ms"
+  run=runs/compare_walker/${method}_seed$seed
+  kept=checkpoints/compare_walker/${method}_seed$seed
+  if [ "$method:$seed" = gail:1 ] && [ ! -d "$kept" ]; then kept=checkpoints/gail_walker/seed1_lr5e-5_ep4; fi
+  case $cmd in
+    run)
+      resume=$(restore_run "$run" "$kept")
+      if finished "$run" "$method"; then echo "$method seed $seed: finished ($run/results.json)"; continue; fi
+      echo "$method seed $seed: $( [ "$resume" = true ] && echo resuming || echo starting ) in $run"
+      # shellcheck disable=SC2046
+      sail $common $(args_for "$method") seed="$seed" hydra.run.dir="$run" resume="$resume"
+      ;;
+    eval)
+      restore_run "$run" "$kept" >/dev/null
+      finished "$run" "$method" || { echo "$method seed $seed: not finished ($run)"; continue; }
+      algo=$(algo_of "$method")
+      for eseed in $((seed + 10000)) 20000; do
+        out=runs/compare_walker/eval_${method}_seed${seed}_eval$eseed
+        if [ -f "$out/results.json" ]; then echo "$method seed $seed: evaluated at $eseed ($out)"; continue; fi
+        walker_eval "$out" "$seed" "$eseed" "[bc,$algo]" domain.checkpoints.bc="$PWD/$run/bc_policy.pt" \
+          "domain.checkpoints.$algo=$PWD/$run/${algo}_policy.pt"
+      done
+      ;;
+    keep)
+      [ -d "$run" ] || { echo "$method seed $seed: no run in $run"; continue; }
+      kept=checkpoints/compare_walker/${method}_seed$seed
+      algo=$(algo_of "$method")
+      keep_run "$run" "$kept" checkpoint.pt bc_policy.pt "${algo}_policy.pt" results.json app.log
+      for evdir in runs/compare_walker/eval_${method}_seed${seed}_eval*; do
+        if [ -f "$evdir/results.json" ]; then
+          mkdir -p "checkpoints/compare_walker/${evdir##*/}" && cp "$evdir/results.json" "checkpoints/compare_walker/${evdir##*/}/"
+        fi
+      done
+      echo "$method seed $seed: kept in $kept ($(du -sh "$kept" | cut -f1))"
+      ;;
+    *) echo "usage: $0 run|eval|keep|table [METHOD:SEED ...]" >&2; exit 2 ;;
+  esac
+done
