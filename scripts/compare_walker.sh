@@ -10,8 +10,11 @@
 #                                           logs) and its evaluations into checkpoints/compare_walker/
 #   scripts/compare_walker.sh table         python -m torchrl_sail.aggregate --compare over these runs, the
 #                                           on-policy SAIL seeds (runs/walker5) and the bounded replay runs
-#                                           (runs/reuse_walker r4_t0.25), failure and success rate against frames:
-#                                           docs/compare_walker.png
+#                                           (runs/reuse_walker r4_t0.25), or their kept copies, in
+#                                           runs/compare_walker_table/: curves from the training evaluations,
+#                                           each run's final point its 1000-traversal test at S + 10000 where
+#                                           one exists (scripts/with_test_eval.py); failure and success rate
+#                                           against frames in docs/compare_walker.png
 #
 # METHOD is one of
 #   gail     GAIL, logit reward, from BC: lr 5e-5, 4 PPO epochs, 20 critic-only rounds, 1400 rounds of 4096
@@ -45,14 +48,32 @@ finished() {
 }
 
 if [ "$cmd" = table ]; then
-  mkdir -p runs/compare_walker
-  for s in 0 1 2 3 4; do  # the SAIL rows: on-policy (issue 12's seeds) and bounded replay (issue 14's)
-    [ -f "runs/walker5/seed$s/results.json" ] && mkdir -p "runs/compare_walker/sail_seed$s" &&
-      cp "runs/walker5/seed$s/results.json" "runs/compare_walker/sail_seed$s/"
-    [ -f "runs/reuse_walker/r4_t0.25_seed$s/results.json" ] && mkdir -p "runs/compare_walker/sail_reuse_seed$s" &&
-      cp "runs/reuse_walker/r4_t0.25_seed$s/results.json" "runs/compare_walker/sail_reuse_seed$s/"
+  table=runs/compare_walker_table  # one results.json per run; the final point is its 1000-traversal test
+  rm -rf "$table"
+  # add NAME EVAL SRC...: the first SRC (a run here, else its kept copy) with EVAL's test (or its kept copy)
+  add() {
+    local name=$1 ev=$2 src
+    shift 2
+    for src in "$@"; do
+      if [ -f "$src/results.json" ]; then
+        python scripts/with_test_eval.py "$src/results.json" "$table/$name/results.json" "$ev/results.json" \
+          "checkpoints/${ev#runs/}/results.json"
+        return
+      fi
+    done
+  }
+  for s in 0 1 2 3 4; do
+    e=$((s + 10000))
+    # SAIL: on-policy (issue 12's seeds; seed 1 is the shipped run, without a history) and bounded replay (issue 14)
+    add "sail_seed$s" "runs/walker5/eval_seed${s}_eval$e" "runs/walker5/seed$s" "checkpoints/walker5/seed$s"
+    add "sail_reuse_seed$s" "runs/reuse_walker/eval_r4_t0.25_seed${s}_eval$e" "runs/reuse_walker/r4_t0.25_seed$s" \
+      "checkpoints/reuse_walker/r4_t0.25_seed$s"
+    for m in gail sqil_bc; do
+      add "${m}_seed$s" "runs/compare_walker/eval_${m}_seed${s}_eval$e" "runs/compare_walker/${m}_seed$s" \
+        "checkpoints/compare_walker/${m}_seed$s"
+    done
   done
-  python -m torchrl_sail.aggregate runs/compare_walker --compare --metric failure_rate --lower-better \
+  python -m torchrl_sail.aggregate "$table" --compare --metric failure_rate --lower-better \
     --figure docs/compare_walker.png --also-plot success_rate --ylim 0 0.6
   exit 0
 fi

@@ -123,3 +123,34 @@ def test_a_trust_radius_is_its_own_sail_method():
     assert method_label(bounded) == "sail_reuse (replay_ratio=4.0, trust_radius=0.25)"
     assert method_label(_run("sail", 0, [(0, 1.0)], 1.0, {"trust_radius": None})) == "sail"
     assert method_label(_run("sail", 0, [(0, 1.0)], 1.0, {"trust_radius": 0.25})) == "sail (trust_radius=0.25)"
+
+
+def test_with_test_eval_takes_the_final_point_from_the_test(tmp_path):
+    # scripts/with_test_eval.py: the run's history stays, the policies it shares with the first existing test
+    # evaluation take the test's metrics, and the compare table's final column then reads the test
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    script = Path(__file__).resolve().parents[1] / "scripts" / "with_test_eval.py"
+    run = _run("sail", 0, [(0, 1.0), (100, 3.0)], 3.0)
+    (tmp_path / "run.json").write_text(json.dumps(run))
+    (tmp_path / "test.json").write_text(json.dumps({"policies": {"sail": {"return_exact": 3.5}, "oracle": {}}}))
+    out = tmp_path / "table" / "sail" / "results.json"
+    subprocess.run([sys.executable, str(script), str(tmp_path / "run.json"), str(out), str(tmp_path / "absent.json"),
+                    str(tmp_path / "test.json")], check=True)
+    merged = json.loads(out.read_text())
+    assert merged["policies"]["sail"] == {"return_exact": 3.5}
+    assert merged["policies"]["supervised"] == {"return_exact": 1.0}  # not in the test: the run's own
+    assert "oracle" not in merged["policies"] and merged["history"] == run["history"]
+    assert merged["final_evaluation"].endswith("test.json")
+    rows = {r["method"]: r for r in compare_table([merged])["rows"]}
+    assert math.isclose(rows["sail"]["final"][0], 3.5)
+    # no test at all: the run unchanged, final_evaluation None; a test of other policies only: an error
+    subprocess.run([sys.executable, str(script), str(tmp_path / "run.json"), str(out)], check=True)
+    assert json.loads(out.read_text())["policies"]["sail"] == {"return_exact": 3.0}
+    assert json.loads(out.read_text())["final_evaluation"] is None
+    (tmp_path / "other.json").write_text(json.dumps({"policies": {"gail": {"return_exact": 1.0}}}))
+    bad = subprocess.run([sys.executable, str(script), str(tmp_path / "run.json"), str(out), str(tmp_path / "other.json")],
+                         capture_output=True, text=True)
+    assert bad.returncode != 0 and "none of the run's" in bad.stderr
