@@ -5,7 +5,8 @@
 #                                           resuming from its kept checkpoint if there is one
 #   scripts/compare_walker.sh eval [RUNS]   each finished run's BC and final policy on 1000 noisy traversals at
 #                                           evaluation seeds S + 10000 and 20000 (issue 12's test sets) into
-#                                           runs/compare_walker/eval_METHOD_seedS_evalE/
+#                                           runs/compare_walker/eval_METHOD_seedS_evalE/ (EVAL_SETS="own" or
+#                                           "common": only one of the two)
 #   scripts/compare_walker.sh keep [RUNS]   copy each run's small files (checkpoint.pt, the policies, results,
 #                                           logs) and its evaluations into checkpoints/compare_walker/
 #   scripts/compare_walker.sh table         python -m torchrl_sail.aggregate --compare over these runs, the
@@ -97,7 +98,12 @@ for ms in $runs; do
       restore_run "$run" "$kept" >/dev/null
       finished "$run" "$method" || { echo "$method seed $seed: not finished ($run)"; continue; }
       algo=$(algo_of "$method")
-      for eseed in $((seed + 10000)) 20000; do
+      sets=()
+      for which in ${EVAL_SETS:-own common}; do
+        case $which in own) sets+=($((seed + 10000))) ;; common) sets+=(20000) ;;
+          *) echo "EVAL_SETS: $which is not one of own, common" >&2; exit 2 ;; esac
+      done
+      for eseed in "${sets[@]}"; do
         out=runs/compare_walker/eval_${method}_seed${seed}_eval$eseed
         if [ -f "$out/results.json" ]; then echo "$method seed $seed: evaluated at $eseed ($out)"; continue; fi
         walker_eval "$out" "$seed" "$eseed" "[bc,$algo]" domain.checkpoints.bc="$PWD/$run/bc_policy.pt" \

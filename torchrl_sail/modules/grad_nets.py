@@ -90,7 +90,9 @@ class TabularGradNet(nn.Module):
             total = weights.sum()
         else:
             total = torch.tensor(float(idx.numel()), dtype=table.dtype, device=table.device)
-        if idx.numel() > 1:
+        # folding needs the values (unique's output size depends on them): not on meta tensors, nor while
+        # torch.compile traces (a data-dependent shape would break the graph); the plain sum is the same mean
+        if idx.numel() > 1 and idx.device.type != "meta" and not torch.compiler.is_compiling():
             rows, inverse = torch.unique(idx, return_inverse=True)
             if rows.numel() < idx.numel():
                 per_row = torch.ones_like(idx, dtype=table.dtype) if weights is None else weights
