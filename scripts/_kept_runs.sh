@@ -25,6 +25,19 @@ keep_run() {
   done
 }
 
+# keep_evals KEPT_ROOT EVAL_DIR...: copy each EVAL_DIR's results.json (a 1000-traversal test) into
+# KEPT_ROOT/<its folder name>/ (each atomically); folders without one are skipped.
+keep_evals() {
+  local root=$1 d
+  shift
+  for d in "$@"; do
+    if [ -f "$d/results.json" ]; then
+      mkdir -p "$root/${d##*/}" && cp "$d/results.json" "$root/${d##*/}/results.json.tmp" &&
+        mv "$root/${d##*/}/results.json.tmp" "$root/${d##*/}/results.json"
+    fi
+  done
+}
+
 # walker_eval OUT SEED EVAL_SEED POLICIES [OVERRIDE ...]: mode=eval of the walker policies POLICIES (e.g.
 # "[bc,sail]") on 1000 noisy traversals at evaluation seed EVAL_SEED, no training, into OUT/results.json;
 # the OVERRIDEs name their checkpoints (domain.checkpoints.NAME=PATH).

@@ -115,11 +115,7 @@ for ms in $runs; do
       kept=checkpoints/compare_walker/${method}_seed$seed
       algo=$(algo_of "$method")
       keep_run "$run" "$kept" checkpoint.pt bc_policy.pt "${algo}_policy.pt" results.json app.log
-      for evdir in runs/compare_walker/eval_${method}_seed${seed}_eval*; do
-        if [ -f "$evdir/results.json" ]; then
-          mkdir -p "checkpoints/compare_walker/${evdir##*/}" && cp "$evdir/results.json" "checkpoints/compare_walker/${evdir##*/}/"
-        fi
-      done
+      keep_evals checkpoints/compare_walker runs/compare_walker/eval_${method}_seed${seed}_eval*
       echo "$method seed $seed: kept in $kept ($(du -sh "$kept" | cut -f1))"
       ;;
     *) echo "usage: $0 run|eval|keep|table [METHOD:SEED ...]" >&2; exit 2 ;;

@@ -77,11 +77,8 @@ for rs in $runs; do
     keep)
       [ -d "$run" ] || { echo "$tag seed $seed: no run in $run"; continue; }
       ev=$((seed + 10000))
-      for evdir in runs/reuse_walker/eval_${tag}_seed${seed}_eval$ev runs/reuse_walker/best_${tag}_seed${seed}_eval$ev; do
-        if [ -f "$evdir/results.json" ]; then
-          mkdir -p "checkpoints/reuse_walker/${evdir##*/}" && cp "$evdir/results.json" "checkpoints/reuse_walker/${evdir##*/}/"
-        fi
-      done
+      keep_evals checkpoints/reuse_walker runs/reuse_walker/eval_${tag}_seed${seed}_eval$ev \
+        runs/reuse_walker/best_${tag}_seed${seed}_eval$ev
       files="checkpoint.pt bc_policy.pt sail_policy.pt results.json app.log fig3.png"
       if [ -f "$run/results.json" ]; then  # finished: the 25 MB checkpoint (its replay buffer) is not kept
         files="bc_policy.pt sail_policy.pt sail_best_policy.pt best_snapshot.json results.json app.log fig3.png"

@@ -41,11 +41,7 @@ for s in $seeds; do
       [ -d "$run" ] || { echo "seed $s: no run in $run"; continue; }
       keep_run "$run" "$kept" checkpoint.pt bc_policy.pt sail_policy.pt sail_best_policy.pt best_snapshot.json \
         results.json app.log
-      for evdir in runs/walker5/eval_seed${s}_eval* runs/walker5/best_seed${s}_eval*; do  # the 1000-traversal tables
-        if [ -f "$evdir/results.json" ]; then
-          mkdir -p "checkpoints/walker5/${evdir##*/}" && cp "$evdir/results.json" "checkpoints/walker5/${evdir##*/}/"
-        fi
-      done
+      keep_evals checkpoints/walker5 runs/walker5/eval_seed${s}_eval* runs/walker5/best_seed${s}_eval*  # the 1000-traversal tables
       echo "seed $s: kept in $kept ($(du -sh "$kept" | cut -f1))"
       ;;
     eval)
