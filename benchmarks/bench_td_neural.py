@@ -24,7 +24,9 @@ fraction of the floor it reaches (floor time per step / its time per step; 1.0 =
   ``torch.optim.RMSprop``), per minibatch;
 * ``README path``: ``StateDistGradLoss`` + ``torch.optim.RMSprop`` (default and
   ``foreach=True``) or :class:`~torchrl_sail.optim.FlatRMSprop`, per minibatch: what a
-  TorchRL user writes; and the same update wrapped in ``torch.compile`` (as TorchRL's sota
+  TorchRL user writes (the loss's default ``implementation="auto"`` runs an MLP ``f``
+  as one fused node; ``implementation='autograd'`` is the same loss through autograd,
+  the README path before it); and the same update wrapped in ``torch.compile`` (as TorchRL's sota
   scripts compile theirs; compiled before the timing) where a compiler is present;
 * ``trainer: FlatMLPTD``: what the trainer runs (``make_minibatch_td``, the default for an
   MLP ``f``), called on an iteration's 1,520 transitions (95 minibatches, scores included);
@@ -32,7 +34,8 @@ fraction of the floor it reaches (floor time per step / its time per step; 1.0 =
   trainer's previous step, called the same way.
 
 Before timing, ``FlatMLPTD`` and ``MinibatchTD`` + ``torch.optim.RMSprop`` run the same
-three iterations at float64 from the same ``f``; the run stops if their weights differ by
+three iterations at float64 from the same ``f``, and the README path takes 20 RMSprop steps
+with the fused and the autograd loss; the run stops if the weights of a pair differ by
 more than 1e-10. Then the score functions alone (samples/s).
 
 Run: ``python benchmarks/bench_td_neural.py [--quick] [--threads N] [--no-compile]``.
@@ -122,9 +125,9 @@ class OursTD:
     """
 
     def __init__(self, actor, P: int, opt_kwargs: dict, gamma: float = 1.0, optimizer=torch.optim.RMSprop,
-                 compile: bool = False):
+                 compile: bool = False, implementation: str = "auto"):
         self.f = make_mlp_grad_net(OBS, P, hidden=(80, 80))
-        self.loss = StateDistGradLoss(self.f, actor, gamma=gamma)
+        self.loss = StateDistGradLoss(self.f, actor, gamma=gamma, implementation=implementation)
         self.opt = optimizer(self.loss.parameters(), lr=1e-4, **opt_kwargs)
         self._update = torch.compile(self._eager) if compile else self._eager
 
@@ -235,14 +238,14 @@ def check_flat_agreement(actor64, P: int) -> float:
     return max((p - q).abs().max().item() for p, q in zip(*(f.parameters() for f in fs)))
 
 
-def check_flat_optimizer_agreement(actor64, P: int) -> float:
-    """Max weight difference of the README path with FlatRMSprop and with torch.optim.RMSprop, 20 minibatches, float64."""
+def readme_path_weights(actor64, P: int, variants: list[tuple[type, str]], seed: int, input_norm: bool) -> float:
+    """Max weight difference between the README path's variants ``(optimiser class, implementation)``, 20 steps at float64."""
     fs = []
-    batches = [b.to(torch.float64) for b in make_batches(20, MB, torch.Generator().manual_seed(6))]
-    for opt_cls in (torch.optim.RMSprop, FlatRMSprop):
-        torch.manual_seed(7)
-        f = make_mlp_grad_net(OBS, P, hidden=(80, 80), zero_last=False).to(torch.float64)
-        loss = StateDistGradLoss(f, actor64)
+    batches = [b.to(torch.float64) for b in make_batches(20, MB, torch.Generator().manual_seed(seed))]
+    for opt_cls, implementation in variants:
+        torch.manual_seed(seed + 1)
+        f = make_mlp_grad_net(OBS, P, hidden=(80, 80), input_norm=input_norm, zero_last=False).to(torch.float64)
+        loss = StateDistGradLoss(f, actor64, implementation=implementation)
         opt = opt_cls(loss.parameters(), lr=1e-4)
         for b in batches:
             opt.zero_grad()
@@ -250,6 +253,16 @@ def check_flat_optimizer_agreement(actor64, P: int) -> float:
             opt.step()
         fs.append(f)
     return max((p - q).abs().max().item() for p, q in zip(*(f.parameters() for f in fs)))
+
+
+def check_flat_optimizer_agreement(actor64, P: int) -> float:
+    """The README path with FlatRMSprop against torch.optim.RMSprop (max weight difference, float64)."""
+    return readme_path_weights(actor64, P, [(torch.optim.RMSprop, "auto"), (FlatRMSprop, "auto")], 6, False)
+
+
+def check_fused_agreement(actor64, P: int) -> float:
+    """The README path's loss with implementation 'fused' against 'autograd' (max weight difference, float64)."""
+    return readme_path_weights(actor64, P, [(torch.optim.RMSprop, "fused"), (torch.optim.RMSprop, "autograd")], 8, True)
 
 
 def main() -> None:
@@ -273,10 +286,12 @@ def main() -> None:
     ds, dl = check_agreement(actor, net, P)
     dflat = check_flat_agreement(copy.deepcopy(actor).to(torch.float64), P)
     dopt = check_flat_optimizer_agreement(copy.deepcopy(actor).to(torch.float64), P)
+    dfused = check_fused_agreement(copy.deepcopy(actor).to(torch.float64), P)
     print(f"agreement: max score difference {ds:.1e}, loss difference {dl:.1e} (ours vs plain torch); "
           f"FlatMLPTD vs MinibatchTD + RMSprop after 3 iterations at float64: max weight difference {dflat:.1e}; "
-          f"FlatRMSprop vs torch.optim.RMSprop after 20 minibatches at float64: {dopt:.1e}")
-    if not (ds < 1e-3 and dl < 1e-3 * 10 and dflat < 1e-10 and dopt < 1e-10):
+          f"FlatRMSprop vs torch.optim.RMSprop after 20 minibatches at float64: {dopt:.1e}; "
+          f"StateDistGradLoss fused vs autograd after 20 RMSprop steps at float64: {dfused:.1e}")
+    if not (ds < 1e-3 and dl < 1e-3 * 10 and dflat < 1e-10 and dopt < 1e-10 and dfused < 1e-10):
         raise SystemExit("the variants disagree: the timings below would be meaningless")
     print(f"|theta| = {P}, f: {OBS}-80-80-{P} ({sum(q.numel() for q in make_mlp_grad_net(OBS, P).parameters()):,} weights); "
           f"{torch.get_num_threads()} torch thread(s); median of {repeats} alternated repeats")
@@ -313,6 +328,7 @@ def main() -> None:
     iteration = torch.cat(make_batches(ITER // MB, MB, gen))
     variants = {}
     readme = [("README path: StateDistGradLoss + RMSprop", {}, {}),
+              ("README path, implementation='autograd': + RMSprop", {}, {"implementation": "autograd"}),
               ("README path: StateDistGradLoss + RMSprop(foreach)", {"foreach": True}, {}),
               ("README path: StateDistGradLoss + FlatRMSprop", {}, {"optimizer": FlatRMSprop})]
     if compile_ok:

@@ -305,6 +305,115 @@ def test_mlp_f_with_gaussian_actor_learns():
     assert all(p.grad is None for p in actor.parameters())
 
 
+# ------------------------------------------------------------ the fused MLP path
+def fused_and_autograd(actor, obs_dim, *, gamma=1.0, reduction="mean", hidden=(7, 5), activation=None,
+                       input_norm=True, keys=None, seed=3):
+    """Two StateDistGradLoss on copies of one random float64 MLP f: implementation 'fused' and 'autograd'."""
+    torch.manual_seed(seed)
+    P = sum(p.numel() for p in actor.parameters())
+    f = make_mlp_grad_net(obs_dim, P, hidden, input_norm=input_norm, zero_last=False).to(torch.float64)
+    if input_norm:
+        f.module[0].set_(torch.randn(obs_dim, dtype=torch.float64), torch.rand(obs_dim, dtype=torch.float64) + 0.5)
+    if activation is not None:
+        mlp = f.module[1] if input_norm else f.module
+        for i, layer in enumerate(mlp):
+            if isinstance(layer, nn.ReLU):
+                mlp[i] = activation()
+    losses = []
+    for impl in ("fused", "autograd"):
+        loss = StateDistGradLoss(copy.deepcopy(f), actor, gamma=gamma, reduction=reduction, implementation=impl)
+        if keys:
+            loss.set_keys(**keys)
+        losses.append(loss)
+    return losses
+
+
+def loss_and_grads(loss, td):
+    out = loss(td)
+    value = out["loss_state_dist_grad"]
+    value.sum().backward()  # reduction="none" gives one loss per transition
+    grads = [None if p.grad is None else p.grad.clone() for p in loss.parameters()]
+    return value.detach(), out["td_error"], grads
+
+
+@pytest.mark.parametrize("gamma,reduction,activation,input_norm,weighted_masked", [
+    (1.0, "mean", None, True, False),
+    (0.8, "mean", nn.Tanh, True, True),
+    (1.0, "sum", None, False, True),
+    (0.5, "none", nn.Tanh, False, False),
+])
+def test_fused_mlp_path_equals_autograd_at_float64(gamma, reduction, activation, input_norm, weighted_masked):
+    obs_dim = 3
+    actor = make_gaussian_actor(obs_dim, 2, (4,), std=0.4).to(torch.float64)
+    keys = {"weight": "w", "mask": "valid"} if weighted_masked else None
+    fused, ref = fused_and_autograd(actor, obs_dim, gamma=gamma, reduction=reduction, activation=activation,
+                                    input_norm=input_norm, keys=keys)
+    assert fused.semi_gradient is not None and ref.semi_gradient is None
+    td = gaussian_transitions(actor.float(), 12, obs_dim).to(torch.float64).reshape(3, 4)  # batch dims too
+    actor.double()
+    gen = torch.Generator().manual_seed(1)
+    td["w"] = torch.rand(3, 4, generator=gen, dtype=torch.float64) * 2
+    td["valid"] = torch.rand(3, 4, generator=gen) > 0.3
+    (v1, e1, g1), (v2, e2, g2) = loss_and_grads(fused, td), loss_and_grads(ref, td)
+    assert v1.shape == v2.shape
+    torch.testing.assert_close(v1, v2, rtol=1e-12, atol=1e-12)
+    torch.testing.assert_close(e1, e2, rtol=1e-12, atol=1e-12)
+    assert all(a is not None for a in g1) and len(g1) == len(g2) == 6
+    for a, b in zip(g1, g2):
+        torch.testing.assert_close(a, b, rtol=1e-10, atol=1e-12)
+        assert b.abs().max() > 0
+
+
+def test_fused_path_frozen_layer_and_grad_requiring_states():
+    obs_dim = 3
+    actor = make_gaussian_actor(obs_dim, 2, (4,), std=0.4).to(torch.float64)
+    fused, ref = fused_and_autograd(actor, obs_dim, input_norm=False)
+    for loss in (fused, ref):  # freeze the first layer: it gets no gradient, the others theirs
+        loss.grad_net.module[0].weight.requires_grad_(False)
+    td = gaussian_transitions(actor.float(), 6, obs_dim).to(torch.float64)
+    actor.double()
+    (_, _, g1), (_, _, g2) = loss_and_grads(fused, td), loss_and_grads(ref, td)
+    assert g1[0] is None and g2[0] is None
+    for a, b in zip(g1[1:], g2[1:]):
+        torch.testing.assert_close(a, b, rtol=1e-10, atol=1e-12)
+    # a next state that requires grad runs on autograd, which gives it its gradient
+    xn = td["next", "observation"].clone().requires_grad_(True)
+    td["next", "observation"] = xn
+    fused(td)["loss_state_dist_grad"].backward()
+    assert xn.grad is not None and xn.grad.abs().max() > 0
+
+
+def test_fused_path_follows_the_parameters_when_the_loss_moves():
+    obs_dim = 3
+    actor = make_gaussian_actor(obs_dim, 2, (4,), std=0.4)
+    fused = StateDistGradLoss(make_mlp_grad_net(obs_dim, 26, (5,), zero_last=False), actor)
+    ref = StateDistGradLoss(make_mlp_grad_net(obs_dim, 26, (5,), zero_last=False), actor, implementation="autograd")
+    ref.load_state_dict(fused.state_dict())
+    td = gaussian_transitions(actor, 6, obs_dim).to(torch.float64)
+    actor.double()
+    fused.double()
+    ref.double()
+    with torch.no_grad():  # new weights through the state dict: the fused path reads the loss's current ones
+        fused.load_state_dict({k: v * 1.5 for k, v in fused.state_dict().items()})
+        ref.load_state_dict(fused.state_dict())
+    torch.testing.assert_close(fused(td)["loss_state_dist_grad"], ref(td)["loss_state_dist_grad"], rtol=1e-12, atol=0)
+
+
+def test_implementation_option_errors():
+    actor = make_gaussian_actor(3, 2, (4,))
+    P = sum(p.numel() for p in actor.parameters())
+    with pytest.raises(ValueError, match="implementation must be 'auto', 'fused' or 'autograd', got 'fast'"):
+        StateDistGradLoss(make_mlp_grad_net(3, P, (8,)), actor, implementation="fast")
+    odd = TensorDictModule(nn.Sequential(nn.Linear(3, 8), nn.LayerNorm(8), nn.ReLU(), nn.Linear(8, P)),
+                           in_keys=["observation"], out_keys=["state_dist_grad"])
+    with pytest.raises(TypeError, match="implementation='fused'.*LayerNorm is not supported"):
+        StateDistGradLoss(odd, actor, implementation="fused")
+    assert StateDistGradLoss(odd, actor).semi_gradient is None  # auto: autograd for it
+    t_actor = make_tabular_actor(4, 2)
+    with pytest.raises(TypeError, match="TabularGradNet is not supported"):
+        StateDistGradLoss(make_tabular_grad_net(4, 8), t_actor, implementation="fused")
+
+
 # ------------------------------------------------------------ errors
 def test_output_size_mismatch_at_construction():
     actor = make_tabular_actor(4, 2)
@@ -319,9 +428,12 @@ def test_output_size_mismatch_at_construction():
 def test_output_size_mismatch_at_forward():
     actor = make_gaussian_actor(3, 2, (4,))
     P = sum(p.numel() for p in actor.parameters())
-    # an nn.Sequential has no out_features: only forward can tell
+    # an nn.Sequential has no out_features: the fused path reads its last weight at construction ...
     f = TensorDictModule(nn.Sequential(nn.Linear(3, P - 1)), in_keys=["observation"], out_keys=["state_dist_grad"])
-    loss = StateDistGradLoss(f, actor)
+    with pytest.raises(ValueError, match=rf"outputs {P - 1} entries.*\|theta\| = {P}"):
+        StateDistGradLoss(f, actor)
+    # ... and on autograd only forward can tell
+    loss = StateDistGradLoss(f, actor, implementation="autograd")
     td = gaussian_transitions(actor, 5, 3)
     with pytest.raises(ValueError, match=rf"output has {P - 1} entries.*\|theta\| = {P}"):
         loss(td)

@@ -12,7 +12,9 @@ from torchrl.objectives.common import LossModule
 from torchrl.objectives.utils import _reduce
 
 from .._validation import next_key, require_key
+from ..modules.mlp_layout import mlp_layout
 from ..scores import ScoreFunction, make_score_function
+from .mlp_semi_gradient import MLPSemiGradient
 
 __all__ = ["StateDistGradLoss"]
 
@@ -60,6 +62,16 @@ class StateDistGradLoss(LossModule):
         score_fn (ScoreFunction, optional): overrides the score function.
         num_params (int, optional): ``|theta|`` when no policy is given.
         reduction (str): ``"mean"`` | ``"sum"`` | ``"none"`` over transitions.
+        implementation (str): how ``f(s)``, ``f(s')`` and the gradient are computed.
+            ``"autograd"``: ``grad_net`` is called on both states and autograd records the
+            graph. ``"fused"``: for a plain MLP ``f`` (what
+            :func:`~torchrl_sail.modules.make_mlp_grad_net` builds), one stacked forward and a
+            written-out semi-gradient backward
+            (:class:`~torchrl_sail.objectives.mlp_semi_gradient.MLPSemiGradient`): the same
+            values and gradients, fewer operations; an error naming the reason for another
+            network. ``"auto"`` (default): fused where it applies, else autograd; autograd
+            also when an input state requires grad. The fused node is differentiable once
+            (no double backward through it): for higher-order gradients use ``"autograd"``.
 
     Examples:
         >>> import torch
@@ -115,6 +127,7 @@ class StateDistGradLoss(LossModule):
         score_fn: ScoreFunction | None = None,
         num_params: int | None = None,
         reduction: str = "mean",
+        implementation: str = "auto",
     ) -> None:
         super().__init__()
         if not 0.0 <= gamma <= 1.0:
@@ -139,6 +152,22 @@ class StateDistGradLoss(LossModule):
             )
         self.gamma = float(gamma)
         self.reduction = reduction
+        if implementation not in ("auto", "fused", "autograd"):
+            raise ValueError(f"implementation must be 'auto', 'fused' or 'autograd', got {implementation!r}")
+        self.implementation = implementation
+        self.semi_gradient: MLPSemiGradient | None = None
+        if implementation != "autograd":
+            layout, why = mlp_layout(grad_net)
+            if layout is not None and list(grad_net.out_keys) != [unravel_key(self.tensor_keys.state_dist_grad)]:
+                layout, why = None, f"grad_net writes {grad_net.out_keys}, not {self.tensor_keys.state_dist_grad!r}"
+            if layout is not None:
+                out = self.grad_net_params.get(layout.layers[-1][0]).shape[0]
+                if out != self.num_params:
+                    raise ValueError(f"grad_net outputs {out} entries per state but the policy has "
+                                     f"|theta| = {self.num_params} parameters: they must be equal")
+                self.semi_gradient = MLPSemiGradient(layout, list(self.grad_net_params.keys(True, True)))
+            elif implementation == "fused":
+                raise TypeError(f"StateDistGradLoss(implementation='fused') needs a plain MLP grad_net: {why}")
 
     def _forward_value_estimator_keys(self, **kwargs) -> None:
         pass
@@ -193,6 +222,17 @@ class StateDistGradLoss(LossModule):
             )
         return out
 
+    def _fused_squared_error(self, tensordict: TensorDictBase, nxt: TensorDictBase,
+                             g: torch.Tensor) -> torch.Tensor | None:
+        """``||err||^2`` per transition by the fused MLP node, or None where autograd must run."""
+        if self.semi_gradient is None:
+            return None
+        key = self.grad_net.in_keys[0]
+        x, x_next = tensordict.get(key), nxt.get(key)
+        if x.requires_grad or x_next.requires_grad:  # the fused node has no gradient for the states
+            return None
+        return self.semi_gradient(self.grad_net_params, x, x_next, g, gamma=self.gamma)
+
     # ---------------------------------------------------------------- forward
     @dispatch
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
@@ -205,13 +245,15 @@ class StateDistGradLoss(LossModule):
         g = self.scores(tensordict)
         w = self._per_transition(tensordict, self.tensor_keys.weight)
         mask = self._per_transition(tensordict, self.tensor_keys.mask)
-        with self.grad_net_params.to_module(self.grad_net, preserve_module_state=False):
+        sq = self._fused_squared_error(tensordict, nxt, g)
+        if sq is None:
+            with self.grad_net_params.to_module(self.grad_net, preserve_module_state=False):
+                with torch.no_grad():
+                    f_s = self._f(tensordict)
+                f_next = self._f(nxt)
             with torch.no_grad():
-                f_s = self._f(tensordict)
-            f_next = self._f(nxt)
-        with torch.no_grad():
-            target = f_s + g if self.gamma == 1.0 else self.gamma * f_s + g
-        sq = (target - f_next).pow(2).sum(-1)  # ||err||^2 per transition
+                target = f_s + g if self.gamma == 1.0 else self.gamma * f_s + g
+            sq = (target - f_next).pow(2).sum(-1)  # ||err||^2 per transition
         loss = 0.5 * sq if w is None else 0.5 * sq * w
         if mask is not None:
             mask = mask.bool()

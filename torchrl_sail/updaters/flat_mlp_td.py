@@ -28,11 +28,10 @@ from __future__ import annotations
 
 import torch
 from tensordict import TensorDictBase
-from tensordict.nn import TensorDictModule
 from torch import nn
 
 from .._validation import next_key, require_key
-from ..modules.standardize import Standardize
+from ..modules.mlp_layout import mlp_layout
 from ..optim.flat_rmsprop import rmsprop_update_
 from .captured_step import CapturedStep
 from .divergence import check_iteration
@@ -40,52 +39,14 @@ from .minibatch_td import MinibatchTD
 
 __all__ = ["FlatMLPTD", "flat_mlp_support", "make_minibatch_td"]
 
-_ACTIVATIONS = (nn.ReLU, nn.Tanh)
-
-
-def _leaf_layers(td_loss) -> tuple[list[tuple[str, nn.Module]], str | None]:
-    """``[(name, leaf module), ...]`` of the loss's ``f`` in call order, or ``([], why not)``."""
-    net = td_loss.grad_net
-    if type(net) is not TensorDictModule:
-        return [], f"grad_net is a {type(net).__name__}, not a plain TensorDictModule"
-    if len(net.in_keys) != 1 or len(net.out_keys) != 1:
-        return [], "grad_net must read one observation key and write one output"
-    leaves = []
-    for name, m in net.named_modules():
-        if next(m.children(), None) is not None:
-            if not isinstance(m, (nn.Sequential, TensorDictModule)):
-                return [], f"{type(m).__name__} is not a Sequential"
-            continue
-        leaves.append((name, m))
-    return leaves, None
-
 
 def flat_mlp_support(td_loss) -> str | None:
     """None when :class:`FlatMLPTD` can run ``td_loss``, else the reason it cannot."""
     if td_loss.reduction not in ("mean", "sum"):
         return f"reduction {td_loss.reduction!r} (an optimiser step needs 'mean' or 'sum')"
-    leaves, why = _leaf_layers(td_loss)
+    _, why = mlp_layout(td_loss.grad_net)
     if why:
         return why
-    kinds = [m for _, m in leaves if not isinstance(m, nn.Identity)]
-    if kinds and isinstance(kinds[0], Standardize):
-        kinds = kinds[1:]
-    if not kinds or not isinstance(kinds[-1], nn.Linear):
-        return "f must end with a Linear layer"
-    prev_linear = False
-    for m in kinds:
-        if isinstance(m, nn.Linear):
-            if prev_linear:
-                return "two Linear layers without an activation between them"
-            if m.bias is None:
-                return "Linear layers without bias are not supported"
-            prev_linear = True
-        elif isinstance(m, _ACTIVATIONS):
-            if not prev_linear:
-                return f"{type(m).__name__} must follow a Linear layer"
-            prev_linear = False
-        else:
-            return f"layer {type(m).__name__} is not supported (Standardize, Linear, ReLU, Tanh)"
     params = [p for p in td_loss.grad_net_params.values(True, True) if isinstance(p, nn.Parameter)]
     if any(not p.requires_grad for p in params):
         return "f has frozen parameters"
@@ -171,17 +132,11 @@ class FlatMLPTD:
         self.minibatch, self.lr_decay = minibatch, float(lr_decay)
         self.steps = 0
         params = td_loss.grad_net_params
-        leaves, _ = _leaf_layers(td_loss)
-        self._standardize = None  # (loc, scale) tensors of f's Standardize
-        self._layers: list[tuple[torch.Tensor, torch.Tensor, type | None]] = []  # (weight, bias, activation)
-        for name, m in leaves:
-            key = tuple(name.split("."))
-            if isinstance(m, Standardize):
-                self._standardize = (params.get((*key, "loc")), params.get((*key, "scale")))
-            elif isinstance(m, nn.Linear):
-                self._layers.append([params.get((*key, "weight")), params.get((*key, "bias")), None])
-            elif isinstance(m, _ACTIVATIONS):
-                self._layers[-1][2] = type(m)
+        layout, _ = mlp_layout(td_loss.grad_net)
+        # (loc, scale) tensors of f's Standardize, and (weight, bias, activation) per layer
+        self._standardize = None if layout.standardize is None else tuple(params.get(k) for k in layout.standardize)
+        self._layers: list[tuple[torch.Tensor, torch.Tensor, type | None]] = [
+            (params.get(w), params.get(b), act) for w, b, act in layout.layers]
         # the order of td_loss.parameters(): the optimiser-state layout torch.optim.RMSprop would use
         self._params = [p for p in td_loss.parameters()]
         first = self._params[0]
