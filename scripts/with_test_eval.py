@@ -6,7 +6,9 @@ The first TEST_RESULTS that exists (a ``mode=eval`` results.json, e.g. ``runs/wa
 or its kept copy in ``checkpoints/``) replaces the metrics of each policy the run also has, so that
 ``python -m torchrl_sail.aggregate --compare`` reads the run's history (its training evaluations, the
 curve) and the test as its final point. ``final_evaluation`` records which file gave them (None: none
-existed and the run's own final evaluation stays). The output is written atomically.
+existed and the run's own final evaluation stays) and ``final_evaluation_policies`` which policies it
+replaced (a policy the test did not evaluate keeps the run's own, shorter, final evaluation). The
+output is written atomically.
 """
 from __future__ import annotations
 
@@ -22,7 +24,7 @@ def main(argv: list[str]) -> int:
     src, dest, *tests = argv
     with open(src) as fh:
         run = json.load(fh)
-    run["final_evaluation"] = None
+    run["final_evaluation"], run["final_evaluation_policies"] = None, []
     for path in tests:
         if not os.path.exists(path):
             continue
@@ -34,7 +36,7 @@ def main(argv: list[str]) -> int:
                              f"{sorted(run.get('policies', {}))}")
         for name in shared:
             run["policies"][name] = test["policies"][name]
-        run["final_evaluation"] = path
+        run["final_evaluation"], run["final_evaluation_policies"] = path, sorted(shared)
         break
     os.makedirs(os.path.dirname(dest) or ".", exist_ok=True)
     with open(dest + ".tmp", "w") as fh:

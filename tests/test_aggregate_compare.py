@@ -56,6 +56,23 @@ def test_compare_table_reads_each_method_at_the_smallest_final_budget():
     assert low["gail (reward=survival, start=bc)"]["best"]["mean"] == -9.0
 
 
+def test_the_start_of_a_seed_comes_from_its_test_evaluation_where_one_exists():
+    # seed 0's runs share one BC: a GAIL run read it from its own short final evaluation (0.6), a SAIL
+    # run from a 1000-traversal test (0.2), and another run's test evaluated its own policy only (its
+    # BC, 0.7, is the short one); the start row takes the test, whatever the runs' order
+    short = _run("gail", 0, [(0, 0.6), (300, 0.4)], 0.4, {"reward": "logit", "start": "bc"}, supervised=0.6)
+    tested = _run("sail", 0, [(0, 0.6), (200, 0.1)], 0.1, supervised=0.2)
+    tested["final_evaluation"] = "runs/x/eval_seed0_eval10000/results.json"
+    tested["final_evaluation_policies"] = ["sail", "supervised"]
+    half = _run("gail", 0, [(0, 0.6), (300, 0.3)], 0.3, {"reward": "survival", "start": "bc"}, supervised=0.7)
+    half["final_evaluation"], half["final_evaluation_policies"] = "runs/y/results.json", ["gail"]
+    other = _run("sail", 1, [(0, 0.5), (200, 0.3)], 0.3, supervised=0.5)
+    for runs in ([short, half, tested, other], [tested, short, half, other], [half, tested, other]):
+        start = {r["method"]: r for r in compare_table(runs, lower_better=True)["rows"]}["bc (the start)"]
+        assert start["seeds"] == [0, 1]
+        assert start["final"][0] == pytest.approx((0.2 + 0.5) / 2)
+
+
 def test_main_writes_the_table_and_figure(tmp_path, capsys):
     for i, run in enumerate(_runs()):
         d = tmp_path / f"run{i}"
@@ -143,13 +160,14 @@ def test_with_test_eval_takes_the_final_point_from_the_test(tmp_path):
     assert merged["policies"]["sail"] == {"return_exact": 3.5}
     assert merged["policies"]["supervised"] == {"return_exact": 1.0}  # not in the test: the run's own
     assert "oracle" not in merged["policies"] and merged["history"] == run["history"]
-    assert merged["final_evaluation"].endswith("test.json")
+    assert merged["final_evaluation"].endswith("test.json") and merged["final_evaluation_policies"] == ["sail"]
     rows = {r["method"]: r for r in compare_table([merged])["rows"]}
     assert math.isclose(rows["sail"]["final"][0], 3.5)
     # no test at all: the run unchanged, final_evaluation None; a test of other policies only: an error
     subprocess.run([sys.executable, str(script), str(tmp_path / "run.json"), str(out)], check=True)
     assert json.loads(out.read_text())["policies"]["sail"] == {"return_exact": 3.0}
     assert json.loads(out.read_text())["final_evaluation"] is None
+    assert json.loads(out.read_text())["final_evaluation_policies"] == []
     (tmp_path / "other.json").write_text(json.dumps({"policies": {"gail": {"return_exact": 1.0}}}))
     bad = subprocess.run([sys.executable, str(script), str(tmp_path / "run.json"), str(out), str(tmp_path / "other.json")],
                          capture_output=True, text=True)

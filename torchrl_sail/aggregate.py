@@ -338,22 +338,28 @@ def compare_table(runs: list[dict], metric: str = "return_exact", lower_better: 
     final metric of its trained policy, the metric at ``budget`` (the smallest final frame count
     of all methods, or of ``budget_method``'s runs) from the evaluations during training, and
     the best point of its mean curve; all as mean +- 95% CI over seeds. The supervised baseline
-    each run starts from is a row of its own (``bc``, frames 0), taken from every run.
+    each run starts from is a row of its own (``bc``, frames 0), one value per training seed: from a
+    run whose test evaluation measured it (``final_evaluation_policies``) where the seed has one.
     """
     groups: dict[str, list[dict]] = defaultdict(list)
     for run in runs:
         if run.get("policies") and run.get("timings"):
             groups[method_label(run)].append(run)
-    baseline: list[float] = []
-    seen_seeds: set = set()
+    # one start per training seed; the runs of a seed share it (same seed, same file), but some measured
+    # it by a test evaluation (with_test_eval.py lists the policies it replaced in
+    # final_evaluation_policies) and others only by the run's own short final evaluation: the test is
+    # preferred, so one table never mixes the two
+    starts: dict = {}
     for members in groups.values():
         for run in members:
             seed = run.get("config", {}).get("seed")
             for name in ("bc", "supervised"):
                 v = run.get("policies", {}).get(name, {}).get(metric)
-                if v is not None and seed not in seen_seeds:
-                    baseline.append(float(v))
-                    seen_seeds.add(seed)
+                tested = name in run.get("final_evaluation_policies", ())
+                if v is not None and (seed not in starts or (tested and not starts[seed][0])):
+                    starts[seed] = (tested, float(v))
+    baseline = [v for _, v in starts.values()]
+    seen_seeds = set(starts)
     if budget_method is not None and budget_method not in groups:
         raise ValueError(f"--budget-method {budget_method!r} is not one of the methods: {', '.join(sorted(groups))}")
     chosen = groups.values() if budget_method is None else [groups[budget_method]]
