@@ -73,4 +73,4 @@ algo:
   td_compile: false
   td_cuda_graph: false
   td_minibatch: 16
-resume: false
+resume: true

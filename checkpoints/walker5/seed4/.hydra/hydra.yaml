@@ -120,11 +120,11 @@ hydra:
     - trainer.eval_interval=500
     - trainer.checkpoint_interval=250
     - seed=4
-    - resume=false
+    - resume=true
   job:
     name: app
     chdir: false
-    override_dirname: algo=sail,domain.train_eval_episodes=50,domain=walker,eval.episodes=50,resume=false,seed=4,trainer.checkpoint_interval=250,trainer.eval_interval=500
+    override_dirname: algo=sail,domain.train_eval_episodes=50,domain=walker,eval.episodes=50,resume=true,seed=4,trainer.checkpoint_interval=250,trainer.eval_interval=500
     id: ???
     num: ???
     config_name: config

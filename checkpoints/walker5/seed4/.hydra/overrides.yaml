@@ -5,4 +5,4 @@
 - trainer.eval_interval=500
 - trainer.checkpoint_interval=250
 - seed=4
-- resume=false
+- resume=true

@@ -1,0 +1,12 @@
+- domain=walker
+- domain.collector=local
+- domain.train_eval_episodes=32
+- eval.episodes=64
+- algo=gail
+- algo.critic_warmup_rounds=20
+- algo.policy_lr=5e-5
+- algo.ppo_epochs=4
+- trainer.iterations=1400
+- trainer.eval_interval=50
+- seed=2
+- resume=false
