@@ -124,11 +124,11 @@ hydra:
     - trainer.iterations=1400
     - trainer.eval_interval=50
     - seed=2
-    - resume=false
+    - resume=true
   job:
     name: app
     chdir: false
-    override_dirname: algo.critic_warmup_rounds=20,algo.policy_lr=5e-5,algo.ppo_epochs=4,algo=gail,domain.collector=local,domain.train_eval_episodes=32,domain=walker,eval.episodes=64,resume=false,seed=2,trainer.eval_interval=50,trainer.iterations=1400
+    override_dirname: algo.critic_warmup_rounds=20,algo.policy_lr=5e-5,algo.ppo_epochs=4,algo=gail,domain.collector=local,domain.train_eval_episodes=32,domain=walker,eval.episodes=64,resume=true,seed=2,trainer.eval_interval=50,trainer.iterations=1400
     id: ???
     num: ???
     config_name: config

@@ -9,4 +9,4 @@
 - trainer.iterations=1400
 - trainer.eval_interval=50
 - seed=2
-- resume=false
+- resume=true
