@@ -23,7 +23,52 @@ from torch.autograd.function import once_differentiable
 
 from ..modules.mlp_layout import MLPLayout
 
-__all__ = ["MLPSemiGradient"]
+__all__ = ["MLPSemiGradient", "activate_", "activation_backward", "mlp_forward", "semi_gradient_backward"]
+
+
+def activate_(h: torch.Tensor, act: type | None) -> torch.Tensor:
+    """``act`` (``nn.ReLU``, ``nn.Tanh`` or None) applied to ``h`` in place."""
+    if act is nn.ReLU:
+        h.relu_()
+    elif act is nn.Tanh:
+        h.tanh_()
+    return h
+
+
+def activation_backward(d: torch.Tensor, out: torch.Tensor, act: type | None) -> torch.Tensor:
+    """The gradient ``d`` through ``act``, from the activation's output ``out``."""
+    if act is nn.ReLU:
+        return torch.ops.aten.threshold_backward(d, out, 0.0)
+    if act is nn.Tanh:
+        return torch.ops.aten.tanh_backward(d, out)
+    return d
+
+
+def mlp_forward(h: torch.Tensor, weights, activations) -> list[torch.Tensor]:
+    """Every layer's output for the input rows ``h`` (``weights``: W0, b0, W1, b1, ...)."""
+    outs = []
+    for i, act in enumerate(activations):
+        h = activate_(torch.addmm(weights[2 * i + 1], h, weights[2 * i].t()), act)
+        outs.append(h)
+    return outs
+
+
+def semi_gradient_backward(d: torch.Tensor, inputs, mats, activations, needs=None) -> list[torch.Tensor | None]:
+    """``[dW0, db0, dW1, db1, ...]`` from ``d`` = d loss / d f(s') through the ``s'`` rows only.
+
+    ``inputs``: each Linear's input on the ``s'`` rows; ``mats``: the weight matrices; ``needs``:
+    which of the gradients to compute (default all; the others are None).
+    """
+    n = len(activations)
+    grads: list[torch.Tensor | None] = [None] * (2 * n)
+    for i in range(n - 1, -1, -1):
+        if needs is None or needs[2 * i]:
+            grads[2 * i] = d.t() @ inputs[i]
+        if needs is None or needs[2 * i + 1]:
+            grads[2 * i + 1] = d.sum(0)
+        if i:
+            d = activation_backward(d @ mats[i], inputs[i], activations[i - 1])
+    return grads
 
 
 class _SemiGradientSquaredError(torch.autograd.Function):
@@ -32,18 +77,11 @@ class _SemiGradientSquaredError(torch.autograd.Function):
     @staticmethod
     def forward(ctx, x, x_next, g, gamma, activations, *weights):  # weights: W0, b0, W1, b1, ...
         b = x.shape[0]
-        h = torch.cat([x, x_next])
-        inputs = [h]  # each Linear's (stacked) input
-        for i, act in enumerate(activations):
-            h = torch.addmm(weights[2 * i + 1], h, weights[2 * i].t())
-            if act is nn.ReLU:
-                h.relu_()
-            elif act is nn.Tanh:
-                h.tanh_()
-            inputs.append(h)
-        diff = torch.sub(h[b:], h[:b], alpha=gamma).sub_(g)  # f(s') - gamma f(s) - g
+        stacked = torch.cat([x, x_next])
+        outs = mlp_forward(stacked, weights, activations)
+        diff = torch.sub(outs[-1][b:], outs[-1][:b], alpha=gamma).sub_(g)  # f(s') - gamma f(s) - g
         ctx.activations = activations
-        ctx.save_for_backward(diff, *(t[b:] for t in inputs[:-1]), *weights[0::2])
+        ctx.save_for_backward(diff, *(t[b:] for t in [stacked, *outs[:-1]]), *weights[0::2])
         return diff.square().sum(-1)
 
     @staticmethod
@@ -51,22 +89,8 @@ class _SemiGradientSquaredError(torch.autograd.Function):
     def backward(ctx, grad_sq):
         diff, *saved = ctx.saved_tensors
         n = len(ctx.activations)
-        inputs, mats = saved[:n], saved[n:]
-        needs = ctx.needs_input_grad[5:]
         d = diff * (2 * grad_sq).unsqueeze(1)  # d loss / d f(s')
-        grads = [None] * (2 * n)
-        for i in range(n - 1, -1, -1):
-            if needs[2 * i]:
-                grads[2 * i] = d.t() @ inputs[i]
-            if needs[2 * i + 1]:
-                grads[2 * i + 1] = d.sum(0)
-            if i:
-                d = d @ mats[i]
-                act = ctx.activations[i - 1]
-                if act is nn.ReLU:
-                    d = torch.ops.aten.threshold_backward(d, inputs[i], 0.0)
-                elif act is nn.Tanh:
-                    d = torch.ops.aten.tanh_backward(d, inputs[i])
+        grads = semi_gradient_backward(d, saved[:n], saved[n:], ctx.activations, ctx.needs_input_grad[5:])
         return (None, None, None, None, None, *grads)
 
 

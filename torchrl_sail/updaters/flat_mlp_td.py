@@ -32,6 +32,7 @@ from torch import nn
 
 from .._validation import next_key, require_key
 from ..modules.mlp_layout import mlp_layout
+from ..objectives.mlp_semi_gradient import activate_, activation_backward, mlp_forward, semi_gradient_backward
 from ..optim.flat_rmsprop import rmsprop_update_
 from .captured_step import CapturedStep
 from .divergence import check_iteration
@@ -267,12 +268,7 @@ class FlatMLPTD:
         acts = self._activations(2 * b)
         h = stacked
         for (w, bias, act), out in zip(self._layers, acts):
-            torch.addmm(bias, h, w.t(), out=out)
-            if act is nn.ReLU:
-                out.relu_()
-            elif act is nn.Tanh:
-                out.tanh_()
-            h = out
+            h = activate_(torch.addmm(bias, h, w.t(), out=out), act)
         # d loss / d f(s') = c * (f(s') - gamma f(s) - g), c = w / b (mean) or w (sum)
         d = torch.sub(h[b:], h[:b], alpha=self.td_loss.gamma)
         d.sub_(g)
@@ -288,12 +284,7 @@ class FlatMLPTD:
             torch.mm(d.t(), below, out=gw)
             torch.sum(d, 0, out=gb)
             if i:
-                d = d @ w
-                act = self._layers[i - 1][2]
-                if act is nn.ReLU:
-                    d = torch.ops.aten.threshold_backward(d, below, 0.0)
-                elif act is nn.Tanh:
-                    d = torch.ops.aten.tanh_backward(d, below)
+                d = activation_backward(d @ w, below, self._layers[i - 1][2])
         # RMSprop (torch.optim.RMSprop's arithmetic, in the same order)
         rmsprop_update_(self._flat, self._grad, self._square_avg, self._denom, lr=self.lr if lr is None else lr,
                         alpha=self.alpha, eps=self.eps)
@@ -306,28 +297,15 @@ class FlatMLPTD:
             views.append(flat.narrow(0, offset, p.numel()).view(p.shape))
             offset += p.numel()
         index = {id(p): i for i, p in enumerate(self._params)}
-        layers = [(views[index[id(w)]], views[index[id(bias)]], act) for w, bias, act in self._layers]
-        hs, h = [], stacked
-        for w, bias, act in layers:
-            h = torch.addmm(bias, h, w.t())
-            h = torch.relu(h) if act is nn.ReLU else (torch.tanh(h) if act is nn.Tanh else h)
-            hs.append(h)
-        d = torch.sub(h[b:], h[:b], alpha=self.td_loss.gamma) - g
+        layer_tensors = [t for w, bias, _ in self._layers for t in (w, bias)]  # W0, b0, W1, b1, ...
+        weights = [views[index[id(t)]] for t in layer_tensors]
+        activations = [act for _, _, act in self._layers]
+        outs = mlp_forward(stacked, weights, activations)
+        d = torch.sub(outs[-1][b:], outs[-1][:b], alpha=self.td_loss.gamma) - g
         err = torch.linalg.vector_norm(d, dim=1)
         d = d * (1.0 / b if self.td_loss.reduction == "mean" else 1.0) if c is None else d * c.unsqueeze(1)
-        grads = {}
-        for i in range(len(layers) - 1, -1, -1):
-            w, bias, _ = layers[i]
-            below = stacked[b:] if i == 0 else hs[i - 1][b:]
-            grads[id(self._layers[i][0])] = d.t() @ below
-            grads[id(self._layers[i][1])] = d.sum(0)
-            if i:
-                d = d @ w
-                act = layers[i - 1][2]
-                if act is nn.ReLU:
-                    d = torch.ops.aten.threshold_backward(d, below, 0.0)
-                elif act is nn.Tanh:
-                    d = torch.ops.aten.tanh_backward(d, below)
+        flat_grads = semi_gradient_backward(d, [t[b:] for t in [stacked, *outs[:-1]]], weights[0::2], activations)
+        grads = {id(t): gr for t, gr in zip(layer_tensors, flat_grads)}
         grad = torch.cat([grads[id(p)].reshape(-1) for p in self._params])
         square_avg.mul_(self.alpha).addcmul_(grad, grad, value=1.0 - self.alpha)
         flat.sub_(lr * grad / (square_avg.sqrt() + self.eps))
