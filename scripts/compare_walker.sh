@@ -6,7 +6,8 @@
 #   scripts/compare_walker.sh eval [RUNS]   each finished run's BC and final policy on 1000 noisy traversals at
 #                                           evaluation seeds S + 10000 and 20000 (issue 12's test sets) into
 #                                           runs/compare_walker/eval_METHOD_seedS_evalE/ (EVAL_SETS="own" or
-#                                           "common": only one of the two)
+#                                           "common": only one of the two; EVAL_BC=reuse: the BC is not tested
+#                                           again where GAIL's run of the seed tested an identical BC file)
 #   scripts/compare_walker.sh keep [RUNS]   copy each run's small files (checkpoint.pt, the policies, results,
 #                                           logs) and its evaluations into checkpoints/compare_walker/
 #   scripts/compare_walker.sh table         python -m torchrl_sail.aggregate --compare over these runs, the
@@ -40,6 +41,33 @@ args_for() {
   esac
 }
 algo_of() { case $1 in sqil_bc) echo sqil ;; *) echo "$1" ;; esac; }
+# same_bc BC_FILE METHOD SEED EVAL_SEED: METHOD's run of SEED (here or kept) has a test of its BC at
+# EVAL_SEED, and its bc_policy.pt equals BC_FILE tensor for tensor (BC is deterministic given the seed)
+same_bc() {
+  local bc=$1 other=$2 seed=$3 eseed=$4 dir ev
+  for dir in runs/compare_walker checkpoints/compare_walker; do
+    ev=$dir/eval_${other}_seed${seed}_eval$eseed/results.json
+    [ -f "$ev" ] && [ -f "$dir/${other}_seed$seed/bc_policy.pt" ] || continue
+    python - "$bc" "$dir/${other}_seed$seed/bc_policy.pt" "$ev" <<'PY' && return 0
+import json, sys
+import torch
+a, b = (torch.load(f, weights_only=True) for f in sys.argv[1:3])
+def equal(x, y):
+    if isinstance(x, dict):
+        return isinstance(y, dict) and x.keys() == y.keys() and all(equal(x[k], y[k]) for k in x)
+    if isinstance(x, torch.Tensor):
+        return isinstance(y, torch.Tensor) and x.dtype == y.dtype and torch.equal(x, y)
+    return x == y
+same = equal(a, b)
+tested = "bc" in json.load(open(sys.argv[3]))
+print(f"EVAL_BC=reuse: {sys.argv[1]} {'equals' if same else 'differs from'} {sys.argv[2]}; "
+      f"{sys.argv[3]} {'has' if tested else 'has no'} BC test")
+sys.exit(0 if same and tested else 1)
+PY
+  done
+  echo "EVAL_BC=reuse: no tested, identical BC of $other seed $seed at $eseed for $bc; run without EVAL_BC" >&2
+  return 1
+}
 # finished RUN METHOD: RUN's results.json shows the method's whole budget (a kept run may have stopped at a
 # smaller one, e.g. the 800-round GAIL trial: it resumes)
 finished() {
@@ -106,7 +134,13 @@ for ms in $runs; do
       for eseed in "${sets[@]}"; do
         out=runs/compare_walker/eval_${method}_seed${seed}_eval$eseed
         if [ -f "$out/results.json" ]; then echo "$method seed $seed: evaluated at $eseed ($out)"; continue; fi
-        walker_eval "$out" "$seed" "$eseed" "[bc,$algo]" domain.checkpoints.bc="$PWD/$run/bc_policy.pt" \
+        policies="[bc,$algo]"
+        if [ "${EVAL_BC:-test}" = reuse ] && [ "$method" != gail ]; then
+          # BC's test is GAIL's of the same seed and set; only if the two BC files are equal, tensor for tensor
+          same_bc "$run/bc_policy.pt" gail "$seed" "$eseed" || exit 1
+          policies="[$algo]"
+        fi
+        walker_eval "$out" "$seed" "$eseed" "$policies" domain.checkpoints.bc="$PWD/$run/bc_policy.pt" \
           "domain.checkpoints.$algo=$PWD/$run/${algo}_policy.pt"
       done
       ;;
