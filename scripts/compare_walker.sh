@@ -148,7 +148,11 @@ for ms in $runs; do
       [ -d "$run" ] || { echo "$method seed $seed: no run in $run"; continue; }
       kept=checkpoints/compare_walker/${method}_seed$seed
       algo=$(algo_of "$method")
-      keep_run "$run" "$kept" checkpoint.pt bc_policy.pt "${algo}_policy.pt" results.json app.log
+      files=(bc_policy.pt "${algo}_policy.pt" results.json app.log)
+      # SQIL's checkpoint holds its replay buffer (about 65 MB): too big for git; a finished run needs none,
+      # an unfinished one resumes from runs/ where it is still there
+      if [ "$method" = gail ]; then files+=(checkpoint.pt); else echo "$method seed $seed: checkpoint.pt not kept (its replay buffer)"; fi
+      keep_run "$run" "$kept" "${files[@]}"
       keep_evals checkpoints/compare_walker runs/compare_walker/eval_${method}_seed${seed}_eval*
       echo "$method seed $seed: kept in $kept ($(du -sh "$kept" | cut -f1))"
       ;;

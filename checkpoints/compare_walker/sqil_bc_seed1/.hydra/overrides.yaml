@@ -1,0 +1,14 @@
+- domain=walker
+- domain.collector=local
+- domain.train_eval_episodes=32
+- eval.episodes=64
+- algo=sqil
+- algo.bc_weight=100
+- algo.actor_lr=3e-4
+- algo.critic_warmup_steps=2560
+- algo.updates_per_round=16
+- trainer.iterations=4000
+- trainer.eval_interval=250
+- trainer.checkpoint_interval=250
+- seed=1
+- resume=false
