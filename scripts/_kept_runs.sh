@@ -12,13 +12,20 @@ restore_run() {
 }
 
 # keep_run RUN KEPT FILE...: copy FILEs (each atomically) and the .hydra, logs and policies folders
-# of RUN into KEPT.
+# of RUN into KEPT. KEPT is committed to git, so a FILE over KEEP_MAX_MB (default 16) is not copied and
+# is named on stderr (e.g. SQIL's checkpoint.pt, which holds its replay buffer: about 65 MB); a run
+# without its checkpoint in KEPT resumes only from RUN.
 keep_run() {
   local run=$1 kept=$2 f d
   shift 2
   mkdir -p "$kept"
   for f in "$@"; do
-    if [ -f "$run/$f" ]; then cp "$run/$f" "$kept/$f.tmp" && mv "$kept/$f.tmp" "$kept/$f"; fi
+    [ -f "$run/$f" ] || continue
+    if [ "$(stat -c %s "$run/$f")" -gt $((${KEEP_MAX_MB:-16} * 1024 * 1024)) ]; then
+      echo "keep_run: $run/$f not kept ($(du -h "$run/$f" | cut -f1), over KEEP_MAX_MB=${KEEP_MAX_MB:-16})" >&2
+      continue
+    fi
+    cp "$run/$f" "$kept/$f.tmp" && mv "$kept/$f.tmp" "$kept/$f"
   done
   for d in .hydra logs policies; do
     if [ -d "$run/$d" ]; then rm -rf "$kept/$d" && cp -r "$run/$d" "$kept/$d"; fi

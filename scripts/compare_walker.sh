@@ -9,7 +9,8 @@
 #                                           "common": only one of the two; EVAL_BC=reuse: the BC is not tested
 #                                           again where GAIL's run of the seed tested an identical BC file)
 #   scripts/compare_walker.sh keep [RUNS]   copy each run's small files (checkpoint.pt, the policies, results,
-#                                           logs) and its evaluations into checkpoints/compare_walker/
+#                                           logs) and its evaluations into checkpoints/compare_walker/ (not
+#                                           SQIL's checkpoint.pt: its replay buffer makes it about 65 MB)
 #   scripts/compare_walker.sh table         python -m torchrl_sail.aggregate --compare over these runs, the
 #                                           on-policy SAIL seeds (runs/walker5) and the bounded replay runs
 #                                           (runs/reuse_walker r4_t0.25), or their kept copies, in
@@ -148,11 +149,7 @@ for ms in $runs; do
       [ -d "$run" ] || { echo "$method seed $seed: no run in $run"; continue; }
       kept=checkpoints/compare_walker/${method}_seed$seed
       algo=$(algo_of "$method")
-      files=(bc_policy.pt "${algo}_policy.pt" results.json app.log)
-      # SQIL's checkpoint holds its replay buffer (about 65 MB): too big for git; a finished run needs none,
-      # an unfinished one resumes from runs/ where it is still there
-      if [ "$method" = gail ]; then files+=(checkpoint.pt); else echo "$method seed $seed: checkpoint.pt not kept (its replay buffer)"; fi
-      keep_run "$run" "$kept" "${files[@]}"
+      keep_run "$run" "$kept" checkpoint.pt bc_policy.pt "${algo}_policy.pt" results.json app.log
       keep_evals checkpoints/compare_walker runs/compare_walker/eval_${method}_seed${seed}_eval*
       echo "$method seed $seed: kept in $kept ($(du -sh "$kept" | cut -f1))"
       ;;
