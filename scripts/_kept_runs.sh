@@ -55,6 +55,29 @@ walker_eval() {
     "domain.eval_policies=$policies" "$@" trainer.progress=false hydra.run.dir="$out"
 }
 
+# same_bc BC_FILE OTHER_BC EVAL_RESULTS: true when EVAL_RESULTS (a walker test) has a BC row and OTHER_BC, the
+# BC it tested, equals BC_FILE tensor for tensor (BC is deterministic given the seed, but equal tensors need
+# not give equal torch.save files); a test's BC row can then stand for BC_FILE's (EVAL_BC=reuse)
+same_bc() {
+  [ -f "$2" ] && [ -f "$3" ] || return 1
+  python - "$1" "$2" "$3" <<'PY'
+import json, sys
+import torch
+a, b = (torch.load(f, weights_only=True) for f in sys.argv[1:3])
+def equal(x, y):
+    if isinstance(x, dict):
+        return isinstance(y, dict) and x.keys() == y.keys() and all(equal(x[k], y[k]) for k in x)
+    if isinstance(x, torch.Tensor):
+        return isinstance(y, torch.Tensor) and x.dtype == y.dtype and torch.equal(x, y)
+    return x == y
+same = equal(a, b)
+tested = "bc" in json.load(open(sys.argv[3])).get("policies", {})
+print(f"EVAL_BC=reuse: {sys.argv[1]} {'equals' if same else 'differs from'} {sys.argv[2]}; "
+      f"{sys.argv[3]} {'has' if tested else 'has no'} BC test")
+sys.exit(0 if same and tested else 1)
+PY
+}
+
 # eval_run RUN OUT SEED EVAL_SEED: RUN's BC and SAIL policies through walker_eval.
 eval_run() {
   walker_eval "$2" "$3" "$4" "[bc,sail]" domain.checkpoints.bc="$PWD/$1/bc_policy.pt" \

@@ -23,6 +23,9 @@
 #   gail     GAIL, logit reward, from BC: lr 5e-5, 4 PPO epochs, 20 critic-only rounds, 1400 rounds of 4096
 #            frames (5.73M frames, the bounded replay runs' budget); the settings of the one walker trial that
 #            beat its BC start (README); seed 1 continues that trial (checkpoints/gail_walker/, 800 rounds)
+#   gail_scratch  GAIL, logit reward, from the untrained actor (algo.start=scratch), the walker domain's GAIL
+#            defaults (lr 3e-4, 10 PPO epochs, no critic-only rounds: nothing to protect), the same 1400 rounds
+#            (5.73M frames): one run, to show what the BC start does
 #   sqil_bc  SQIL + BC (bc_weight 100, actor lr 3e-4, 2560 critic-only SAC steps), 16 SAC steps per 256 frames,
 #            4000 rounds (1.02M frames): the variant that held its BC start where SQIL alone collapsed
 #
@@ -37,36 +40,20 @@ common="domain=walker domain.collector=local domain.train_eval_episodes=32 eval.
 args_for() {
   case $1 in
     gail) echo "algo=gail algo.critic_warmup_rounds=20 algo.policy_lr=5e-5 algo.ppo_epochs=4 trainer.iterations=1400 trainer.eval_interval=50" ;;
+    gail_scratch) echo "algo=gail algo.start=scratch trainer.iterations=1400 trainer.eval_interval=50" ;;
     sqil_bc) echo "algo=sqil algo.bc_weight=100 algo.actor_lr=3e-4 algo.critic_warmup_steps=2560 algo.updates_per_round=16 trainer.iterations=4000 trainer.eval_interval=250 trainer.checkpoint_interval=250" ;;
-    *) echo "method $1: not one of gail, sqil_bc" >&2; exit 2 ;;
+    *) echo "method $1: not one of gail, gail_scratch, sqil_bc" >&2; exit 2 ;;
   esac
 }
-algo_of() { case $1 in sqil_bc) echo sqil ;; *) echo "$1" ;; esac; }
-# same_bc BC_FILE METHOD SEED EVAL_SEED: METHOD's run of SEED (here or kept) has a test of its BC at
-# EVAL_SEED, and its bc_policy.pt equals BC_FILE tensor for tensor (BC is deterministic given the seed)
-same_bc() {
-  local bc=$1 other=$2 seed=$3 eseed=$4 dir ev
+algo_of() { case $1 in sqil_bc) echo sqil ;; gail_scratch) echo gail ;; *) echo "$1" ;; esac; }
+# reused_bc BC_FILE METHOD SEED EVAL_SEED: METHOD's run of SEED (here or kept) tested its BC at EVAL_SEED
+# and its bc_policy.pt equals BC_FILE (same_bc in _kept_runs.sh)
+reused_bc() {
+  local dir
   for dir in runs/compare_walker checkpoints/compare_walker; do
-    ev=$dir/eval_${other}_seed${seed}_eval$eseed/results.json
-    [ -f "$ev" ] && [ -f "$dir/${other}_seed$seed/bc_policy.pt" ] || continue
-    python - "$bc" "$dir/${other}_seed$seed/bc_policy.pt" "$ev" <<'PY' && return 0
-import json, sys
-import torch
-a, b = (torch.load(f, weights_only=True) for f in sys.argv[1:3])
-def equal(x, y):
-    if isinstance(x, dict):
-        return isinstance(y, dict) and x.keys() == y.keys() and all(equal(x[k], y[k]) for k in x)
-    if isinstance(x, torch.Tensor):
-        return isinstance(y, torch.Tensor) and x.dtype == y.dtype and torch.equal(x, y)
-    return x == y
-same = equal(a, b)
-tested = "bc" in json.load(open(sys.argv[3]))
-print(f"EVAL_BC=reuse: {sys.argv[1]} {'equals' if same else 'differs from'} {sys.argv[2]}; "
-      f"{sys.argv[3]} {'has' if tested else 'has no'} BC test")
-sys.exit(0 if same and tested else 1)
-PY
+    same_bc "$1" "$dir/${2}_seed$3/bc_policy.pt" "$dir/eval_${2}_seed${3}_eval$4/results.json" && return 0
   done
-  echo "EVAL_BC=reuse: no tested, identical BC of $other seed $seed at $eseed for $bc; run without EVAL_BC" >&2
+  echo "EVAL_BC=reuse: no tested, identical BC of $2 seed $3 at $4 for $1; run without EVAL_BC" >&2
   return 1
 }
 # finished RUN METHOD: RUN's results.json shows the method's whole budget (a kept run may have stopped at a
@@ -76,6 +63,8 @@ finished() {
   want=$(args_for "$2" | tr ' ' '\n' | sed -n 's/^trainer.iterations=//p')
   [ -f "$1/results.json" ] && [ "$(python -c 'import json, sys; print(json.load(open(sys.argv[1] + "/results.json"))["timings"]["iterations"])' "$1")" -ge "$want" ]
 }
+
+. scripts/_kept_runs.sh
 
 if [ "$cmd" = table ]; then
   table=runs/compare_walker_table  # one results.json per run; the final point is its 1000-traversal test
@@ -98,7 +87,7 @@ if [ "$cmd" = table ]; then
     add "sail_seed$s" "runs/walker5/eval_seed${s}_eval$e" "runs/walker5/seed$s" "checkpoints/walker5/seed$s"
     add "sail_reuse_seed$s" "runs/reuse_walker/eval_r4_t0.25_seed${s}_eval$e" "runs/reuse_walker/r4_t0.25_seed$s" \
       "checkpoints/reuse_walker/r4_t0.25_seed$s"
-    for m in gail sqil_bc; do
+    for m in gail gail_scratch sqil_bc; do
       add "${m}_seed$s" "runs/compare_walker/eval_${m}_seed${s}_eval$e" "runs/compare_walker/${m}_seed$s" \
         "checkpoints/compare_walker/${m}_seed$s"
     done
@@ -107,8 +96,6 @@ if [ "$cmd" = table ]; then
     --figure docs/compare_walker.png --also-plot success_rate --ylim 0 0.6
   exit 0
 fi
-
-. scripts/_kept_runs.sh
 
 for ms in $runs; do
   IFS=: read -r method seed <<< "$ms"
@@ -138,7 +125,7 @@ for ms in $runs; do
         policies="[bc,$algo]"
         if [ "${EVAL_BC:-test}" = reuse ] && [ "$method" != gail ]; then
           # BC's test is GAIL's of the same seed and set; only if the two BC files are equal, tensor for tensor
-          same_bc "$run/bc_policy.pt" gail "$seed" "$eseed" || exit 1
+          reused_bc "$run/bc_policy.pt" gail "$seed" "$eseed" || exit 1
           policies="[$algo]"
         fi
         walker_eval "$out" "$seed" "$eseed" "$policies" domain.checkpoints.bc="$PWD/$run/bc_policy.pt" \

@@ -11,14 +11,16 @@
 #                                         checkpoints/reuse_walker/
 #   scripts/reuse_walker.sh eval [RUNS]   each finished run's BC and SAIL policies on 1000 noisy traversals at
 #                                         evaluation seed S + 10000 (the on-policy seeds' traversals) into
-#                                         runs/reuse_walker/eval_rRATIO_seedS_evalE/ (keep copies it)
+#                                         runs/reuse_walker/eval_rRATIO_seedS_evalE/ (keep copies it); EVAL_BC=reuse:
+#                                         only SAIL's, where another run of the seed tested an identical BC there
 #   scripts/reuse_walker.sh best [RUNS]   each finished run's best snapshot by its training-time evaluations
 #                                         (python -m torchrl_sail.best_snapshot) on the same 1000 traversals, into
 #                                         runs/reuse_walker/best_rRATIO_seedS_evalE/ (keep copies it)
-#   scripts/reuse_walker.sh table         python -m torchrl_sail.aggregate runs/reuse_walker --compare
-#                                         --metric failure_rate --lower-better, and docs/reuse_walker.png with
-#                                         failure and success rate against frames (with the on-policy seeds of
-#                                         runs/walker5 copied in beside them)
+#   scripts/reuse_walker.sh table         python -m torchrl_sail.aggregate --compare --metric failure_rate
+#                                         --lower-better over the finished runs (here, else their kept copies) and
+#                                         the on-policy seeds of the same training seeds (runs/walker5 or
+#                                         checkpoints/walker5), in runs/reuse_walker_table/, and docs/reuse_walker.png
+#                                         with failure and success rate against frames
 #
 # Every run does the same TD work: 14800 iterations of 1536 TD transitions (about 70 min on a quiet
 # 2-core machine); the replay ratio sets the new frames per iteration, so the runs end at different
@@ -36,12 +38,21 @@ envs_for() { case $1 in 2) echo 16 ;; 4) echo 8 ;; 8) echo 4 ;; *) echo "ratio $
 eval_every() { case $1 in 8) echo 1000 ;; *) echo 500 ;; esac; }
 
 if [ "$cmd" = table ]; then
-  for s in 0 1 2 3 4; do  # on-policy seeds beside the reuse runs of the same seed (the same BC start)
-    if [ -f "runs/walker5/seed$s/results.json" ] && ls runs/reuse_walker/r*_seed$s/results.json >/dev/null 2>&1; then
-      mkdir -p "runs/reuse_walker/onpolicy_seed$s" && cp "runs/walker5/seed$s/results.json" "runs/reuse_walker/onpolicy_seed$s/"
-    fi
+  table=runs/reuse_walker_table  # each finished run's results.json, from runs/ or else its kept copy
+  rm -rf "$table"
+  for src in runs/reuse_walker/r*_seed* checkpoints/reuse_walker/r*_seed*; do
+    [ -f "$src/results.json" ] && [ ! -d "$table/${src##*/}" ] || continue
+    mkdir -p "$table/${src##*/}" && cp "$src/results.json" "$table/${src##*/}/"
   done
-  python -m torchrl_sail.aggregate runs/reuse_walker --compare --metric failure_rate --lower-better \
+  for s in 0 1 2 3 4; do  # on-policy seeds beside the reuse runs of the same seed (the same BC start)
+    ls "$table"/r*_seed$s/results.json >/dev/null 2>&1 || continue
+    for src in runs/walker5/seed$s checkpoints/walker5/seed$s; do
+      if [ -f "$src/results.json" ]; then
+        mkdir -p "$table/onpolicy_seed$s" && cp "$src/results.json" "$table/onpolicy_seed$s/" && break
+      fi
+    done
+  done
+  python -m torchrl_sail.aggregate "$table" --compare --metric failure_rate --lower-better \
     --figure docs/reuse_walker.png --also-plot success_rate --ylim 0 0.5 --reference "on-policy SAIL seed 1, 22.8M frames (1000 traversals, this machine)=0.103"
   exit 0
 fi
@@ -66,7 +77,20 @@ for rs in $runs; do
       [ -f "$run/results.json" ] || { echo "$tag seed $seed: not finished ($run)"; continue; }
       ev=$((seed + 10000)); out=runs/reuse_walker/eval_${tag}_seed${seed}_eval$ev
       if [ -f "$out/results.json" ]; then echo "$tag seed $seed: evaluated ($out/results.json)"; continue; fi
-      eval_run "$run" "$out" "$seed" "$ev"
+      if [ "${EVAL_BC:-test}" = reuse ]; then
+        # BC is deterministic given the seed: another run's test of an identical BC file stands for this one's
+        reused=false
+        for other in runs/reuse_walker/eval_*_seed${seed}_eval$ev checkpoints/reuse_walker/eval_*_seed${seed}_eval$ev; do
+          name=${other##*/eval_}; otag=${name%_seed*}; root=${other%/*}
+          if [ "$otag" != "$tag" ] && same_bc "$run/bc_policy.pt" "$root/${otag}_seed$seed/bc_policy.pt" "$other/results.json"; then
+            reused=true; break
+          fi
+        done
+        [ $reused = true ] || { echo "EVAL_BC=reuse: no tested, identical BC of seed $seed at $ev; run without EVAL_BC" >&2; exit 1; }
+        walker_eval "$out" "$seed" "$ev" "[sail]" domain.checkpoints.sail="$PWD/$run/sail_policy.pt"
+      else
+        eval_run "$run" "$out" "$seed" "$ev"
+      fi
       ;;
     best)
       [ -f "$run/results.json" ] || { echo "$tag seed $seed: not finished ($run)"; continue; }
