@@ -78,6 +78,25 @@ sys.exit(0 if same and tested else 1)
 PY
 }
 
+# tested_bc BC_FILE SEED EVAL_SEED: true (and names it) when a walker test at EVAL_SEED of another run of
+# training seed SEED, here or kept (GAIL's, on-policy SAIL's in walker5, a replay run's), has a BC row for a
+# file equal to BC_FILE; EVAL_BC=reuse then tests only the method's own policy
+tested_bc() {
+  local bc=$1 seed=$2 eseed=$3 dir ev name
+  for dir in runs/compare_walker checkpoints/compare_walker; do
+    same_bc "$bc" "$dir/gail_seed$seed/bc_policy.pt" "$dir/eval_gail_seed${seed}_eval$eseed/results.json" && return 0
+  done
+  for dir in runs/walker5 checkpoints/walker5; do
+    same_bc "$bc" "$dir/seed$seed/bc_policy.pt" "$dir/eval_seed${seed}_eval$eseed/results.json" && return 0
+  done
+  for ev in runs/reuse_walker/eval_*_seed${seed}_eval$eseed checkpoints/reuse_walker/eval_*_seed${seed}_eval$eseed; do
+    name=${ev##*/eval_}
+    same_bc "$bc" "${ev%/*}/${name%_seed*}_seed$seed/bc_policy.pt" "$ev/results.json" && return 0
+  done
+  echo "EVAL_BC=reuse: no walker test at $eseed has a BC row for a file equal to $bc; run without EVAL_BC" >&2
+  return 1
+}
+
 # eval_run RUN OUT SEED EVAL_SEED: RUN's BC and SAIL policies through walker_eval.
 eval_run() {
   walker_eval "$2" "$3" "$4" "[bc,sail]" domain.checkpoints.bc="$PWD/$1/bc_policy.pt" \

@@ -7,7 +7,8 @@
 #                                           evaluation seeds S + 10000 and 20000 (issue 12's test sets) into
 #                                           runs/compare_walker/eval_METHOD_seedS_evalE/ (EVAL_SETS="own" or
 #                                           "common": only one of the two; EVAL_BC=reuse: the BC is not tested
-#                                           again where GAIL's run of the seed tested an identical BC file)
+#                                           again where another run of the seed (GAIL's, on-policy SAIL's in
+#                                           walker5, a replay run's) tested an identical BC file on that set)
 #   scripts/compare_walker.sh keep [RUNS]   copy each run's small files (checkpoint.pt, the policies, results,
 #                                           logs) and its evaluations into checkpoints/compare_walker/ (not
 #                                           SQIL's checkpoint.pt: its replay buffer makes it about 65 MB)
@@ -46,16 +47,6 @@ args_for() {
   esac
 }
 algo_of() { case $1 in sqil_bc) echo sqil ;; gail_scratch) echo gail ;; *) echo "$1" ;; esac; }
-# reused_bc BC_FILE METHOD SEED EVAL_SEED: METHOD's run of SEED (here or kept) tested its BC at EVAL_SEED
-# and its bc_policy.pt equals BC_FILE (same_bc in _kept_runs.sh)
-reused_bc() {
-  local dir
-  for dir in runs/compare_walker checkpoints/compare_walker; do
-    same_bc "$1" "$dir/${2}_seed$3/bc_policy.pt" "$dir/eval_${2}_seed${3}_eval$4/results.json" && return 0
-  done
-  echo "EVAL_BC=reuse: no tested, identical BC of $2 seed $3 at $4 for $1; run without EVAL_BC" >&2
-  return 1
-}
 # finished RUN METHOD: RUN's results.json shows the method's whole budget (a kept run may have stopped at a
 # smaller one, e.g. the 800-round GAIL trial: it resumes)
 finished() {
@@ -123,9 +114,9 @@ for ms in $runs; do
         out=runs/compare_walker/eval_${method}_seed${seed}_eval$eseed
         if [ -f "$out/results.json" ]; then echo "$method seed $seed: evaluated at $eseed ($out)"; continue; fi
         policies="[bc,$algo]"
-        if [ "${EVAL_BC:-test}" = reuse ] && [ "$method" != gail ]; then
-          # BC's test is GAIL's of the same seed and set; only if the two BC files are equal, tensor for tensor
-          reused_bc "$run/bc_policy.pt" gail "$seed" "$eseed" || exit 1
+        if [ "${EVAL_BC:-test}" = reuse ]; then
+          # BC's row is another run's test of the same seed and set, only if the two BC files are equal
+          tested_bc "$run/bc_policy.pt" "$seed" "$eseed" || exit 1
           policies="[$algo]"
         fi
         walker_eval "$out" "$seed" "$eseed" "$policies" domain.checkpoints.bc="$PWD/$run/bc_policy.pt" \

@@ -13,6 +13,7 @@
 #                                         evaluation seed S + 10000 (the on-policy seeds' traversals) into
 #                                         runs/reuse_walker/eval_rRATIO_seedS_evalE/ (keep copies it); EVAL_BC=reuse:
 #                                         only SAIL's, where another run of the seed tested an identical BC there
+#                                         (tested_bc in _kept_runs.sh)
 #   scripts/reuse_walker.sh best [RUNS]   each finished run's best snapshot by its training-time evaluations
 #                                         (python -m torchrl_sail.best_snapshot) on the same 1000 traversals, into
 #                                         runs/reuse_walker/best_rRATIO_seedS_evalE/ (keep copies it)
@@ -77,16 +78,8 @@ for rs in $runs; do
       [ -f "$run/results.json" ] || { echo "$tag seed $seed: not finished ($run)"; continue; }
       ev=$((seed + 10000)); out=runs/reuse_walker/eval_${tag}_seed${seed}_eval$ev
       if [ -f "$out/results.json" ]; then echo "$tag seed $seed: evaluated ($out/results.json)"; continue; fi
-      if [ "${EVAL_BC:-test}" = reuse ]; then
-        # BC is deterministic given the seed: another run's test of an identical BC file stands for this one's
-        reused=false
-        for other in runs/reuse_walker/eval_*_seed${seed}_eval$ev checkpoints/reuse_walker/eval_*_seed${seed}_eval$ev; do
-          name=${other##*/eval_}; otag=${name%_seed*}; root=${other%/*}
-          if [ "$otag" != "$tag" ] && same_bc "$run/bc_policy.pt" "$root/${otag}_seed$seed/bc_policy.pt" "$other/results.json"; then
-            reused=true; break
-          fi
-        done
-        [ $reused = true ] || { echo "EVAL_BC=reuse: no tested, identical BC of seed $seed at $ev; run without EVAL_BC" >&2; exit 1; }
+      if [ "${EVAL_BC:-test}" = reuse ]; then  # another run's test of an identical BC file stands for this one's
+        tested_bc "$run/bc_policy.pt" "$seed" "$ev" || exit 1
         walker_eval "$out" "$seed" "$ev" "[sail]" domain.checkpoints.sail="$PWD/$run/sail_policy.pt"
       else
         eval_run "$run" "$out" "$seed" "$ev"
