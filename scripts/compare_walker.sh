@@ -27,6 +27,8 @@
 #   gail_scratch  GAIL, logit reward, from the untrained actor (algo.start=scratch), the walker domain's GAIL
 #            defaults (lr 3e-4, 10 PPO epochs, no critic-only rounds: nothing to protect), the same 1400 rounds
 #            (5.73M frames): one run, to show what the BC start does
+#   bc_tuned BC with a held-out slice (domain.bc_holdout=0.1, its best epoch kept, domain.bc_patience=300): the
+#            tuned BC of the walker section, no environment frames; its test is BC's own (eval tests [bc])
 #   sqil_bc  SQIL + BC (bc_weight 100, actor lr 3e-4, 2560 critic-only SAC steps), 16 SAC steps per 256 frames,
 #            4000 rounds (1.02M frames): the variant that held its BC start where SQIL alone collapsed
 #
@@ -41,17 +43,21 @@ common="domain=walker domain.collector=local domain.train_eval_episodes=32 eval.
 args_for() {
   case $1 in
     gail) echo "algo=gail algo.critic_warmup_rounds=20 algo.policy_lr=5e-5 algo.ppo_epochs=4 trainer.iterations=1400 trainer.eval_interval=50" ;;
+    bc_tuned) echo "algo=bc domain.bc_holdout=0.1 domain.bc_patience=300 eval.episodes=64" ;;
     gail_scratch) echo "algo=gail algo.start=scratch trainer.iterations=1400 trainer.eval_interval=50" ;;
     sqil_bc) echo "algo=sqil algo.bc_weight=100 algo.actor_lr=3e-4 algo.critic_warmup_steps=2560 algo.updates_per_round=16 trainer.iterations=4000 trainer.eval_interval=250 trainer.checkpoint_interval=250" ;;
-    *) echo "method $1: not one of gail, gail_scratch, sqil_bc" >&2; exit 2 ;;
+    *) echo "method $1: not one of bc_tuned, gail, gail_scratch, sqil_bc" >&2; exit 2 ;;
   esac
 }
-algo_of() { case $1 in sqil_bc) echo sqil ;; gail_scratch) echo gail ;; *) echo "$1" ;; esac; }
+algo_of() { case $1 in sqil_bc) echo sqil ;; gail_scratch) echo gail ;; bc_tuned) echo bc ;; *) echo "$1" ;; esac; }
+# common_for METHOD: the options every run of METHOD shares (BC alone has no collector or training evaluations)
+common_for() { case $1 in bc_tuned) echo "domain=walker" ;; *) echo "$common" ;; esac; }
 # finished RUN METHOD: RUN's results.json shows the method's whole budget (a kept run may have stopped at a
 # smaller one, e.g. the 800-round GAIL trial: it resumes)
 finished() {
   local want
   want=$(args_for "$2" | tr ' ' '\n' | sed -n 's/^trainer.iterations=//p')
+  want=${want:-0}  # bc_tuned: no iterations
   [ -f "$1/results.json" ] && [ "$(python -c 'import json, sys; print(json.load(open(sys.argv[1] + "/results.json"))["timings"]["iterations"])' "$1")" -ge "$want" ]
 }
 
@@ -78,7 +84,7 @@ if [ "$cmd" = table ]; then
     add "sail_seed$s" "runs/walker5/eval_seed${s}_eval$e" "runs/walker5/seed$s" "checkpoints/walker5/seed$s"
     add "sail_reuse_seed$s" "runs/reuse_walker/eval_r4_t0.25_seed${s}_eval$e" "runs/reuse_walker/r4_t0.25_seed$s" \
       "checkpoints/reuse_walker/r4_t0.25_seed$s"
-    for m in gail gail_scratch sqil_bc; do
+    for m in gail gail_scratch sqil_bc bc_tuned; do
       add "${m}_seed$s" "runs/compare_walker/eval_${m}_seed${s}_eval$e" "runs/compare_walker/${m}_seed$s" \
         "checkpoints/compare_walker/${m}_seed$s"
     done
@@ -99,7 +105,7 @@ for ms in $runs; do
       if finished "$run" "$method"; then echo "$method seed $seed: finished ($run/results.json)"; continue; fi
       echo "$method seed $seed: $( [ "$resume" = true ] && echo resuming || echo starting ) in $run"
       # shellcheck disable=SC2046
-      sail $common $(args_for "$method") seed="$seed" hydra.run.dir="$run" resume="$resume"
+      sail $(common_for "$method") $(args_for "$method") seed="$seed" hydra.run.dir="$run" resume="$resume"
       ;;
     eval)
       restore_run "$run" "$kept" >/dev/null
@@ -114,20 +120,23 @@ for ms in $runs; do
         out=runs/compare_walker/eval_${method}_seed${seed}_eval$eseed
         if [ -f "$out/results.json" ]; then echo "$method seed $seed: evaluated at $eseed ($out)"; continue; fi
         policies="[bc,$algo]"
-        if [ "${EVAL_BC:-test}" = reuse ]; then
+        if [ "$algo" = bc ]; then
+          policies="[bc]"
+        elif [ "${EVAL_BC:-test}" = reuse ]; then
           # BC's row is another run's test of the same seed and set, only if the two BC files are equal
           tested_bc "$run/bc_policy.pt" "$seed" "$eseed" || exit 1
           policies="[$algo]"
         fi
-        walker_eval "$out" "$seed" "$eseed" "$policies" domain.checkpoints.bc="$PWD/$run/bc_policy.pt" \
-          "domain.checkpoints.$algo=$PWD/$run/${algo}_policy.pt"
+        ckpts=(domain.checkpoints.bc="$PWD/$run/bc_policy.pt")
+        [ "$algo" = bc ] || ckpts+=("domain.checkpoints.$algo=$PWD/$run/${algo}_policy.pt")
+        walker_eval "$out" "$seed" "$eseed" "$policies" "${ckpts[@]}"
       done
       ;;
     keep)
       [ -d "$run" ] || { echo "$method seed $seed: no run in $run"; continue; }
       kept=checkpoints/compare_walker/${method}_seed$seed
       algo=$(algo_of "$method")
-      keep_run "$run" "$kept" checkpoint.pt bc_policy.pt "${algo}_policy.pt" results.json app.log
+      keep_run "$run" "$kept" checkpoint.pt bc_policy.pt "${algo}_policy.pt" results.json app.log fig3.png
       keep_evals checkpoints/compare_walker runs/compare_walker/eval_${method}_seed${seed}_eval*
       echo "$method seed $seed: kept in $kept ($(du -sh "$kept" | cut -f1))"
       ;;

@@ -172,3 +172,28 @@ def test_with_test_eval_takes_the_final_point_from_the_test(tmp_path):
     bad = subprocess.run([sys.executable, str(script), str(tmp_path / "run.json"), str(out), str(tmp_path / "other.json")],
                          capture_output=True, text=True)
     assert bad.returncode != 0 and "none of the run's" in bad.stderr
+
+
+def _walker_run(algo: str, seed: int, final: float, bc: float, domain: dict | None = None) -> dict:
+    frames = 0 if algo == "bc" else 1000
+    pols = {"bc": {"failure_rate": bc}}
+    if algo != "bc":
+        pols[algo] = {"failure_rate": final}
+    return {"algo": algo, "config": {"seed": seed, "algo": {"name": algo}, "domain": {"bc_holdout": 0.0, **(domain or {})}},
+            "policies": pols, "history": [], "timings": {"frames": frames, "iterations": frames // 100},
+            "wall_seconds": 1.0}
+
+
+def test_a_tuned_bc_is_a_method_at_zero_frames_and_not_the_start():
+    tuned = {"bc_holdout": 0.1, "bc_patience": 300}
+    runs = [_walker_run("sail", 0, 0.05, bc=0.3), _walker_run("sail", 1, 0.07, bc=0.2),
+            _walker_run("bc", 0, None, bc=0.1, domain=tuned), _walker_run("bc", 1, None, bc=0.15, domain=tuned),
+            _walker_run("sail", 0, 0.02, bc=0.1, domain=tuned)]
+    assert method_label(runs[2]) == "bc (bc_holdout=0.1, bc_patience=300)"
+    assert method_label(runs[4]) == "sail (bc_holdout=0.1, bc_patience=300)"
+    rows = {r["method"]: r for r in compare_table(runs, metric="failure_rate", lower_better=True)["rows"]}
+    assert rows["bc (the start)"]["final"][0] == pytest.approx(0.25)  # the default BC of seeds 0 and 1 only
+    tuned_row = rows["bc (bc_holdout=0.1, bc_patience=300)"]
+    assert tuned_row["frames"] == 0 and tuned_row["final"][0] == pytest.approx(0.125)
+    assert rows["sail (bc_holdout=0.1, bc_patience=300)"]["final"][0] == pytest.approx(0.02)
+    assert rows["sail"]["final"][0] == pytest.approx(0.06)

@@ -81,6 +81,7 @@ def test_bc_only_evaluates_the_baselines(tmp_path):
     with pytest.warns(DeprecationWarning, match="algo=supervised"):
         res = app(tmp_path, *TINY, "algo=supervised", "eval.episodes=30", "demos.episodes=10")
     assert set(res["policies"]) == {"optimal", "supervised"} and res["algo"] == "bc"
+    assert res["timings"]["frames"] == 0  # no environment frames: its budget in a comparison
     assert (tmp_path / "fig1.png").exists() and (tmp_path / "results.json").exists()
 
 

@@ -293,6 +293,9 @@ METHOD_OPTIONS = {"gail": ("reward", "start"), "sqil": ("start", "bc_weight"), "
                   "sail_reuse": ("replay_capacity", "replay_ratio", "replay_frames", "gamma", "trust_radius")}
 #: Values of those options that leave the method as published (or at its default): not named in its label.
 OPTION_OFF = {"bc_weight": 0.0, "replay_frames": 100000, "gamma": 1.0}
+#: The domain's behaviour-cloning options (tuned BC) that set apart a start, and with it every method from it:
+#: named in the label where they differ from the default (the paper's BC).
+BC_OPTIONS = {"bc_holdout": 0.0, "bc_patience": None, "bc_weight_decay": 0.0}
 #: Methods that use information the others do not: labelled as references.
 REFERENCE_NOTES = {"dagger": "oracle as interactive expert: a reference"}
 
@@ -303,9 +306,16 @@ def method_label(run: dict) -> str:
     name = OLD_NAMES.get(algo.get("name"), algo.get("name")) or str(run.get("algo"))
     extra = [f"{k}={algo[k]}" for k in METHOD_OPTIONS.get(name, ())
              if algo.get(k) is not None and algo.get(k) != OPTION_OFF.get(k)]
+    extra += _tuned_bc(run)
     if name in REFERENCE_NOTES:
         extra.append(REFERENCE_NOTES[name])
     return f"{name} ({', '.join(extra)})" if extra else name
+
+
+def _tuned_bc(run: dict) -> list[str]:
+    """``["bc_holdout=0.1", ...]``: the run's BC options that differ from the default BC (none on the racetrack)."""
+    domain = run.get("config", {}).get("domain", {}) or {}
+    return [f"{k}={domain[k]}" for k, off in BC_OPTIONS.items() if k in domain and domain[k] != off]
 
 
 def _curve(run: dict, policy: str, metric: str) -> list[tuple[int, float]]:
@@ -339,7 +349,9 @@ def compare_table(runs: list[dict], metric: str = "return_exact", lower_better: 
     of all methods, or of ``budget_method``'s runs) from the evaluations during training, and
     the best point of its mean curve; all as mean +- 95% CI over seeds. The supervised baseline
     each run starts from is a row of its own (``bc``, frames 0), one value per training seed: from a
-    run whose test evaluation measured it (``final_evaluation_policies``) where the seed has one.
+    run whose test evaluation measured it (``final_evaluation_policies``) where the seed has one. Runs
+    with a tuned BC (``domain.bc_holdout`` etc., named in their label) do not give that row: an
+    ``algo=bc`` run of them is a method at 0 frames, and a method started from one is its own row.
     """
     groups: dict[str, list[dict]] = defaultdict(list)
     for run in runs:
@@ -352,6 +364,8 @@ def compare_table(runs: list[dict], metric: str = "return_exact", lower_better: 
     starts: dict = {}
     for members in groups.values():
         for run in members:
+            if _tuned_bc(run):  # a tuned BC is a method of its own (its row), not the default start
+                continue
             seed = run.get("config", {}).get("seed")
             for name in ("bc", "supervised"):
                 v = run.get("policies", {}).get(name, {}).get(metric)

@@ -128,9 +128,12 @@ class Algorithm:
 
 
 class BC(Algorithm):
-    """The supervised baseline only."""
+    """The supervised baseline only: no environment frames (its budget in a comparison is 0)."""
 
     name = "bc"
+
+    def train(self, demos, supervised, results: dict) -> None:
+        results["timings"] = {"iterations": 0, "frames": 0, "episodes": 0}
 
 
 class _SAILBase(Algorithm):
