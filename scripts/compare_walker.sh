@@ -14,7 +14,8 @@
 #                                           SQIL's checkpoint.pt: its replay buffer makes it about 65 MB)
 #   scripts/compare_walker.sh table         python -m torchrl_sail.aggregate --compare over these runs, the
 #                                           on-policy SAIL seeds (runs/walker5) and the bounded replay runs
-#                                           (runs/reuse_walker r4_t0.25), or their kept copies, in
+#                                           (runs/reuse_walker r4_t0.25, and r4_t0.25_h0.1 from the tuned BC), the
+#                                           tuned BC (bc_tuned), or their kept copies, in
 #                                           runs/compare_walker_table/: curves from the training evaluations,
 #                                           each run's final point its 1000-traversal test at S + 10000 where
 #                                           one exists (scripts/with_test_eval.py); failure and success rate
@@ -84,6 +85,8 @@ if [ "$cmd" = table ]; then
     add "sail_seed$s" "runs/walker5/eval_seed${s}_eval$e" "runs/walker5/seed$s" "checkpoints/walker5/seed$s"
     add "sail_reuse_seed$s" "runs/reuse_walker/eval_r4_t0.25_seed${s}_eval$e" "runs/reuse_walker/r4_t0.25_seed$s" \
       "checkpoints/reuse_walker/r4_t0.25_seed$s"
+    add "sail_reuse_tuned_seed$s" "runs/reuse_walker/eval_r4_t0.25_h0.1_seed${s}_eval$e" \
+      "runs/reuse_walker/r4_t0.25_h0.1_seed$s" "checkpoints/reuse_walker/r4_t0.25_h0.1_seed$s"  # from the tuned BC
     for m in gail gail_scratch sqil_bc bc_tuned; do
       add "${m}_seed$s" "runs/compare_walker/eval_${m}_seed${s}_eval$e" "runs/compare_walker/${m}_seed$s" \
         "checkpoints/compare_walker/${m}_seed$s"

@@ -1,11 +1,13 @@
 #!/usr/bin/env bash
 # Neural off-policy SAIL on the walker (issue 14, part 1): the sample-efficiency study, across sessions.
 #
-#   scripts/reuse_walker.sh run  [RUNS]   train each RATIO:SEED[:FRAMES[:GAMMA[:RADIUS]]] in turn (default "4:1 8:1
-#                                         2:1 4:0 4:2 8:0 8:2 2:0 2:2"), resuming from its kept checkpoint if there is
-#                                         one; FRAMES is algo.replay_frames (default 100000), GAMMA algo.gamma (default
-#                                         1), RADIUS algo.trust_radius (default none); run folder
-#                                         rRATIO[_fFRAMES][_gGAMMA][_tRADIUS]_seedS (e.g. 4:2:25000, 4:2::0.99, 4:2:::0.25)
+#   scripts/reuse_walker.sh run  [RUNS]   train each RATIO:SEED[:FRAMES[:GAMMA[:RADIUS[:HOLDOUT]]]] in turn (default
+#                                         "4:1 8:1 2:1 4:0 4:2 8:0 8:2 2:0 2:2"), resuming from its kept checkpoint if
+#                                         there is one; FRAMES is algo.replay_frames (default 100000), GAMMA algo.gamma
+#                                         (default 1), RADIUS algo.trust_radius (default none), HOLDOUT a tuned BC start
+#                                         (domain.bc_holdout=HOLDOUT with domain.bc_patience=300; default the paper's BC);
+#                                         run folder rRATIO[_fFRAMES][_gGAMMA][_tRADIUS][_hHOLDOUT]_seedS (e.g. 4:2:25000,
+#                                         4:2::0.99, 4:2:::0.25, 4:2:::0.25:0.1)
 #   scripts/reuse_walker.sh keep [RUNS]   copy each run's files (the policies, results, logs; for an unfinished run
 #                                         also checkpoint.pt, about 25 MB with its replay buffer) into
 #                                         checkpoints/reuse_walker/
@@ -61,9 +63,10 @@ fi
 . scripts/_kept_runs.sh
 
 for rs in $runs; do
-  IFS=: read -r ratio seed frames gamma radius <<< "$rs"
-  tag=r$ratio${frames:+_f$frames}${gamma:+_g$gamma}${radius:+_t$radius}
+  IFS=: read -r ratio seed frames gamma radius holdout <<< "$rs"
+  tag=r$ratio${frames:+_f$frames}${gamma:+_g$gamma}${radius:+_t$radius}${holdout:+_h$holdout}
   extra="${frames:+algo.replay_frames=$frames} ${gamma:+algo.gamma=$gamma} ${radius:+algo.trust_radius=$radius}"
+  extra+=" ${holdout:+domain.bc_holdout=$holdout domain.bc_patience=300}"
   run=runs/reuse_walker/${tag}_seed$seed
   kept=checkpoints/reuse_walker/${tag}_seed$seed
   case $cmd in
@@ -105,6 +108,6 @@ for rs in $runs; do
       keep_run "$run" "$kept" $files
       echo "$tag seed $seed: kept in $kept ($(du -sh "$kept" | cut -f1))"
       ;;
-    *) echo "usage: $0 run|eval|best|keep|table [RATIO:SEED[:FRAMES[:GAMMA[:RADIUS]]] ...]" >&2; exit 2 ;;
+    *) echo "usage: $0 run|eval|best|keep|table [RATIO:SEED[:FRAMES[:GAMMA[:RADIUS[:HOLDOUT]]]] ...]" >&2; exit 2 ;;
   esac
 done
