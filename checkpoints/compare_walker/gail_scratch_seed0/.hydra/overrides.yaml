@@ -1,0 +1,10 @@
+- domain=walker
+- domain.collector=local
+- domain.train_eval_episodes=32
+- eval.episodes=64
+- algo=gail
+- algo.start=scratch
+- trainer.iterations=1400
+- trainer.eval_interval=50
+- seed=0
+- resume=false
