@@ -108,7 +108,9 @@ for ms in $runs; do
       if finished "$run" "$method"; then echo "$method seed $seed: finished ($run/results.json)"; continue; fi
       echo "$method seed $seed: $( [ "$resume" = true ] && echo resuming || echo starting ) in $run"
       # shellcheck disable=SC2046
-      sail $(common_for "$method") $(args_for "$method") seed="$seed" hydra.run.dir="$run" resume="$resume"
+      resume_arg=resume="$resume"
+      [ "$method" = bc_tuned ] && resume_arg=  # BC alone has nothing to resume
+      sail $(common_for "$method") $(args_for "$method") seed="$seed" hydra.run.dir="$run" $resume_arg
       ;;
     eval)
       restore_run "$run" "$kept" >/dev/null
