@@ -191,7 +191,9 @@ def test_a_tuned_bc_is_a_method_at_zero_frames_and_not_the_start():
             _walker_run("sail", 0, 0.02, bc=0.1, domain=tuned)]
     assert method_label(runs[2]) == "bc (bc_holdout=0.1, bc_patience=300)"
     assert method_label(runs[4]) == "sail (bc_holdout=0.1, bc_patience=300)"
-    rows = {r["method"]: r for r in compare_table(runs, metric="failure_rate", lower_better=True)["rows"]}
+    table = compare_table(runs, metric="failure_rate", lower_better=True)
+    assert table["budget"] == 1000  # the 0-frame BC runs do not set the common budget
+    rows = {r["method"]: r for r in table["rows"]}
     assert rows["bc (the start)"]["final"][0] == pytest.approx(0.25)  # the default BC of seeds 0 and 1 only
     tuned_row = rows["bc (bc_holdout=0.1, bc_patience=300)"]
     assert tuned_row["frames"] == 0 and tuned_row["final"][0] == pytest.approx(0.125)

@@ -19,8 +19,8 @@ timeouts and mean return, then the mean +- 95% CI over training seeds of each, s
 each seed's own traversals (evaluation seed = training seed + 10000) and each common set
 (the same evaluation seed for every training seed, e.g. 20000); it writes
 ``walker_seeds.md`` / ``walker_seeds.json``. ``--compare`` puts the methods side by side
-(:func:`compare_table`): each method's final metric, its metric at the smallest final frame
-budget of all methods and its best point, mean +- 95% CI over seeds, the frames and the wall
+(:func:`compare_table`): each method's final metric, its metric at the smallest nonzero final
+frame budget of all methods and its best point, mean +- 95% CI over seeds, the frames and the wall
 time; ``--figure`` draws the curves of the metric against environment frames; it writes
 ``compare.md`` / ``compare.json``. Results written before the racetrack's metric was called a
 return (``score_exact``, ``score_mean``, ...) are read under the new names.
@@ -345,8 +345,8 @@ def compare_table(runs: list[dict], metric: str = "return_exact", lower_better: 
     """Methods side by side: ``{"metric", "budget", "rows": [...], "curves": {...}}``.
 
     Each row: the method (:func:`method_label`), its seeds, mean frames and wall seconds, the
-    final metric of its trained policy, the metric at ``budget`` (the smallest final frame count
-    of all methods, or of ``budget_method``'s runs) from the evaluations during training, and
+    final metric of its trained policy, the metric at ``budget`` (the smallest nonzero final frame
+    count of all methods, or of ``budget_method``'s runs) from the evaluations during training, and
     the best point of its mean curve; all as mean +- 95% CI over seeds. The supervised baseline
     each run starts from is a row of its own (``bc``, frames 0), one value per training seed: from a
     run whose test evaluation measured it (``final_evaluation_policies``) where the seed has one. Runs
@@ -377,7 +377,8 @@ def compare_table(runs: list[dict], metric: str = "return_exact", lower_better: 
     if budget_method is not None and budget_method not in groups:
         raise ValueError(f"--budget-method {budget_method!r} is not one of the methods: {', '.join(sorted(groups))}")
     chosen = groups.values() if budget_method is None else [groups[budget_method]]
-    budget = min((int(r["timings"]["frames"]) for m in chosen for r in m), default=0)
+    # a method without environment frames (a BC run) has no curve to read at a budget: it does not set one
+    budget = min((int(r["timings"]["frames"]) for m in chosen for r in m if int(r["timings"]["frames"]) > 0), default=0)
     best = min if lower_better else max
     rows, curves = [], {}
     for label, members in sorted(groups.items()):
