@@ -450,7 +450,7 @@ def plot_compare(table: dict, path: str, references: dict[str, float] | None = N
             ci = [0.0 if math.isnan(p[2]) else p[2] for p in curve]
             outside = lim is not None and any(not lim[0] <= m <= lim[1] for m in mean)
             line, = ax.plot(f, mean, label=label + (" (partly off the chart)" if outside else ""),
-                            color=colours.get(label))
+                            color=colours.get(label), marker="o" if len(f) == 1 else None)  # one point: a BC
             colours.setdefault(label, line.get_color())
             ax.fill_between(f, [a - b for a, b in zip(mean, ci)], [a + b for a, b in zip(mean, ci)],
                             color=line.get_color(), alpha=0.2)
