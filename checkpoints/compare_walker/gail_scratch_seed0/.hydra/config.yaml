@@ -75,4 +75,4 @@ algo:
   critic_warmup_rounds: 0
   device: cpu
   collector_device: null
-resume: false
+resume: true

@@ -122,11 +122,11 @@ hydra:
     - trainer.iterations=1400
     - trainer.eval_interval=50
     - seed=0
-    - resume=false
+    - resume=true
   job:
     name: app
     chdir: false
-    override_dirname: algo.start=scratch,algo=gail,domain.collector=local,domain.train_eval_episodes=32,domain=walker,eval.episodes=64,resume=false,seed=0,trainer.eval_interval=50,trainer.iterations=1400
+    override_dirname: algo.start=scratch,algo=gail,domain.collector=local,domain.train_eval_episodes=32,domain=walker,eval.episodes=64,resume=true,seed=0,trainer.eval_interval=50,trainer.iterations=1400
     id: ???
     num: ???
     config_name: config

@@ -7,4 +7,4 @@
 - trainer.iterations=1400
 - trainer.eval_interval=50
 - seed=0
-- resume=false
+- resume=true
