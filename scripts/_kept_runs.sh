@@ -45,6 +45,16 @@ keep_evals() {
   done
 }
 
+# eval_seeds SEED DEFAULT: the evaluation seeds of EVAL_SETS (else DEFAULT), a list of "own" (SEED + 10000) and
+# "common" (20000, one unseen set for every run); an unknown name is an error.
+eval_seeds() {
+  local which
+  for which in ${EVAL_SETS:-$2}; do
+    case $which in own) echo $(($1 + 10000)) ;; common) echo 20000 ;;
+      *) echo "EVAL_SETS: $which is not one of own, common" >&2; return 2 ;; esac
+  done
+}
+
 # walker_eval OUT SEED EVAL_SEED POLICIES [OVERRIDE ...]: mode=eval of the walker policies POLICIES (e.g.
 # "[bc,sail]") on 1000 noisy traversals at evaluation seed EVAL_SEED, no training, into OUT/results.json;
 # the OVERRIDEs name their checkpoints (domain.checkpoints.NAME=PATH).
@@ -79,12 +89,15 @@ PY
 }
 
 # tested_bc BC_FILE SEED EVAL_SEED: true (and names it) when a walker test at EVAL_SEED of another run of
-# training seed SEED, here or kept (GAIL's, on-policy SAIL's in walker5, a replay run's), has a BC row for a
+# training seed SEED, here or kept (GAIL's, tuned BC's, on-policy SAIL's in walker5, a replay run's), has a BC row for a
 # file equal to BC_FILE; EVAL_BC=reuse then tests only the method's own policy
 tested_bc() {
   local bc=$1 seed=$2 eseed=$3 dir ev name
   for dir in runs/compare_walker checkpoints/compare_walker; do
-    same_bc "$bc" "$dir/gail_seed$seed/bc_policy.pt" "$dir/eval_gail_seed${seed}_eval$eseed/results.json" && return 0
+    for name in gail bc_tuned; do  # bc_tuned: the tuned BC start (domain.bc_holdout) of SAIL's _hHOLDOUT runs
+      same_bc "$bc" "$dir/${name}_seed$seed/bc_policy.pt" "$dir/eval_${name}_seed${seed}_eval$eseed/results.json" &&
+        return 0
+    done
   done
   for dir in runs/walker5 checkpoints/walker5; do
     same_bc "$bc" "$dir/seed$seed/bc_policy.pt" "$dir/eval_seed${seed}_eval$eseed/results.json" && return 0

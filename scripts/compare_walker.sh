@@ -19,7 +19,9 @@
 #                                           runs/compare_walker_table/: curves from the training evaluations,
 #                                           each run's final point its 1000-traversal test at S + 10000 where
 #                                           one exists (scripts/with_test_eval.py); failure and success rate
-#                                           against frames in docs/compare_walker.png
+#                                           against frames in docs/compare_walker.png; TABLE_SET=common: the
+#                                           same over the runs tested on the common set 20000, with those tests
+#                                           as the final points, in runs/compare_walker_table_common/, no figure
 #
 # METHOD is one of
 #   gail     GAIL, logit reward, from BC: lr 5e-5, 4 PPO epochs, 20 critic-only rounds, 1400 rounds of 4096
@@ -65,12 +67,21 @@ finished() {
 . scripts/_kept_runs.sh
 
 if [ "$cmd" = table ]; then
-  table=runs/compare_walker_table  # one results.json per run; the final point is its 1000-traversal test
+  # one results.json per run; the final point is its 1000-traversal test at the run's own set (seed + 10000),
+  # or with TABLE_SET=common at the common set (20000: only runs tested there, and no figure)
+  case ${TABLE_SET:-own} in
+    own) table=runs/compare_walker_table; plot=(--figure docs/compare_walker.png --also-plot success_rate --ylim 0 0.6) ;;
+    common) table=runs/compare_walker_table_common; plot=() ;;
+    *) echo "TABLE_SET: ${TABLE_SET} is not one of own, common" >&2; exit 2 ;;
+  esac
   rm -rf "$table"
   # add NAME EVAL SRC...: the first SRC (a run here, else its kept copy) with EVAL's test (or its kept copy)
   add() {
     local name=$1 ev=$2 src
     shift 2
+    if [ "${TABLE_SET:-own}" = common ] && [ ! -f "$ev/results.json" ] && [ ! -f "checkpoints/${ev#runs/}/results.json" ]; then
+      return  # not tested on the common set: its own short final evaluation is not that set
+    fi
     for src in "$@"; do
       if [ -f "$src/results.json" ]; then
         python scripts/with_test_eval.py "$src/results.json" "$table/$name/results.json" "$ev/results.json" \
@@ -80,7 +91,7 @@ if [ "$cmd" = table ]; then
     done
   }
   for s in 0 1 2 3 4; do
-    e=$((s + 10000))
+    e=$(EVAL_SETS=${TABLE_SET:-own} eval_seeds "$s" own)
     # SAIL: on-policy (issue 12's seeds; seed 1 is the shipped run, without a history) and bounded replay (issue 14)
     add "sail_seed$s" "runs/walker5/eval_seed${s}_eval$e" "runs/walker5/seed$s" "checkpoints/walker5/seed$s"
     add "sail_reuse_seed$s" "runs/reuse_walker/eval_r4_t0.25_seed${s}_eval$e" "runs/reuse_walker/r4_t0.25_seed$s" \
@@ -92,8 +103,7 @@ if [ "$cmd" = table ]; then
         "checkpoints/compare_walker/${m}_seed$s"
     done
   done
-  python -m torchrl_sail.aggregate "$table" --compare --metric failure_rate --lower-better \
-    --figure docs/compare_walker.png --also-plot success_rate --ylim 0 0.6
+  python -m torchrl_sail.aggregate "$table" --compare --metric failure_rate --lower-better "${plot[@]}"
   exit 0
 fi
 
@@ -116,14 +126,12 @@ for ms in $runs; do
       restore_run "$run" "$kept" >/dev/null
       finished "$run" "$method" || { echo "$method seed $seed: not finished ($run)"; continue; }
       algo=$(algo_of "$method")
-      sets=()
-      for which in ${EVAL_SETS:-own common}; do
-        case $which in own) sets+=($((seed + 10000))) ;; common) sets+=(20000) ;;
-          *) echo "EVAL_SETS: $which is not one of own, common" >&2; exit 2 ;; esac
-      done
-      for eseed in "${sets[@]}"; do
+      sets=$(eval_seeds "$seed" "own common")
+      for eseed in $sets; do
         out=runs/compare_walker/eval_${method}_seed${seed}_eval$eseed
-        if [ -f "$out/results.json" ]; then echo "$method seed $seed: evaluated at $eseed ($out)"; continue; fi
+        for done in "$out" "checkpoints/${out#runs/}"; do  # tested here, or a kept copy of the test
+          if [ -f "$done/results.json" ]; then echo "$method seed $seed: evaluated at $eseed ($done)"; continue 2; fi
+        done
         policies="[bc,$algo]"
         if [ "$algo" = bc ]; then
           policies="[bc]"

@@ -12,7 +12,8 @@
 #                                         also checkpoint.pt, about 25 MB with its replay buffer) into
 #                                         checkpoints/reuse_walker/
 #   scripts/reuse_walker.sh eval [RUNS]   each finished run's BC and SAIL policies on 1000 noisy traversals at
-#                                         evaluation seed S + 10000 (the on-policy seeds' traversals) into
+#                                         evaluation seed S + 10000 (the on-policy seeds' traversals; EVAL_SETS=
+#                                         "own common" or "common" adds or takes the common set 20000) into
 #                                         runs/reuse_walker/eval_rRATIO_seedS_evalE/ (keep copies it); EVAL_BC=reuse:
 #                                         only SAIL's, where another run of the seed tested an identical BC there
 #                                         (tested_bc in _kept_runs.sh)
@@ -78,27 +79,35 @@ for rs in $runs; do
         trainer.eval_interval="$(eval_every "$ratio")" $extra hydra.run.dir="$run" resume=$resume
       ;;
     eval)
+      sets=$(eval_seeds "$seed" own)
+      restore_run "$run" "$kept" >/dev/null  # a kept finished run (a fresh checkout) is tested from its copy
       [ -f "$run/results.json" ] || { echo "$tag seed $seed: not finished ($run)"; continue; }
-      ev=$((seed + 10000)); out=runs/reuse_walker/eval_${tag}_seed${seed}_eval$ev
-      if [ -f "$out/results.json" ]; then echo "$tag seed $seed: evaluated ($out/results.json)"; continue; fi
-      if [ "${EVAL_BC:-test}" = reuse ]; then  # another run's test of an identical BC file stands for this one's
-        tested_bc "$run/bc_policy.pt" "$seed" "$ev" || exit 1
-        walker_eval "$out" "$seed" "$ev" "[sail]" domain.checkpoints.sail="$PWD/$run/sail_policy.pt"
-      else
-        eval_run "$run" "$out" "$seed" "$ev"
-      fi
+      for ev in $sets; do
+        out=runs/reuse_walker/eval_${tag}_seed${seed}_eval$ev
+        for done in "$out" "checkpoints/${out#runs/}"; do  # tested here, or a kept copy of the test
+          if [ -f "$done/results.json" ]; then echo "$tag seed $seed: evaluated ($done/results.json)"; continue 2; fi
+        done
+        if [ "${EVAL_BC:-test}" = reuse ]; then  # another run's test of an identical BC file stands for this one's
+          tested_bc "$run/bc_policy.pt" "$seed" "$ev" || exit 1
+          walker_eval "$out" "$seed" "$ev" "[sail]" domain.checkpoints.sail="$PWD/$run/sail_policy.pt"
+        else
+          eval_run "$run" "$out" "$seed" "$ev"
+        fi
+      done
       ;;
     best)
+      restore_run "$run" "$kept" >/dev/null
       [ -f "$run/results.json" ] || { echo "$tag seed $seed: not finished ($run)"; continue; }
       ev=$((seed + 10000)); out=runs/reuse_walker/best_${tag}_seed${seed}_eval$ev
-      if [ -f "$out/results.json" ]; then echo "$tag seed $seed: evaluated ($out/results.json)"; continue; fi
+      for done in "$out" "checkpoints/${out#runs/}"; do
+        if [ -f "$done/results.json" ]; then echo "$tag seed $seed: evaluated ($done/results.json)"; continue 2; fi
+      done
       eval_best "$run" "$out" "$seed" "$ev"
       ;;
     keep)
       [ -d "$run" ] || { echo "$tag seed $seed: no run in $run"; continue; }
-      ev=$((seed + 10000))
-      keep_evals checkpoints/reuse_walker runs/reuse_walker/eval_${tag}_seed${seed}_eval$ev \
-        runs/reuse_walker/best_${tag}_seed${seed}_eval$ev
+      keep_evals checkpoints/reuse_walker runs/reuse_walker/eval_${tag}_seed${seed}_eval* \
+        runs/reuse_walker/best_${tag}_seed${seed}_eval*
       files="checkpoint.pt bc_policy.pt sail_policy.pt results.json app.log fig3.png"
       if [ -f "$run/results.json" ]; then  # finished: the 25 MB checkpoint (its replay buffer) is not kept
         files="bc_policy.pt sail_policy.pt sail_best_policy.pt best_snapshot.json results.json app.log fig3.png"
