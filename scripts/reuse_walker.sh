@@ -9,7 +9,7 @@
 #                                         run folder rRATIO[_fFRAMES][_gGAMMA][_tRADIUS][_hHOLDOUT]_seedS (e.g. 4:2:25000,
 #                                         4:2::0.99, 4:2:::0.25, 4:2:::0.25:0.1)
 #   scripts/reuse_walker.sh keep [RUNS]   copy each run's files (the policies, results, logs; for an unfinished run
-#                                         also checkpoint.pt, about 25 MB with its replay buffer) into
+#                                         also checkpoint.pt, 16.0 MB with its replay buffer) into
 #                                         checkpoints/reuse_walker/
 #   scripts/reuse_walker.sh eval [RUNS]   each finished run's BC and SAIL policies on 1000 noisy traversals at
 #                                         evaluation seed S + 10000 (the on-policy seeds' traversals; EVAL_SETS=
@@ -109,7 +109,7 @@ for rs in $runs; do
       keep_evals checkpoints/reuse_walker runs/reuse_walker/eval_${tag}_seed${seed}_eval* \
         runs/reuse_walker/best_${tag}_seed${seed}_eval*
       files="checkpoint.pt bc_policy.pt sail_policy.pt results.json app.log fig3.png"
-      if [ -f "$run/results.json" ]; then  # finished: the 25 MB checkpoint (its replay buffer) is not kept
+      if [ -f "$run/results.json" ]; then  # finished: the 16 MB checkpoint (its replay buffer) is not kept
         files="bc_policy.pt sail_policy.pt sail_best_policy.pt best_snapshot.json results.json app.log fig3.png"
         rm -f "$kept/checkpoint.pt"
       fi

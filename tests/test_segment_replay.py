@@ -64,6 +64,65 @@ def test_state_dict_restores_rows_pending_links_and_sampling():
     assert b.storage_rows(torch.tensor([0]))["next", "observation"][0, -1, 0] == 7.0  # the pending link survived
 
 
+def _stream_batch(obs, truncate_at=None):
+    """A batch [N, T] whose ("next", obs) is the row's next observation (obs[:, T] the successor of the last column),
+    except a truncated step, whose successor is its own final observation (here -obs)."""
+    obs = torch.tensor(obs, dtype=torch.float32)[..., None]
+    nxt = obs[:, 1:].clone()
+    cur = obs[:, :-1]
+    trunc = torch.zeros(*cur.shape[:2], 1, dtype=torch.bool)
+    if truncate_at is not None:
+        trunc[truncate_at] = True
+        nxt[truncate_at] = -cur[truncate_at]
+    N, T = cur.shape[:2]
+    return TensorDict({"observation": cur, "action": torch.zeros(N, T, 2), "action_log_prob": torch.zeros(N, T),
+                       "next": {"observation": nxt, "terminated": torch.zeros_like(trunc), "done": trunc,
+                                "truncated": trunc}}, [N, T])
+
+
+def test_state_dict_leaves_out_successors_that_are_the_next_frame_and_rebuilds_them_bit_for_bit():
+    a = SegmentReplayBuffer(24, seed=1)
+    a.extend(_stream_batch([[0, 1, 2, 3, 4], [10, 11, 12, 13, 14]], truncate_at=(1, 2)))
+    b2 = _stream_batch([[5, 6, 7, 8, 9], [15, 16, 17, 18, 19]])
+    b2["observation"][0, 1] = -0.0  # the step before's stored successor is 6.0: differs
+    b2["next", "observation"][0, 0] = 0.0  # and +0.0 against the next frame's -0.0: differs by its bits only
+    a.extend(b2)
+    def bits(rows):  # each entry's bytes (TensorDict.clone would turn -0.0 into 0.0: torch.clone per entry)
+        return {k: (v.clone().view(torch.uint8) if v.is_floating_point() else v.clone())
+                for k, v in rows.items(True, True)}
+    before = bits(a.storage_rows(torch.arange(len(a))))
+    state = a.state_dict()
+    flat = state["storage"]["_storage"]["_storage"]
+    assert "next.observation" not in flat  # kept only where it is not the next frame's observation
+    part = state["successors"]["parts"]["next.observation"]
+    assert part["differs"].sum().item() == 2 and part["values"].flatten().tolist() == [-12.0, 0.0]
+    assert part["values"].flatten()[1].item() == 0.0 and not torch.signbit(part["values"].flatten()[1])
+    live = bits(a.storage_rows(torch.arange(len(a))))
+    assert all(torch.equal(live[k], before[k]) for k in before)  # the live rows are untouched
+    b = SegmentReplayBuffer(24, seed=5)
+    b.load_state_dict(state)
+    after = b.storage_rows(torch.arange(len(b)))
+    assert after.batch_size == torch.Size([4, 4]) and list(bits(after)) == list(before)
+    for key, value in bits(after).items():  # bit for bit: the stored -0.0 stays -0.0, its successor 0.0
+        assert torch.equal(value, before[key]), key
+    assert torch.equal(a.sample(4)["observation"], b.sample(4)["observation"])  # the sampler's generator too
+
+
+def test_state_dict_of_the_uncompacted_format_still_loads():
+    """Checkpoints written before successors were left out (the kept walker runs) keep every ("next", obs)."""
+    a = SegmentReplayBuffer(12, seed=3)
+    a.extend(_batch([[0, 1, 2], [10, 11, 12]], [[False, True, False], [False] * 3]))
+    state = a.state_dict()
+    rows = a.storage_rows(torch.arange(2))
+    old = {k: v for k, v in state.items() if k != "successors"}
+    flat = state["storage"]["_storage"]["_storage"]
+    assert "next.observation" not in flat
+    old["storage"] = a.rb.state_dict()  # TorchRL's own state: every successor stored
+    b = SegmentReplayBuffer(12)
+    b.load_state_dict(old)
+    assert torch.equal(b.storage_rows(torch.arange(2))["next", "observation"], rows["next", "observation"])
+
+
 class _Stream:
     """A stand-in collector: yields the given batches, records weight updates."""
 
