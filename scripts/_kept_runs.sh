@@ -55,6 +55,16 @@ eval_seeds() {
   done
 }
 
+# tested OUT: prints OUT/results.json or its kept copy under checkpoints/ (a test done here or in an earlier
+# session) and is true when one exists.
+tested() {
+  local d
+  for d in "$1" "checkpoints/${1#runs/}"; do
+    if [ -f "$d/results.json" ]; then echo "$d/results.json"; return 0; fi
+  done
+  return 1
+}
+
 # walker_eval OUT SEED EVAL_SEED POLICIES [OVERRIDE ...]: mode=eval of the walker policies POLICIES (e.g.
 # "[bc,sail]") on 1000 noisy traversals at evaluation seed EVAL_SEED, no training, into OUT/results.json;
 # the OVERRIDEs name their checkpoints (domain.checkpoints.NAME=PATH).

@@ -79,7 +79,7 @@ if [ "$cmd" = table ]; then
   add() {
     local name=$1 ev=$2 src
     shift 2
-    if [ "${TABLE_SET:-own}" = common ] && [ ! -f "$ev/results.json" ] && [ ! -f "checkpoints/${ev#runs/}/results.json" ]; then
+    if [ "${TABLE_SET:-own}" = common ] && ! tested "$ev" >/dev/null; then
       return  # not tested on the common set: its own short final evaluation is not that set
     fi
     for src in "$@"; do
@@ -129,9 +129,7 @@ for ms in $runs; do
       sets=$(eval_seeds "$seed" "own common")
       for eseed in $sets; do
         out=runs/compare_walker/eval_${method}_seed${seed}_eval$eseed
-        for done in "$out" "checkpoints/${out#runs/}"; do  # tested here, or a kept copy of the test
-          if [ -f "$done/results.json" ]; then echo "$method seed $seed: evaluated at $eseed ($done)"; continue 2; fi
-        done
+        if done=$(tested "$out"); then echo "$method seed $seed: evaluated at $eseed ($done)"; continue; fi
         policies="[bc,$algo]"
         if [ "$algo" = bc ]; then
           policies="[bc]"

@@ -84,9 +84,7 @@ for rs in $runs; do
       [ -f "$run/results.json" ] || { echo "$tag seed $seed: not finished ($run)"; continue; }
       for ev in $sets; do
         out=runs/reuse_walker/eval_${tag}_seed${seed}_eval$ev
-        for done in "$out" "checkpoints/${out#runs/}"; do  # tested here, or a kept copy of the test
-          if [ -f "$done/results.json" ]; then echo "$tag seed $seed: evaluated ($done/results.json)"; continue 2; fi
-        done
+        if done=$(tested "$out"); then echo "$tag seed $seed: evaluated ($done)"; continue; fi
         if [ "${EVAL_BC:-test}" = reuse ]; then  # another run's test of an identical BC file stands for this one's
           tested_bc "$run/bc_policy.pt" "$seed" "$ev" || exit 1
           walker_eval "$out" "$seed" "$ev" "[sail]" domain.checkpoints.sail="$PWD/$run/sail_policy.pt"
@@ -99,9 +97,7 @@ for rs in $runs; do
       restore_run "$run" "$kept" >/dev/null
       [ -f "$run/results.json" ] || { echo "$tag seed $seed: not finished ($run)"; continue; }
       ev=$((seed + 10000)); out=runs/reuse_walker/best_${tag}_seed${seed}_eval$ev
-      for done in "$out" "checkpoints/${out#runs/}"; do
-        if [ -f "$done/results.json" ]; then echo "$tag seed $seed: evaluated ($done/results.json)"; continue 2; fi
-      done
+      if done=$(tested "$out"); then echo "$tag seed $seed: evaluated ($done)"; continue; fi
       eval_best "$run" "$out" "$seed" "$ev"
       ;;
     keep)
