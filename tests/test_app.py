@@ -191,3 +191,21 @@ def test_old_experiment_modules_still_import_with_a_warning():
         with pytest.warns(DeprecationWarning, match=f"torchrl_sail.experiments.{old} is deprecated"):
             module = importlib.import_module(f"torchrl_sail.experiments.{old}")
         assert callable(getattr(module, name)) and callable(module.run)
+
+
+def test_sail_reuse_behavior_epsilon_is_read_and_checked(tmp_path):
+    """algo.behavior_epsilon changes what is collected (so the result), a seed still fixes it, and the
+    neural domains refuse it before any training."""
+    common = [*TINY, "eval.episodes=20", "demos.episodes=10", "trainer.progress=false", "algo=sail_reuse",
+              "algo.sample_episodes=6", "trainer.eval_interval=3", "logger.backend=none"]
+    plain = app(tmp_path / "plain", *common)
+    mixed = app(tmp_path / "mixed", *common, "algo.behavior_epsilon=0.5")
+    again = app(tmp_path / "again", *common, "algo.behavior_epsilon=0.5")
+    assert mixed["config"]["algo"]["behavior_epsilon"] == 0.5
+    assert mixed["history"] == again["history"] and mixed["policies"]["sail"] == again["policies"]["sail"]
+    assert mixed["history"][-1]["frames"] != plain["history"][-1]["frames"]
+    assert mixed["policies"]["sail"]["return_exact"] != plain["policies"]["sail"]["return_exact"]
+    with pytest.raises(ConfigError, match="algo.behavior_epsilon=0.1 is for the tabular domains"):
+        app(tmp_path / "walker", "domain=walker", "algo=sail_reuse", "algo.behavior_epsilon=0.1")
+    with pytest.raises(ConfigError, match=r"algo.behavior_epsilon=1.5 must be <= 1.0"):
+        app(tmp_path / "big", *common, "algo.behavior_epsilon=1.5")

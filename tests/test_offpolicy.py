@@ -127,16 +127,37 @@ def test_episode_assembler_and_buffer():
         EpisodeReplayBuffer(1, 2).extend([eps[1]])
 
 
-@pytest.mark.parametrize("seed", [0])  # ~40 s a seed on a slow 2-core machine; seed 1 passed too when last run
-def test_weighted_off_policy_estimate_beats_unweighted(seed):
-    mdp, logits = random_mdp(8, 3, seed=seed)
-    behavior = logits + 1.0 * torch.randn(8, 3, generator=torch.Generator().manual_seed(50 + seed))
+def _relative_errors(mdp, logits, behavior, seed) -> dict:
+    """Relative error of the centred estimate from 200k transitions of ``behavior``, unweighted and trace-weighted."""
     ref = grad_log_stationary(mdp, logits)
     errs = {}
     for name, w in (("none", {"mode": "none"}), ("trace", {})):
         est = estimate_state_dist_grad(mdp, logits, transitions=200_000, seed=seed, behavior_logits=behavior,
                                        weighting=w, lr=0.02)
         errs[name] = float((est.centred.double() - ref).norm() / ref.norm())
+    return errs
+
+
+@pytest.mark.parametrize("seed", [0])  # ~40 s a seed on a slow 2-core machine; seed 1 passed too when last run
+def test_weighted_off_policy_estimate_beats_unweighted(seed):
+    mdp, logits = random_mdp(8, 3, seed=seed)
+    behavior = logits + 1.0 * torch.randn(8, 3, generator=torch.Generator().manual_seed(50 + seed))
+    errs = _relative_errors(mdp, logits, behavior, seed)
     assert errs["trace"] < 0.5 * errs["none"], errs
     assert errs["trace"] < 0.2, errs
     assert math.isfinite(errs["none"])
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_epsilon_uniform_behaviour_is_corrected_by_the_weights(seed):
+    """Data of (1 - 0.3) pi + 0.3 uniform around a peaked pi (the racetrack's algo.behavior_epsilon):
+    the trace-weighted estimate is near the exact gradient, the unweighted one is not.
+    Measured (200k transitions): trace 0.059 / 0.119, unweighted 0.36 / 1.44, on-policy data 0.041 / 0.088."""
+    from torchrl_sail.modules import epsilon_uniform_logits
+
+    mdp, logits = random_mdp(8, 3, seed=seed)
+    logits = 3.0 * logits  # most states put 0.8-0.99 on one action
+    behavior = epsilon_uniform_logits(logits, 0.3)
+    errs = _relative_errors(mdp, logits, behavior, seed)
+    assert errs["trace"] < 0.2, errs
+    assert errs["trace"] < 0.35 * errs["none"], errs

@@ -164,3 +164,61 @@ def test_without_a_step_limit_episodes_end_only_in_terminal_states_and_postproc_
     assert not batch["next", "truncated"].any()
     assert torch.equal(batch["next", "done"], batch["next", "terminated"])
     assert (batch["next", "step_count"] > MAX_STEPS).any()  # no limit: some episodes run past 6 steps
+
+
+# --------------------------------------------------- an epsilon-uniform behaviour
+PEAKED = torch.tensor([[8.0, -8.0], [-6.0, 6.0], [5.0, -5.0], [-7.0, 7.0], [0.0, 0.0]])
+
+
+def test_epsilon_uniform_behaviour_is_sampled_and_recorded_by_both_collectors():
+    """An actor from make_epsilon_uniform_actor: both collectors draw from, and record, the mixture."""
+    from torchrl_sail.modules import make_epsilon_uniform_actor
+
+    mdp, eps = small_mdp(), 0.3
+    behavior = make_epsilon_uniform_actor(actor_with(PEAKED), eps)
+    mix = (1 - eps) * torch.softmax(PEAKED, -1) + eps / A
+    ours = model_batches(mdp, behavior, 40_000, steps=25, envs=32)
+    theirs = torchrl_batches(mdp, behavior, 40_000, steps=25, envs=32)
+    for batch in (ours, theirs):
+        s, a = batch["observation"], batch["action"]
+        assert torch.allclose(batch["action_log_prob"], mix.log()[s, a], atol=1e-5)
+        assert torch.allclose(batch["logits"].softmax(-1), mix[s], atol=1e-6)
+        # the off-policy actions are taken: state 0 (policy 1 - 3e-7 on action 0) takes action 1 at rate eps / 2
+        at0 = a[s == 0]
+        assert at0.numel() > 2000
+        assert (at0 == 1).double().mean().item() == pytest.approx(eps / A, abs=0.02)
+    tv = 0.5 * (_transition_freq(ours) - _transition_freq(theirs)).abs().sum().item()
+    assert tv < 0.025, tv
+    # without the mixture the same state almost never tries action 1
+    plain = model_batches(mdp, actor_with(PEAKED), 4000, steps=25, envs=32)
+    assert (plain["action"][plain["observation"] == 0] == 1).sum() <= 2
+
+
+def test_epsilon_zero_behaviour_gives_the_plain_actors_batches_bit_for_bit():
+    from torchrl_sail.modules import make_epsilon_uniform_actor
+
+    mdp = small_mdp()
+    plain = model_batches(mdp, actor_with(LOGITS), 320, seed=4)
+    mixed = model_batches(mdp, make_epsilon_uniform_actor(actor_with(LOGITS), 0.0), 320, seed=4)
+    assert (plain == mixed).all()
+
+
+def test_epsilon_behaviour_follows_the_learning_actor_and_bad_mixtures_are_named():
+    from torchrl_sail.modules import EpsilonUniformLogits, make_epsilon_uniform_actor, make_gaussian_actor
+
+    mdp, actor = small_mdp(), actor_with(LOGITS)
+    collector = TabularModelCollector(mdp, make_epsilon_uniform_actor(actor, 0.2), num_envs=N,
+                                      frames_per_batch=4 * N, max_steps=MAX_STEPS)
+    with torch.no_grad():
+        actor.module[0].module.logits.copy_(PEAKED)  # an update of the learning policy
+    batch = collector.rollout()
+    mix = 0.8 * torch.softmax(PEAKED, -1) + 0.2 / A
+    assert torch.allclose(batch["action_log_prob"], mix.log()[batch["observation"], batch["action"]], atol=1e-5)
+    twice = make_epsilon_uniform_actor(make_epsilon_uniform_actor(actor, 0.1), 0.1)
+    with pytest.raises(ValueError, match="2 EpsilonUniformLogits"):
+        TabularModelCollector(mdp, twice, num_envs=N, frames_per_batch=4 * N, max_steps=MAX_STEPS)
+    for bad in (1.5, -0.1, float("nan")):
+        with pytest.raises(ValueError, match="epsilon must be in"):
+            EpsilonUniformLogits(bad)
+    with pytest.raises(TypeError, match="Categorical ProbabilisticActor"):
+        make_epsilon_uniform_actor(make_gaussian_actor(3, 2, hidden=(4,)), 0.1)

@@ -297,6 +297,14 @@ class SAILReuse(_Replay):
 
     name = "sail_reuse"
 
+    def __init__(self, cfg: AppConfig, domain: Domain, logger=None) -> None:
+        super().__init__(cfg, domain, logger)
+        epsilon = float(self.opts.behavior_epsilon)
+        if epsilon and not domain.tabular:  # checked before any training
+            raise ConfigError(f"algo.behavior_epsilon={epsilon} is for the tabular domains (an epsilon-uniform "
+                              f"mixture of discrete actions); domain={domain.name} explores by its own noise: "
+                              "leave it at 0")
+
     def iterations(self) -> int:
         if self.domain.tabular:
             return int(self.opts.sample_episodes)  # one new episode per iteration
@@ -313,12 +321,15 @@ class SAILReuse(_Replay):
 
     def make_source(self, actor, td_loss):
         from .data import EpisodeReplayBuffer
+        from .modules import make_epsilon_uniform_actor
         from .trainer import EpisodeReplaySource
 
         weigher = self._weigher(actor, td_loss)
+        epsilon = float(self.opts.behavior_epsilon)
         if not self.domain.tabular:
             return self._segment_source(actor, weigher)
-        collector = self.domain.make_collector(actor, num_envs=1, **self.collector_devices())
+        behavior = actor if epsilon == 0 else make_epsilon_uniform_actor(actor, epsilon)
+        collector = self.domain.make_collector(behavior, num_envs=1, **self.collector_devices())
         replay = EpisodeReplayBuffer(int(self.opts.replay_capacity), self.domain.tabular_model().config.max_steps,
                                      transform=weigher, seed=self.seed, device=self.replay_device())
         return EpisodeReplaySource(replay, collector=collector, new_episodes=1,

@@ -362,6 +362,10 @@ class SailReuseOptions(SailCommon):
     replay_capacity: Optional[int] = _opt(None, ge=1, doc="tabular: episodes kept (the paper: 20, the new one + "
                                                           "the last 19)")
     replay_episodes: Optional[int] = _opt(None, ge=1, doc="tabular: episodes sampled per TD update")
+    behavior_epsilon: float = _opt(0.0, ge=0.0, le=1.0, doc="tabular: the episodes are collected with (1 - eps) pi "
+                                                             "+ eps uniform (make_epsilon_uniform_actor), their "
+                                                             "log-probs stored for the weights; 0: pi itself (the "
+                                                             "paper); the neural domains explore by their own noise")
     # neural: rows of frames (SegmentReplaySource)
     replay_ratio: Optional[float] = _opt(None, gt=0.0, doc="neural: TD transitions per new frame")
     replay_frames: Optional[int] = _opt(None, ge=1, doc="neural: frames kept in the replay buffer")

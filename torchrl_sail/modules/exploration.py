@@ -1,4 +1,5 @@
-"""Exploration noise held for several frames (the paper's walker exploration)."""
+"""Exploration of the behaviour policies: Gaussian noise held for several frames (the paper's walker
+exploration) and an epsilon-uniform mixture for discrete actions (off-policy SAIL's racetrack collector)."""
 from __future__ import annotations
 
 import torch
@@ -7,7 +8,7 @@ from tensordict.nn import TensorDictModuleBase
 from tensordict.utils import NestedKey
 from torchrl.envs.utils import ExplorationType, exploration_type
 
-__all__ = ["HeldGaussianExploration"]
+__all__ = ["HeldGaussianExploration", "EpsilonUniformLogits", "epsilon_uniform_logits"]
 
 
 class HeldGaussianExploration(TensorDictModuleBase):
@@ -121,4 +122,68 @@ class HeldGaussianExploration(TensorDictModuleBase):
         if self.log_prob_key is not None:
             log_prob = torch.distributions.Normal(loc, scale).log_prob(action).sum(-1)
             tensordict.set(self.log_prob_key, log_prob)
+        return tensordict
+
+
+def epsilon_uniform_logits(logits: torch.Tensor, epsilon: float) -> torch.Tensor:
+    """Logits of ``(1 - epsilon) * softmax(logits) + epsilon / A`` over the last dimension (``A`` actions).
+
+    ``epsilon = 0`` returns ``logits`` itself (the same tensor, untouched), so a collector with no
+    exploration samples exactly as before.
+    """
+    if epsilon == 0:
+        return logits
+    probs = torch.softmax(logits, -1)
+    return torch.log((1 - epsilon) * probs + epsilon / logits.shape[-1])
+
+
+class EpsilonUniformLogits(TensorDictModuleBase):
+    """Mixes a Categorical policy with the uniform one: ``logits <- log((1 - eps) pi + eps / A)``.
+
+    An exploratory behaviour policy for off-policy SAIL on discrete actions: with probability
+    ``epsilon`` an action is drawn uniformly, so the collected episodes also try the actions the
+    current policy almost never takes (a demonstration-fitted table puts nearly all its mass on the
+    demonstrated action, and its own episodes then say little about the others). Placed after the
+    module writing ``logits`` (``actor.module[0]`` of :func:`~torchrl_sail.modules.make_tabular_actor`),
+    before the distribution, it rewrites ``logits``, so the collector's ``action_log_prob`` is the
+    behaviour's ``log mu(a|s)`` that :class:`~torchrl_sail.data.OffPolicyWeights` divides by, and the
+    learning policy itself is unchanged (it shares the parameters). :func:`make_epsilon_uniform_actor`
+    builds such an actor; :class:`~torchrl_sail.tabular.collector.TabularModelCollector` applies the
+    same mixture when it finds this module in its actor.
+
+    Like TorchRL's exploration modules it explores only under ``ExplorationType.RANDOM`` (a collector's
+    default) and leaves ``logits`` as they are under ``DETERMINISTIC`` and ``MODE``.
+
+    Args:
+        epsilon: the uniform share, in ``[0, 1]``.
+        logits_key: the entry read and rewritten (default ``"logits"``).
+
+    Examples:
+        >>> import torch
+        >>> from tensordict import TensorDict
+        >>> from torchrl_sail.modules import EpsilonUniformLogits
+        >>> from torchrl.envs.utils import ExplorationType, set_exploration_type
+        >>> td = TensorDict({"logits": torch.tensor([[0.0, 20.0]])}, [1])
+        >>> with set_exploration_type(ExplorationType.RANDOM):
+        ...     EpsilonUniformLogits(0.1)(td)["logits"].softmax(-1)
+        tensor([[0.0500, 0.9500]])
+    """
+
+    def __init__(self, epsilon: float, *, logits_key: NestedKey = "logits") -> None:
+        super().__init__()
+        epsilon = float(epsilon)
+        if not 0.0 <= epsilon <= 1.0:  # also False for NaN
+            raise ValueError(f"epsilon must be in [0, 1], got {epsilon}")
+        self.epsilon = epsilon
+        self.logits_key = logits_key
+        self.in_keys = [logits_key]
+        self.out_keys = [logits_key]
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        logits = tensordict.get(self.logits_key, None)
+        if logits is None:
+            raise KeyError(f"EpsilonUniformLogits needs {self.logits_key!r} in the input (put the module writing "
+                           f"the policy's logits first); found {sorted(map(str, tensordict.keys(True)))}")
+        if exploration_type() in (ExplorationType.RANDOM, None):
+            tensordict.set(self.logits_key, epsilon_uniform_logits(logits, self.epsilon))
         return tensordict

@@ -22,7 +22,7 @@ from torchrl.modules import MLP, IndependentNormal, ProbabilisticActor
 from .standardize import Standardize
 
 __all__ = ["TabularSoftmaxPolicy", "find_tabular_policy", "GaussianMLP", "make_tabular_actor", "make_gaussian_actor",
-           "make_categorical_mlp_actor", "with_learned_scale"]
+           "make_categorical_mlp_actor", "make_epsilon_uniform_actor", "with_learned_scale"]
 
 
 _ACTIVATIONS = {"tanh": nn.Tanh, "relu": nn.ReLU}
@@ -165,6 +165,44 @@ def make_tabular_actor(
         out_keys=["logits"],
     )
     return _categorical_actor(module, num_actions, action_key, device)
+
+
+def make_epsilon_uniform_actor(actor: ProbabilisticActor, epsilon: float) -> ProbabilisticActor:
+    """A behaviour actor for ``actor`` (a Categorical one): ``(1 - epsilon) pi + epsilon`` uniform.
+
+    The new actor runs ``actor``'s logits module (the same parameters, so it follows every update of
+    ``actor``), then :class:`~torchrl_sail.modules.EpsilonUniformLogits`; its ``action_log_prob`` is
+    the mixture's, which off-policy SAIL's weights divide by. ``actor`` itself is not changed. The mixture
+    applies under ``ExplorationType.RANDOM`` (a collector's default); elsewhere the actor runs as
+    ``actor`` would (a ``ProbabilisticActor`` outside a collector takes its deterministic mode).
+
+    Examples:
+        >>> import torch
+        >>> from tensordict import TensorDict
+        >>> from torchrl.envs.utils import ExplorationType, set_exploration_type
+        >>> from torchrl_sail.modules import make_epsilon_uniform_actor, make_tabular_actor
+        >>> actor = make_tabular_actor(2, 4, torch.tensor([[30.0, 0, 0, 0], [0, 0, 0, 0]]))
+        >>> behavior = make_epsilon_uniform_actor(actor, 0.2)
+        >>> with set_exploration_type(ExplorationType.RANDOM):  # as inside a collector
+        ...     td = behavior(TensorDict({"observation": torch.tensor([0])}, [1]))
+        >>> td["logits"].softmax(-1)  # 0.8 + 0.2 / 4 on the policy's action, 0.2 / 4 on each other
+        tensor([[0.8500, 0.0500, 0.0500, 0.0500]], grad_fn=<SoftmaxBackward0>)
+    """
+    from tensordict.nn import TensorDictSequential
+
+    from .exploration import EpsilonUniformLogits
+
+    head = actor.module[-1] if isinstance(actor, ProbabilisticActor) else None
+    if head is None or head.distribution_class is not torch.distributions.Categorical:
+        raise TypeError("make_epsilon_uniform_actor needs a Categorical ProbabilisticActor (e.g. make_tabular_actor's "
+                        f"or make_categorical_mlp_actor's), got {type(actor).__name__}")
+    action_key = head.out_keys[0]
+    spec = None if actor.spec is None else actor.spec.get(action_key, None)
+    if not isinstance(spec, CategoricalSpec):
+        raise TypeError(f"make_epsilon_uniform_actor: the actor's {action_key!r} spec must be a Categorical one, "
+                        f"got {spec}")
+    mixed = TensorDictSequential(actor.module[0], EpsilonUniformLogits(epsilon))
+    return _categorical_actor(mixed, int(spec.n), action_key, spec.device)
 
 
 def make_gaussian_actor(

@@ -7,6 +7,7 @@ import torch
 from tensordict import TensorDict, TensorDictBase
 from torchrl.collectors import BaseCollector
 
+from ..modules.exploration import EpsilonUniformLogits, epsilon_uniform_logits
 from .mdp import ModelSampler, TabularMDP
 
 __all__ = ["TabularModelCollector"]
@@ -20,6 +21,14 @@ def _tabular_policy(actor):
         return found
     raise TypeError("TabularModelCollector needs a tabular actor (a TabularSoftmaxPolicy inside, e.g. "
                     "make_tabular_actor's); use torchrl's Collector over a TabularEnv for other policies")
+
+
+def _exploration_epsilon(actor) -> float:
+    found = [m for m in actor.modules() if isinstance(m, EpsilonUniformLogits)]
+    if len(found) > 1:
+        raise ValueError(f"TabularModelCollector: the actor has {len(found)} EpsilonUniformLogits modules; "
+                         "give it one (make_epsilon_uniform_actor of the learning actor)")
+    return found[0].epsilon if found else 0.0
 
 
 class TabularModelCollector(BaseCollector):
@@ -43,6 +52,11 @@ class TabularModelCollector(BaseCollector):
     a batch); :meth:`update_policy_weights_` is a no-op because the actor is read
     in place. ``state_dict`` holds the episodes in flight and the generator, so a
     resumed run continues exactly.
+
+    An actor from :func:`~torchrl_sail.modules.make_epsilon_uniform_actor` (an
+    :class:`~torchrl_sail.modules.EpsilonUniformLogits` after the table) is honoured: the
+    actions are drawn from, and ``logits`` / ``action_log_prob`` record, the mixture
+    ``(1 - epsilon) pi + epsilon / A``, as TorchRL's ``Collector`` would record them.
 
     Args:
         mdp: the model. actor: an actor holding a
@@ -84,6 +98,7 @@ class TabularModelCollector(BaseCollector):
         self.trajs_per_batch = None  # BaseCollector's trajectory mode is not offered
         self.mdp, self.actor = mdp, actor
         self.policy = _tabular_policy(actor)
+        self.epsilon = _exploration_epsilon(actor)
         if tuple(self.policy.logits.shape) != (mdp.num_states, mdp.num_actions):
             raise ValueError(f"the actor's table is {list(self.policy.logits.shape)}, the MDP has "
                              f"{mdp.num_states} states x {mdp.num_actions} actions")
@@ -110,7 +125,8 @@ class TabularModelCollector(BaseCollector):
     def rollout(self) -> TensorDictBase:
         """One ``[N, T]`` batch of the current policy."""
         N, T, A = self.num_envs, self.steps, self.mdp.num_actions
-        logits_table = self.policy.logits.detach().to("cpu", torch.float32)
+        # the behaviour's table: the policy's, mixed with the uniform one by an EpsilonUniformLogits in the actor
+        logits_table = epsilon_uniform_logits(self.policy.logits.detach().to("cpu", torch.float32), self.epsilon)
         cols = {name: [] for name in ("s", "a", "k", "s2", "term", "trunc", "count", "ids")}
         state, count, ids = self._state, self._count, self._traj_ids
         uniforms = torch.rand(T, N, 2, generator=self._gen).unbind(0)

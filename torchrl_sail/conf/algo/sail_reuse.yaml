@@ -20,6 +20,7 @@ algo:
   demo_batch_size: null
   state_coef: 1.0
   prior_weight: 0.0
+  behavior_epsilon: 0.0      # tabular: collect with (1 - eps) pi + eps uniform (0: pi itself, the paper)
   trust_radius: null         # the policy stays within this L2 distance of its start (null: unbounded, the paper)
   mu_mode: batch
   mu_decay: 0.99
