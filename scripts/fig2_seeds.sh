@@ -8,7 +8,8 @@
 #
 # Methods: shrink (sail_uniform, split_half=shrink: the default), paper (sail_uniform, split_half=off: the
 # paper's setting), average (split_half=average: the two halves without the shrinkage, an ablation; not in
-# the default list), reuse (sail_reuse), relent (relent_irl: 4 trials per seed, trial 0 on the seed's
+# the default list), reuse (sail_reuse), reuse_eps (sail_reuse collecting with algo.behavior_epsilon=0.1; not in
+# the default list), relent (relent_irl: 4 trials per seed, trial 0 on the seed's
 # sail_uniform episodes). Two runs go at a time (JOBS=1 for one); several instances may run at once (a run in
 # progress is marked by <run>.running). runs/ is ignored by git.
 set -euo pipefail
@@ -31,6 +32,7 @@ one() {  # method size seed
     paper)  args="algo=sail_uniform algo.split_half=off" ;;
     average) args="algo=sail_uniform algo.split_half=average" ;;
     reuse)  args="algo=sail_reuse" ;;
+    reuse_eps) args="algo=sail_reuse algo.behavior_epsilon=0.1" ;;
     relent) args="algo=relent_irl algo.trials=4" ;;
     *) echo "unknown method $m" >&2; return 2 ;;
   esac
