@@ -1,0 +1,12 @@
+- domain=walker
+- algo=sail_reuse
+- domain.train_eval_episodes=100
+- eval.episodes=100
+- seed=0
+- algo.replay_ratio=4
+- domain.num_envs=8
+- trainer.eval_interval=500
+- algo.trust_radius=0.25
+- domain.bc_holdout=0.1
+- domain.bc_patience=300
+- resume=false
