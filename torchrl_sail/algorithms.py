@@ -325,9 +325,9 @@ class SAILReuse(_Replay):
         from .trainer import EpisodeReplaySource
 
         weigher = self._weigher(actor, td_loss)
-        epsilon = float(self.opts.behavior_epsilon)
         if not self.domain.tabular:
             return self._segment_source(actor, weigher)
+        epsilon = float(self.opts.behavior_epsilon)
         behavior = actor if epsilon == 0 else make_epsilon_uniform_actor(actor, epsilon)
         collector = self.domain.make_collector(behavior, num_envs=1, **self.collector_devices())
         replay = EpisodeReplayBuffer(int(self.opts.replay_capacity), self.domain.tabular_model().config.max_steps,

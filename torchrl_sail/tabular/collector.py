@@ -125,14 +125,14 @@ class TabularModelCollector(BaseCollector):
     def rollout(self) -> TensorDictBase:
         """One ``[N, T]`` batch of the current policy."""
         N, T, A = self.num_envs, self.steps, self.mdp.num_actions
-        # the behaviour's table: the policy's, mixed with the uniform one by an EpsilonUniformLogits in the actor
-        logits_table = epsilon_uniform_logits(self.policy.logits.detach().to("cpu", torch.float32), self.epsilon)
+        logits_table = self.policy.logits.detach().to("cpu", torch.float32)
+        eps = self.epsilon  # the behaviour mixes the visited rows with the uniform policy (EpsilonUniformLogits)
         cols = {name: [] for name in ("s", "a", "k", "s2", "term", "trunc", "count", "ids")}
         state, count, ids = self._state, self._count, self._traj_ids
         uniforms = torch.rand(T, N, 2, generator=self._gen).unbind(0)
         for u in uniforms:
             # the visited rows only: a whole-table softmax costs more than a batch of steps
-            policy_cdf = torch.softmax(logits_table[state], -1).cumsum_(-1)
+            policy_cdf = torch.softmax(epsilon_uniform_logits(logits_table[state], eps), -1).cumsum_(-1)
             policy_cdf[:, -1] = 1.0 + 1e-6
             a = (u[:, :1] >= policy_cdf).sum(-1)
             nxt, k = self._model.successors_of(state, a, u[:, 1])
@@ -156,7 +156,7 @@ class TabularModelCollector(BaseCollector):
         self._frames += N * T
         c = {name: torch.stack(v, 1) for name, v in cols.items()}
         s, a = c["s"], c["a"]
-        logits = logits_table[s]
+        logits = epsilon_uniform_logits(logits_table[s], eps)
         term, trunc = c["term"].unsqueeze(-1), c["trunc"].unsqueeze(-1)
         false = torch.zeros(N, T, 1, dtype=torch.bool)
         batch = TensorDict({
