@@ -174,12 +174,16 @@ def test_resumed_run_reaches_the_same_result(tmp_path):
               "algo.episodes_per_iteration=3", "eval.episodes=20", "demos.episodes=5", "trainer.progress=false",
               "logger.backend=none", "seed=4"]
     full = app(tmp_path / "full", *common, "trainer.iterations=6")
-    app(tmp_path / "part", *common, "trainer.iterations=4")
+    part = app(tmp_path / "part", *common, "trainer.iterations=4")
     resumed = app(tmp_path / "part", *common, "trainer.iterations=6", "resume=true")
     assert resumed["policies"]["sail"] == full["policies"]["sail"]
     assert resumed["history"] == full["history"] and [h["iteration"] for h in full["history"]] == [0, 2, 4, 6]
     for k in ("iterations", "episodes", "frames"):
         assert resumed["timings"][k] == full["timings"][k]
+    # the resumed run's times count the first part's training up to its checkpoint (iteration 4)
+    assert 0 < resumed["resumed_seconds"] <= part["timings"]["wall"] <= part["wall_seconds"]
+    assert resumed["resumed_seconds"] < resumed["timings"]["wall"] <= resumed["wall_seconds"]
+    assert "resumed_seconds" not in full and full["timings"]["wall"] <= full["wall_seconds"]
 
 
 def test_old_experiment_modules_still_import_with_a_warning():

@@ -58,7 +58,8 @@ class Algorithm:
         results.update(extra)
         results["policies"][d.baseline_key] = d.evaluate(supervised)
         self.train(demos, supervised, results)
-        results["wall_seconds"] = time.perf_counter() - t_start
+        # a resumed run adds the training seconds of the runs before its checkpoint
+        results["wall_seconds"] = time.perf_counter() - t_start + results.get("resumed_seconds", 0.0)
         self._log_final(results)
         return results
 
@@ -103,6 +104,8 @@ class Algorithm:
         try:
             if self.cfg.resume:
                 CheckpointHook(path, max(1, interval)).load(trainer)
+                # training wall time of the earlier runs (checkpoints from before it was kept: none)
+                results["resumed_seconds"] = float(trainer.timings.get("wall", 0.0))
                 log.info("resumed from %s at iteration %d", path, trainer.state.iteration)
             trainer.train()
         except TDDivergenceError as err:  # a safe stop: the last good checkpoint stays, results are written

@@ -24,19 +24,29 @@ class TrainerState:
 
 def run_with_hooks(trainer) -> TrainerState:
     """``trainer.run_iteration()`` until ``trainer.iterations``, calling ``trainer.hooks`` at the start, after
-    every iteration and at the end, and closing them also after an error. Returns ``trainer.state``."""
+    every iteration and at the end, and closing them also after an error. Returns ``trainer.state``.
+
+    ``trainer.timings["wall"]`` adds up the wall-clock seconds of the iterations and their hooks; it is
+    part of the trainer's ``state_dict``, so a resumed run counts the time of the runs before it (up to
+    the checkpoint it resumed from)."""
     start: dict = {}  # shared like an iteration's metrics: an evaluation at the start reaches the logger
+    trainer.timings.setdefault("wall", 0.0)
+    last = time.perf_counter()
     for hook in trainer.hooks:
         if hasattr(hook, "on_train_start"):
             hook.on_train_start(trainer, start)
     try:
         while trainer.state.iteration < trainer.iterations:
             metrics = trainer.run_iteration()
+            now = time.perf_counter()  # before the hooks: a checkpoint written by them holds it
+            trainer.timings["wall"] += now - last
+            last = now
             for hook in trainer.hooks:
                 hook.after_iteration(trainer, metrics)
         for hook in trainer.hooks:
             if hasattr(hook, "on_train_end"):
                 hook.on_train_end(trainer)
+        trainer.timings["wall"] += time.perf_counter() - last
     finally:  # also after an error: release what the hooks hold (progress bars, files)
         for hook in trainer.hooks:
             if hasattr(hook, "close"):
