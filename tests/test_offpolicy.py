@@ -22,6 +22,29 @@ def test_emphatic_trace_by_hand():
     assert Fc.max() == 3.0
 
 
+@pytest.mark.parametrize("trace_clip", [None, 3.0])
+def test_trace_by_segment_equals_the_row_loop_exactly(trace_clip):
+    """The flat-sample path (episodes side by side, a loop over the longest one) gives emphatic_trace's
+    values bit for bit, with ratios large enough that the clip binds."""
+    from torchrl_sail.data.offpolicy import _trace_by_segment
+
+    gen = torch.Generator().manual_seed(0)
+    for N, T in ((1, 300), (3, 50)):
+        ratio = torch.rand(N, T, generator=gen) * 4
+        starts = torch.rand(N, T, generator=gen) < 0.05
+        starts[:, 0] = True
+        expected = emphatic_trace(ratio, starts, beta=0.9, trace_clip=trace_clip)
+        got = _trace_by_segment(ratio, starts, beta=0.9, trace_clip=trace_clip)
+        assert torch.equal(got, expected)
+        if trace_clip is not None:
+            assert expected.max() == trace_clip
+    one_segment = torch.zeros(1, 20, dtype=torch.bool)
+    one_segment[0, 0] = True  # nothing to gain: the row loop itself
+    ratio = torch.rand(1, 20, generator=gen)
+    assert torch.equal(_trace_by_segment(ratio, one_segment, beta=0.5, trace_clip=None),
+                       emphatic_trace(ratio, one_segment, beta=0.5))
+
+
 def transitions(logits_behavior, n=40, seed=0, S=4, A=3):
     gen = torch.Generator().manual_seed(seed)
     s = torch.randint(S, (n,), generator=gen)
@@ -117,6 +140,7 @@ def test_episode_assembler_and_buffer():
     rb = EpisodeReplayBuffer(capacity=2, max_steps=5)
     rb.extend(eps + [eps[0]])
     assert len(rb) == 2  # the oldest episode went first
+    assert rb.sample(5).shape == (2, 4)  # padded to the longest sampled episode, not to max_steps
     flat = rb.transitions(rb.sample(5))  # both stored episodes: [4, 5, 6, 7] and [0, 1]
     assert sorted(flat["observation"].tolist()) == [0, 1, 4, 5, 6, 7]
     # each stored terminating step leads to its own episode's first state

@@ -128,12 +128,16 @@ class EpisodeReplayBuffer:
         self.rb.extend(torch.stack(items))
 
     def sample(self, n: int) -> TensorDictBase:
-        """``n`` distinct episodes (all of them if fewer are stored), ``[n, max_steps]``."""
+        """``n`` distinct episodes (all of them if fewer are stored), ``[n, L]``: padded to the longest
+        of them, ``L <= max_steps`` (the transform's per-step trace then runs over ``L`` steps, not
+        ``max_steps``: 500 on the racetrack, whose sampled episodes are mostly under 200)."""
         size = len(self.rb)
         if size == 0:
             raise RuntimeError("EpisodeReplayBuffer: sample() before any episode was stored")
         idx = torch.randperm(size, generator=self._gen)[: min(n, size)]
         batch = self.rb.storage[idx]
+        longest = int(batch.get("valid").sum(-1).max())
+        batch = batch[:, :longest]
         if self.transform is not None:
             batch = self.transform(batch)
         return batch

@@ -53,7 +53,6 @@ def emphatic_trace(
         tensor([[1.0000, 1.5000, 2.0000]])
     """
     N, T = ratio.shape
-    F = torch.empty_like(ratio)
     one = torch.ones(N, dtype=ratio.dtype, device=ratio.device)
     starts = starts.to(device=ratio.device, dtype=torch.bool)
     if initial_trace is None:
@@ -61,14 +60,41 @@ def emphatic_trace(
     else:
         prev_F = initial_trace.to(device=ratio.device, dtype=ratio.dtype)
         prev_r = initial_ratio.to(device=ratio.device, dtype=ratio.dtype)
-    for t in range(T):
+    columns = []  # the columns as views, stacked once at the end: indexing per step cost more than the math
+    for t, (r_t, start_t) in enumerate(zip(ratio.unbind(1), starts.unbind(1))):
         f = beta * prev_r * prev_F + (1.0 - beta)
         if trace_clip is not None:
             f = f.clamp_max(trace_clip)
-        f = torch.where(starts[:, t], one, f) if (t > 0 or initial_trace is not None) else one
-        F[:, t] = f
-        prev_F, prev_r = f, ratio[:, t]
-    return F
+        f = torch.where(start_t, one, f) if (t > 0 or initial_trace is not None) else one
+        columns.append(f)
+        prev_F, prev_r = f, r_t
+    return torch.stack(columns, 1) if columns else torch.empty_like(ratio)
+
+
+def _trace_by_segment(ratio: torch.Tensor, starts: torch.Tensor, *, beta: float,
+                      trace_clip: float | None) -> torch.Tensor:
+    """:func:`emphatic_trace` of ``ratio [N, T]`` (``starts[:, 0]`` all set) with its segments side by side.
+
+    A segment runs from one start to the next. Laid out as the rows of a padded
+    ``[segments, longest]`` matrix, the recurrence loops over the longest segment instead of ``T``:
+    a flat sample of 20 racetrack episodes (``[1, ~1700]``) takes one step per frame of its longest
+    episode. Every entry goes through the same float operations as in :func:`emphatic_trace`, so the
+    values are identical.
+    """
+    N, T = ratio.shape
+    flat_starts = starts.reshape(-1)
+    segment = flat_starts.cumsum(0) - 1
+    first = flat_starts.nonzero().squeeze(-1)
+    position = torch.arange(N * T, device=ratio.device) - first[segment]
+    longest = int(position.max()) + 1
+    if longest >= T:
+        return emphatic_trace(ratio, starts, beta=beta, trace_clip=trace_clip)
+    padded = torch.ones(first.numel(), longest, dtype=ratio.dtype, device=ratio.device)
+    padded[segment, position] = ratio.reshape(-1)
+    padded_starts = torch.zeros(first.numel(), longest, dtype=torch.bool, device=ratio.device)
+    padded_starts[:, 0] = True
+    F = emphatic_trace(padded, padded_starts, beta=beta, trace_clip=trace_clip)
+    return F[segment, position].reshape(N, T)
 
 
 class OffPolicyWeights(Transform):
@@ -231,8 +257,11 @@ class OffPolicyWeights(Transform):
             first_after_end = (torch.zeros(r2.shape[0], dtype=torch.bool, device=r2.device)
                                if self._last_end is None else self._last_end.to(r2.device))
             starts[:, 0] = first_after_end
-        F = emphatic_trace(r_trace, starts, beta=self.beta, trace_clip=self.trace_clip,
-                           initial_trace=init_F, initial_ratio=init_r)
+        if td.batch_dims == 1 and init_F is None:  # a flat sample: its episodes side by side
+            F = _trace_by_segment(r_trace, starts, beta=self.beta, trace_clip=self.trace_clip)
+        else:
+            F = emphatic_trace(r_trace, starts, beta=self.beta, trace_clip=self.trace_clip,
+                               initial_trace=init_F, initial_ratio=init_r)
         if self.carry:
             self._last_F, self._last_r = F[:, -1].clone(), r_trace[:, -1].clone()
             end = torch.zeros(r2.shape[0], dtype=torch.bool, device=r2.device)
