@@ -22,9 +22,10 @@
 #                                         runs/reuse_walker/best_rRATIO_seedS_evalE/ (keep copies it)
 #   scripts/reuse_walker.sh table         python -m torchrl_sail.aggregate --compare --metric failure_rate
 #                                         --lower-better over the finished runs (here, else their kept copies) and
-#                                         the on-policy seeds of the same training seeds (runs/walker5 or
-#                                         checkpoints/walker5), in runs/reuse_walker_table/, and docs/reuse_walker.png
-#                                         with failure and success rate against frames
+#                                         every on-policy seed with a kept curve (runs/walker5 or checkpoints/walker5:
+#                                         seeds 0, 2, 3, 4), in runs/reuse_walker_table/, and docs/reuse_walker.png
+#                                         with failure and success rate against frames (log axis); the runs from
+#                                         a tuned BC (HOLDOUT) belong to scripts/compare_walker.sh's table
 #
 # Every run does the same TD work: 14800 iterations of 1536 TD transitions (about 70 min on a quiet
 # 2-core machine); the replay ratio sets the new frames per iteration, so the runs end at different
@@ -46,10 +47,10 @@ if [ "$cmd" = table ]; then
   rm -rf "$table"
   for src in runs/reuse_walker/r*_seed* checkpoints/reuse_walker/r*_seed*; do
     [ -f "$src/results.json" ] && [ ! -d "$table/${src##*/}" ] || continue
+    case ${src##*/} in *_h*) continue ;; esac  # the tuned-BC starts: issue 13's comparison (compare_walker.sh table)
     mkdir -p "$table/${src##*/}" && cp "$src/results.json" "$table/${src##*/}/"
   done
-  for s in 0 1 2 3 4; do  # on-policy seeds beside the reuse runs of the same seed (the same BC start)
-    ls "$table"/r*_seed$s/results.json >/dev/null 2>&1 || continue
+  for s in 0 1 2 3 4; do  # every kept on-policy seed (0, 2, 3, 4: seed 1's curve was not kept as data)
     for src in runs/walker5/seed$s checkpoints/walker5/seed$s; do
       if [ -f "$src/results.json" ]; then
         mkdir -p "$table/onpolicy_seed$s" && cp "$src/results.json" "$table/onpolicy_seed$s/" && break
@@ -57,7 +58,7 @@ if [ "$cmd" = table ]; then
     done
   done
   python -m torchrl_sail.aggregate "$table" --compare --metric failure_rate --lower-better \
-    --figure docs/reuse_walker.png --also-plot success_rate --ylim 0 0.5 --reference "on-policy SAIL seed 1, 22.8M frames (1000 traversals, this machine)=0.103"
+    --figure docs/reuse_walker.png --also-plot success_rate --ylim 0 0.5 --logx --reference "on-policy SAIL seed 1, 22.8M frames (1000 traversals, this machine)=0.103"
   exit 0
 fi
 

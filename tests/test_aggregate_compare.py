@@ -86,6 +86,27 @@ def test_main_writes_the_table_and_figure(tmp_path, capsys):
     assert json.loads((tmp_path / "compare.json").read_text())["budget"] == 200
 
 
+def test_logx_draws_a_log_frames_axis_and_is_refused_where_nothing_has_one(tmp_path, capsys, monkeypatch):
+    import matplotlib.axes
+
+    for i, run in enumerate(_runs()):
+        d = tmp_path / f"run{i}"
+        d.mkdir()
+        (d / "results.json").write_text(json.dumps(run))
+    scales = []
+    real = matplotlib.axes.Axes.set_xscale
+    monkeypatch.setattr(matplotlib.axes.Axes, "set_xscale",
+                        lambda self, value, **kw: (scales.append((value, kw)), real(self, value, **kw))[1])
+    assert main([str(tmp_path), "--compare", "--figure", str(tmp_path / "lin.png")]) == 0
+    assert scales == []
+    assert main([str(tmp_path), "--compare", "--figure", str(tmp_path / "log.png"), "--logx"]) == 0
+    assert scales == [("symlog", {"linthresh": 0.1})]
+    assert (tmp_path / "log.png").read_bytes() != (tmp_path / "lin.png").read_bytes()
+    capsys.readouterr()
+    assert main([str(tmp_path), "--compare", "--logx"]) == 2
+    assert "--logx is for --compare --figure" in capsys.readouterr().err
+
+
 def test_reference_lines_are_named_values(tmp_path, capsys):
     for i, run in enumerate(_runs()[:2]):
         d = tmp_path / f"run{i}"

@@ -425,11 +425,13 @@ def compare_markdown(table: dict) -> str:
 
 
 def plot_compare(table: dict, path: str, references: dict[str, float] | None = None,
-                 ylim: tuple[float, float] | None = None, extra: list[dict] | tuple = ()) -> None:
+                 ylim: tuple[float, float] | None = None, extra: list[dict] | tuple = (),
+                 logx: bool = False) -> None:
     """Each method's mean curve (95% CI band) of the metric against environment frames (``ylim``: the y range;
     a method that leaves it is named in the legend as off the chart where it does). ``extra``: more
     :func:`compare_table` results over the same runs, one panel each to the right (same colours per method;
-    ``references`` and ``ylim`` belong to the first panel)."""
+    ``references`` and ``ylim`` belong to the first panel). ``logx``: frames on a logarithmic axis (linear
+    below 0.1M, so the starts at 0 frames stay on it), for methods whose budgets differ many-fold."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -461,7 +463,10 @@ def plot_compare(table: dict, path: str, references: dict[str, float] | None = N
             lim = (0.0, 1.0)
         if lim is not None:
             ax.set_ylim(*lim)
-        ax.set_xlabel("environment frames (millions)")
+        if logx:
+            ax.set_xscale("symlog", linthresh=0.1)
+            ax.set_xlim(left=0.0)  # frames are never negative
+        ax.set_xlabel("environment frames (millions" + (", log scale above 0.1)" if logx else ")"))
         ax.set_ylabel(tab["metric"])
         ax.legend(fontsize=8)
     fig.tight_layout()
@@ -500,7 +505,12 @@ def main(argv: list[str] | None = None) -> int:
                              "success_rate beside failure_rate")
     parser.add_argument("--ylim", type=float, nargs=2, default=None, metavar=("LO", "HI"),
                         help="--compare / --fig2: the figure's y range")
+    parser.add_argument("--logx", action="store_true",
+                        help="--compare --figure: frames on a log axis (linear below 0.1M)")
     args = parser.parse_args(argv)
+    if args.logx and not (args.compare and args.figure):
+        print("error: --logx is for --compare --figure (no other output has a frames axis)", file=sys.stderr)
+        return 2
     if not os.path.isdir(args.root):
         print(f"error: {args.root} is not a directory", file=sys.stderr)
         return 2
@@ -546,7 +556,8 @@ def main(argv: list[str] | None = None) -> int:
                     print(f"error: --also-plot {name}: no run has a curve of it", file=sys.stderr)
                     return 2
                 extra.append(more)
-            plot_compare(table, args.figure, refs, ylim=None if args.ylim is None else tuple(args.ylim), extra=extra)
+            plot_compare(table, args.figure, refs, ylim=None if args.ylim is None else tuple(args.ylim), extra=extra,
+                         logx=args.logx)
             print(f"figure: {args.figure}")
         return 0
     rows = aggregate(runs, metric)
