@@ -22,6 +22,42 @@ def test_emphatic_trace_by_hand():
     assert Fc.max() == 3.0
 
 
+def _reference_trace(ratio, starts, beta, trace_clip, initial_trace=None, initial_ratio=None):
+    """The trace's rule written out column by column, as the docstring states it."""
+    N, T = ratio.shape
+    F = torch.empty_like(ratio)
+    prev_F = torch.ones(N) if initial_trace is None else initial_trace
+    prev_r = torch.ones(N) if initial_trace is None else initial_ratio
+    for t in range(T):
+        f = beta * prev_r * prev_F + (1.0 - beta)
+        if trace_clip is not None:
+            f = f.clamp_max(trace_clip)
+        if t == 0 and initial_trace is None:
+            f = torch.ones(N)
+        F[:, t] = torch.where(starts[:, t], torch.ones(N), f)
+        prev_F, prev_r = F[:, t], ratio[:, t]
+    return F
+
+
+@pytest.mark.parametrize("trace_clip", [None, 3.0])
+def test_emphatic_trace_equals_the_rule_written_out_exactly(trace_clip):
+    """The vectorised loop (beta * r for all columns at once, restarts only where a column has one) gives
+    the column-by-column rule's values bit for bit, with and without a carried trace."""
+    gen = torch.Generator().manual_seed(1)
+    for N, T in ((1, 200), (20, 120), (8, 48)):
+        ratio = torch.rand(N, T, generator=gen) * 4
+        starts = torch.rand(N, T, generator=gen) < 0.03
+        starts[:, 0] = True
+        assert torch.equal(emphatic_trace(ratio, starts, beta=0.9, trace_clip=trace_clip),
+                           _reference_trace(ratio, starts, 0.9, trace_clip))
+        starts[:, 0] = torch.rand(N, generator=gen) < 0.5  # carried rows continue from the last batch
+        F0, r0 = 1 + 3 * torch.rand(N, generator=gen), 2 * torch.rand(N, generator=gen)
+        assert torch.equal(emphatic_trace(ratio, starts, beta=0.8, trace_clip=trace_clip, initial_trace=F0,
+                                          initial_ratio=r0),
+                           _reference_trace(ratio, starts, 0.8, trace_clip, F0, r0))
+    assert emphatic_trace(torch.ones(3, 0), torch.ones(3, 0, dtype=torch.bool), beta=0.9).shape == (3, 0)
+
+
 @pytest.mark.parametrize("trace_clip", [None, 3.0])
 def test_trace_by_segment_equals_the_row_loop_exactly(trace_clip):
     """The flat-sample path (episodes side by side, a loop over the longest one) gives emphatic_trace's

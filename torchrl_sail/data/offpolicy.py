@@ -54,21 +54,34 @@ def emphatic_trace(
     """
     N, T = ratio.shape
     one = torch.ones(N, dtype=ratio.dtype, device=ratio.device)
+    # the columns with a restart, read on the host only where that costs no device sync
+    restarts = starts.bool().any(0).tolist() if starts.device.type == "cpu" else [True] * T
     starts = starts.to(device=ratio.device, dtype=torch.bool)
     if initial_trace is None:
         prev_F, prev_r = one, one
     else:
         prev_F = initial_trace.to(device=ratio.device, dtype=ratio.dtype)
         prev_r = initial_ratio.to(device=ratio.device, dtype=ratio.dtype)
-    columns = []  # the columns as views, stacked once at the end: indexing per step cost more than the math
-    for t, (r_t, start_t) in enumerate(zip(ratio.unbind(1), starts.unbind(1))):
-        f = beta * prev_r * prev_F + (1.0 - beta)
-        if trace_clip is not None:
-            f = f.clamp_max(trace_clip)
-        f = torch.where(start_t, one, f) if (t > 0 or initial_trace is not None) else one
+    if T == 0:
+        return torch.empty_like(ratio)
+    # Per step only what depends on the previous column: beta * r is taken for all columns at once, the
+    # columns are views stacked once at the end, and the restart is applied only in columns that have
+    # one. Each entry gets the same float operations as a plain loop.
+    scaled = (beta * torch.cat([prev_r.unsqueeze(1), ratio[:, :-1]], 1)).unbind(1)
+    start_columns = starts.unbind(1)
+    columns = []
+    for t in range(T):
+        if t == 0 and initial_trace is None:
+            f = one
+        else:
+            f = scaled[t] * prev_F + (1.0 - beta)
+            if trace_clip is not None:
+                f = f.clamp_max(trace_clip)
+            if restarts[t]:
+                f = torch.where(start_columns[t], one, f)
         columns.append(f)
-        prev_F, prev_r = f, r_t
-    return torch.stack(columns, 1) if columns else torch.empty_like(ratio)
+        prev_F = f
+    return torch.stack(columns, 1)
 
 
 def _trace_by_segment(ratio: torch.Tensor, starts: torch.Tensor, *, beta: float,
