@@ -81,4 +81,4 @@ algo:
   replay_ratio: 8
   replay_frames: 100000
   new_batches: 1
-resume: false
+resume: true

@@ -122,11 +122,11 @@ hydra:
     - domain.num_envs=4
     - trainer.eval_interval=1000
     - algo.trust_radius=0.25
-    - resume=false
+    - resume=true
   job:
     name: app
     chdir: false
-    override_dirname: algo.replay_ratio=8,algo.trust_radius=0.25,algo=sail_reuse,domain.num_envs=4,domain.train_eval_episodes=100,domain=walker,eval.episodes=100,resume=false,seed=1,trainer.eval_interval=1000
+    override_dirname: algo.replay_ratio=8,algo.trust_radius=0.25,algo=sail_reuse,domain.num_envs=4,domain.train_eval_episodes=100,domain=walker,eval.episodes=100,resume=true,seed=1,trainer.eval_interval=1000
     id: ???
     num: ???
     config_name: config

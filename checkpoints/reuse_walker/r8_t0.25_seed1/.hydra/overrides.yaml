@@ -7,4 +7,4 @@
 - domain.num_envs=4
 - trainer.eval_interval=1000
 - algo.trust_radius=0.25
-- resume=false
+- resume=true
