@@ -1,0 +1,10 @@
+- domain=walker
+- algo=sail_reuse
+- domain.train_eval_episodes=100
+- eval.episodes=100
+- seed=2
+- algo.replay_ratio=8
+- domain.num_envs=4
+- trainer.eval_interval=1000
+- algo.trust_radius=0.25
+- resume=false
