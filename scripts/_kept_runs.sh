@@ -75,27 +75,37 @@ walker_eval() {
     "domain.eval_policies=$policies" "$@" trainer.progress=false hydra.run.dir="$out"
 }
 
-# same_bc BC_FILE OTHER_BC EVAL_RESULTS: true when EVAL_RESULTS (a walker test) has a BC row and OTHER_BC, the
-# BC it tested, equals BC_FILE tensor for tensor (BC is deterministic given the seed, but equal tensors need
-# not give equal torch.save files); a test's BC row can then stand for BC_FILE's (EVAL_BC=reuse)
-same_bc() {
-  [ -f "$2" ] && [ -f "$3" ] || return 1
-  python - "$1" "$2" "$3" <<'PY'
-import json, sys
+# same_policy_file A B: true when the two saved policies (torch.save'd dicts) are equal tensor for tensor, their
+# "meta" entries (how and when each file was written) aside (equal tensors need not give equal files)
+same_policy_file() {
+  python - "$1" "$2" <<'PY'
+import sys
 import torch
 a, b = (torch.load(f, weights_only=True) for f in sys.argv[1:3])
+for d in (a, b):
+    if isinstance(d, dict):
+        d.pop("meta", None)
 def equal(x, y):
     if isinstance(x, dict):
         return isinstance(y, dict) and x.keys() == y.keys() and all(equal(x[k], y[k]) for k in x)
     if isinstance(x, torch.Tensor):
         return isinstance(y, torch.Tensor) and x.dtype == y.dtype and torch.equal(x, y)
     return x == y
-same = equal(a, b)
-tested = "bc" in json.load(open(sys.argv[3])).get("policies", {})
-print(f"EVAL_BC=reuse: {sys.argv[1]} {'equals' if same else 'differs from'} {sys.argv[2]}; "
-      f"{sys.argv[3]} {'has' if tested else 'has no'} BC test")
-sys.exit(0 if same and tested else 1)
+sys.exit(0 if equal(a, b) else 1)
 PY
+}
+
+# same_bc BC_FILE OTHER_BC EVAL_RESULTS: true when EVAL_RESULTS (a walker test) has a BC row and OTHER_BC, the
+# BC it tested, equals BC_FILE tensor for tensor (BC is deterministic given the seed); a test's BC row can then
+# stand for BC_FILE's (EVAL_BC=reuse)
+same_bc() {
+  [ -f "$2" ] && [ -f "$3" ] || return 1
+  local same=equals tested=has
+  same_policy_file "$1" "$2" || same="differs from"
+  python -c 'import json, sys; sys.exit(0 if "bc" in json.load(open(sys.argv[1])).get("policies", {}) else 1)' "$3" ||
+    tested="has no"
+  echo "EVAL_BC=reuse: $1 $same $2; $3 $tested BC test"
+  [ "$same" = equals ] && [ "$tested" = has ]
 }
 
 # tested_bc BC_FILE SEED EVAL_SEED: true (and names it) when a walker test at EVAL_SEED of another run of
@@ -126,10 +136,34 @@ eval_run() {
     domain.checkpoints.sail="$PWD/$1/sail_policy.pt"
 }
 
-# eval_best RUN OUT SEED EVAL_SEED: choose RUN's best policy snapshot by its training-time evaluations
-# (python -m torchrl_sail.best_snapshot: highest success rate over a window of 3 evaluations) and run it
-# through walker_eval (policies.sail_best in OUT/results.json).
+# eval_best RUN OUT SEED EVAL_SEED [FINAL_TEST]: choose RUN's best policy snapshot by its training-time
+# evaluations (python -m torchrl_sail.best_snapshot: highest success rate over a window of 3 evaluations) and
+# run it through walker_eval (policies.sail_best in OUT/results.json). When the rule chose the final iterate
+# (its snapshot equal to RUN/sail_policy.pt, tensor for tensor) and FINAL_TEST, a walker test of that policy
+# on the same traversals, has its "sail" row, that row is copied as sail_best instead of testing it again
+# (OUT/results.json then names it in "copied_from").
 eval_best() {
   python -m torchrl_sail.best_snapshot "$1"
+  if [ -n "${5:-}" ] && [ -f "$5" ] && same_policy_file "$1/sail_best_policy.pt" "$1/sail_policy.pt" &&
+     python - "$1" "$5" "$2" <<'PY'
+import json, os, sys
+run, final_test, out = sys.argv[1:4]
+best = json.load(open(os.path.join(run, "best_snapshot.json")))
+test = json.load(open(final_test))
+if best["iteration"] != best["last_iteration"] or "sail" not in test.get("policies", {}):
+    sys.exit(1)
+for key in ("policies", "checkpoints"):  # the final test's "sail" entries, relabelled; its config stays as run
+    if isinstance(test.get(key), dict) and "sail" in test[key]:
+        test[key] = {"sail_best": test[key]["sail"]}
+if "sail" in test:
+    test["sail_best"] = test.pop("sail")
+test["copied_from"] = final_test
+os.makedirs(out, exist_ok=True)
+with open(os.path.join(out, ".results.json.tmp"), "w") as f:
+    json.dump(test, f, indent=2)
+os.replace(os.path.join(out, ".results.json.tmp"), os.path.join(out, "results.json"))
+print(f"best snapshot = the final iterate (iteration {best['iteration']}): its test {final_test} copied to {out}")
+PY
+  then return 0; fi
   walker_eval "$2" "$3" "$4" "[sail_best]" domain.checkpoints.sail_best="$PWD/$1/sail_best_policy.pt"
 }

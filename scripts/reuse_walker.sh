@@ -19,7 +19,8 @@
 #                                         (tested_bc in _kept_runs.sh)
 #   scripts/reuse_walker.sh best [RUNS]   each finished run's best snapshot by its training-time evaluations
 #                                         (python -m torchrl_sail.best_snapshot) on the same 1000 traversals, into
-#                                         runs/reuse_walker/best_rRATIO_seedS_evalE/ (keep copies it)
+#                                         runs/reuse_walker/best_rRATIO_seedS_evalE/ (keep copies it); when the rule
+#                                         picks the final iterate, the final policy's test is copied, not re-run
 #   scripts/reuse_walker.sh table         python -m torchrl_sail.aggregate --compare --metric failure_rate
 #                                         --lower-better over the finished runs (here, else their kept copies) and
 #                                         every on-policy seed with a kept curve (runs/walker5 or checkpoints/walker5:
@@ -99,7 +100,7 @@ for rs in $runs; do
       [ -f "$run/results.json" ] || { echo "$tag seed $seed: not finished ($run)"; continue; }
       ev=$((seed + 10000)); out=runs/reuse_walker/best_${tag}_seed${seed}_eval$ev
       if done=$(tested "$out"); then echo "$tag seed $seed: evaluated ($done)"; continue; fi
-      eval_best "$run" "$out" "$seed" "$ev"
+      eval_best "$run" "$out" "$seed" "$ev" "$(tested runs/reuse_walker/eval_${tag}_seed${seed}_eval$ev || true)"
       ;;
     keep)
       [ -d "$run" ] || { echo "$tag seed $seed: no run in $run"; continue; }

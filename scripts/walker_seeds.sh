@@ -62,7 +62,7 @@ for s in $seeds; do
       for eseed in $((s + 10000)) 20000; do
         out=runs/walker5/best_seed${s}_eval${eseed}
         if [ -f "$out/results.json" ]; then echo "seed $s: best snapshot evaluated at $eseed ($out)"; continue; fi
-        eval_best "$run" "$out" "$s" "$eseed"
+        eval_best "$run" "$out" "$s" "$eseed" "$(tested runs/walker5/eval_seed${s}_eval${eseed} || true)"
       done
       ;;
     *) echo "usage: $0 run|keep|eval|best [SEEDS]" >&2; exit 2 ;;
