@@ -6,7 +6,7 @@ import math
 
 import pytest
 
-from torchrl_sail.aggregate import compare_table, main, method_label
+from torchrl_sail.reporting.aggregate import compare_table, main, method_label
 
 
 def _run(algo: str, seed: int, curve: list[tuple[int, float]], final: float, extra: dict | None = None,
@@ -164,13 +164,13 @@ def test_a_trust_radius_is_its_own_sail_method():
 
 
 def test_with_test_eval_takes_the_final_point_from_the_test(tmp_path):
-    # scripts/with_test_eval.py: the run's history stays, the policies it shares with the first existing test
+    # studies/with_test_eval.py: the run's history stays, the policies it shares with the first existing test
     # evaluation take the test's metrics, and the compare table's final column then reads the test
     import subprocess
     import sys
     from pathlib import Path
 
-    script = Path(__file__).resolve().parents[1] / "scripts" / "with_test_eval.py"
+    script = Path(__file__).resolve().parents[1] / "studies" / "with_test_eval.py"
     run = _run("sail", 0, [(0, 1.0), (100, 3.0)], 3.0)
     (tmp_path / "run.json").write_text(json.dumps(run))
     (tmp_path / "test.json").write_text(json.dumps({"policies": {"sail": {"return_exact": 3.5}, "oracle": {}}}))

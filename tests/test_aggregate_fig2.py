@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import json
 
-from torchrl_sail.aggregate import aggregate, fig2_markdown, main
+from torchrl_sail.reporting.aggregate import aggregate, fig2_markdown, main
 
 
 def _run(algo, n, seed, score, split_half=None):

@@ -4,7 +4,7 @@ import math
 
 import pytest
 
-from torchrl_sail.aggregate import collect_runs, main, walker_seed_table
+from torchrl_sail.reporting.aggregate import collect_runs, main, walker_seed_table
 
 
 def write(tmp_path, name, seed, eval_seed, falls, episodes=1000, domain="walker"):

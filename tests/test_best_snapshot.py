@@ -6,7 +6,7 @@ import os
 
 import pytest
 
-from torchrl_sail.best_snapshot import SnapshotSelectionError, choose_iteration, main, select_best_snapshot
+from studies.best_snapshot import SnapshotSelectionError, choose_iteration, main, select_best_snapshot
 
 
 def _history(values, step=500, success=None):

@@ -27,7 +27,7 @@ def sweep(launcher, tmp_path):
 
 
 def test_joblib_sweep_and_aggregate(tmp_path, capsys):
-    from torchrl_sail.aggregate import main
+    from torchrl_sail.reporting.aggregate import main
 
     sweep("local_parallel", tmp_path)
     assert main([str(tmp_path)]) == 0
@@ -45,7 +45,7 @@ def test_slurm_config_through_submitit_local_executor(tmp_path):
 
 
 def test_aggregate_errors_and_old_metric_names(tmp_path, capsys):
-    from torchrl_sail.aggregate import main
+    from torchrl_sail.reporting.aggregate import main
 
     assert main([str(tmp_path / "nope")]) == 2 and "not a directory" in capsys.readouterr().err
     assert main([str(tmp_path)]) == 2 and "no results.json" in capsys.readouterr().err

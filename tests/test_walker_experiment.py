@@ -288,7 +288,7 @@ def test_app_trains_bc_and_sail_and_writes_fig3(tmp_path, monkeypatch):
     # SAIL moved the policy away from its BC start
     assert not torch.equal(gaussian_mlp(bc).net[0].weight, gaussian_mlp(sail).net[0].weight)
     # the run's snapshots are what best_snapshot reads: equal evaluations keep the earliest, a loadable policy
-    from torchrl_sail.best_snapshot import select_best_snapshot
+    from studies.best_snapshot import select_best_snapshot
 
     rec = select_best_snapshot(str(tmp_path))
     assert (rec["policy"], rec["iteration"], rec["evaluations"]) == ("sail", 0, 3)

@@ -322,6 +322,6 @@ class RacetrackDomain(Domain):
         return results
 
     def plot(self, results: dict, path: str) -> None:
-        from ..plots import plot_fig1
+        from ..reporting.figures import plot_fig1
 
         plot_fig1(results, path)

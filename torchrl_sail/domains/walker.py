@@ -471,6 +471,6 @@ class WalkerDomain(Domain):
             results[name] = res
 
     def plot(self, results: dict, path: str) -> None:
-        from ..plots import plot_fig3
+        from ..reporting.figures import plot_fig3
 
         plot_fig3(results, path)

@@ -32,7 +32,7 @@ import os
 import re
 import sys
 
-from .utils.io import atomic_json_dump, atomic_write_bytes
+from torchrl_sail.utils.io import atomic_json_dump, atomic_write_bytes
 
 __all__ = ["SnapshotSelectionError", "choose_iteration", "select_best_snapshot", "main"]
 

@@ -1,10 +1,10 @@
 """Aggregate a Hydra multirun: mean +- 95% CI over seeds per configuration.
 
-Usage::
+Usage (``sail-aggregate`` is the same command)::
 
-    python -m torchrl_sail.aggregate MULTIRUN_DIR [--metric return_exact] [--fig2 fig2.png]
-    python -m torchrl_sail.aggregate RUNS_DIR --walker [--min-episodes 1000]
-    python -m torchrl_sail.aggregate RUNS_DIR --compare [--metric failure_rate --lower-better] [--figure F.png]
+    python -m torchrl_sail.reporting.aggregate MULTIRUN_DIR [--metric return_exact] [--fig2 fig2.png]
+    python -m torchrl_sail.reporting.aggregate RUNS_DIR --walker [--min-episodes 1000]
+    python -m torchrl_sail.reporting.aggregate RUNS_DIR --compare [--metric failure_rate --lower-better] [--figure F.png]
 
 Reads every ``results.json`` below ``MULTIRUN_DIR``, groups runs whose resolved
 configs differ only in ``seed`` (and output paths), and prints (and writes
@@ -22,8 +22,7 @@ each seed's own traversals (evaluation seed = training seed + 10000) and each co
 (:func:`compare_table`): each method's final metric, its metric at the smallest nonzero final
 frame budget of all methods and its best point, mean +- 95% CI over seeds, the frames and the wall
 time; ``--figure`` draws the curves of the metric against environment frames; it writes
-``compare.md`` / ``compare.json``. Results written before the racetrack's metric was called a
-return (``score_exact``, ``score_mean``, ...) are read under the new names.
+``compare.md`` / ``compare.json``.
 """
 from __future__ import annotations
 
@@ -34,7 +33,7 @@ import os
 import sys
 from collections import defaultdict
 
-from .utils.io import atomic_json_dump, atomic_write_bytes
+from ..utils.io import atomic_json_dump, atomic_write_bytes
 
 __all__ = ["collect_runs", "aggregate", "fig2_markdown", "walker_seed_table", "compare_table", "method_label", "main"]
 
@@ -68,22 +67,13 @@ def _group_key(run: dict) -> str:
     cfg = dict(run.get("config", {}))
     cfg.pop("seed", None)
     cfg.get("demos", {}).pop("path", None) if isinstance(cfg.get("demos"), dict) else None
-    domain = cfg.get("domain", {}).get("name")
-    return json.dumps({"domain": OLD_NAMES.get(domain, domain), "algo": cfg.get("algo"),
+    return json.dumps({"domain": cfg.get("domain", {}).get("name"), "algo": cfg.get("algo"),
                        "trainer": cfg.get("trainer"), "demos": cfg.get("demos")}, sort_keys=True)
-
-
-#: Old metric names of the racetrack's results -> the current ones.
-OLD_METRICS = {"score_exact": "return_exact", "score_mean": "return_mean", "score_std": "return_std",
-               "score_exact_unbounded": "return_exact_unbounded", "score_std_over_trials": "return_std_over_trials"}
-#: Old algorithm and domain names in results -> the current ones.
-OLD_NAMES = {"supervised": "bc", "bipedal": "walker"}
 
 
 def _policy_metrics(run: dict, metric: str) -> dict[str, float]:
     out = {}
     for name, pol in run.get("policies", {}).items():
-        pol = {OLD_METRICS.get(k, k): v for k, v in pol.items()}
         if metric in pol:
             out[name] = pol[metric]
     return out
@@ -107,8 +97,8 @@ def aggregate(runs: list[dict], metric: str = "return_exact") -> list[dict]:
             for name, value in _policy_metrics(members[i], metric).items():
                 values[name].append(float(value))
         rows.append({
-            "domain": OLD_NAMES.get(first.get("domain"), first.get("domain")),
-            "algo": OLD_NAMES.get(first.get("algo"), first.get("algo")),
+            "domain": first.get("domain"),
+            "algo": first.get("algo"),
             "variant": method_label(first),
             "sample_episodes": first.get("sample_episodes"),
             "seeds": sorted(r.get("config", {}).get("seed") for r in members),
@@ -239,14 +229,14 @@ def walker_seed_table(runs: list[dict], min_episodes: int = 1000) -> dict:
     """Walker evaluations per (training seed, evaluation set, policy) and their mean +- CI over training seeds.
 
     Only evaluations of BC, SAIL and SAIL's best snapshot (``sail_best``, from
-    :mod:`torchrl_sail.best_snapshot`) of at least ``min_episodes`` traversals count; a
+    ``python -m studies.best_snapshot`` in the repository) of at least ``min_episodes`` traversals count; a
     repeated (training seed, evaluation seed, policy) keeps the last one read.
     Returns ``{"rows": [...], "summary": [...]}``; an evaluation set is ``"own"`` when its
     seed is the training seed + 10000, else its seed.
     """
     cells: dict[tuple, dict] = {}
     for run in runs:
-        if OLD_NAMES.get(run.get("domain"), run.get("domain")) != "walker":
+        if run.get("domain") != "walker":
             continue
         seed = run.get("config", {}).get("seed")
         for name, pol in run.get("policies", {}).items():
@@ -303,7 +293,7 @@ REFERENCE_NOTES = {"dagger": "oracle as interactive expert: a reference"}
 def method_label(run: dict) -> str:
     """``sail``, ``gail (reward=logit, start=bc)``, ...: the algorithm and the options that set it apart."""
     algo = run.get("config", {}).get("algo", {}) or {}
-    name = OLD_NAMES.get(algo.get("name"), algo.get("name")) or str(run.get("algo"))
+    name = algo.get("name") or str(run.get("algo"))
     extra = [f"{k}={algo[k]}" for k in METHOD_OPTIONS.get(name, ())
              if algo.get(k) is not None and algo.get(k) != OPTION_OFF.get(k)]
     extra += _tuned_bc(run)
@@ -382,7 +372,7 @@ def compare_table(runs: list[dict], metric: str = "return_exact", lower_better: 
     best = min if lower_better else max
     rows, curves = [], {}
     for label, members in sorted(groups.items()):
-        algo = OLD_NAMES.get(members[0].get("algo"), members[0].get("algo"))
+        algo = members[0].get("algo")
         policy = "sail" if str(algo).startswith("sail") else str(algo)
         per_seed = [_curve(r, policy, metric) for r in members]
         finals = [c[-1][1] for c in per_seed if c]
@@ -484,17 +474,33 @@ def _emit(root: str, stem: str, md: str, table) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m torchrl_sail.aggregate", description=__doc__.split("\n")[1])
-    parser.add_argument("root", help="a Hydra multirun directory (or any folder of runs)")
-    parser.add_argument("--metric", default="return_exact")
-    parser.add_argument("--fig2", default=None, help="also draw Fig. 2 to this PNG")
-    parser.add_argument("--walker", action="store_true", help="the walker's per-seed table and mean +- CI")
-    parser.add_argument("--min-episodes", type=int, default=1000, help="--walker: evaluations this long or longer")
+    parser = argparse.ArgumentParser(
+        prog="python -m torchrl_sail.reporting.aggregate",
+        description="Tabulate the runs below a folder (a Hydra multirun, or any folder holding results.json "
+                    "files): by default one row per configuration with each policy's metric as mean +- 95% CI "
+                    "over seeds (aggregate.md / aggregate.json in the folder); --walker: the walker's "
+                    "per-seed test table; --compare: methods side by side against environment frames.",
+        epilog="example: sail -m domain=racetrack algo=sail seed=0,1,2 hydra.sweep.dir=multirun/sail && "
+               "python -m torchrl_sail.reporting.aggregate multirun/sail")
+    parser.add_argument("root", help="a Hydra multirun directory (or any folder of runs); the tables are written "
+                                     "into it")
+    parser.add_argument("--metric", default="return_exact",
+                        help="the policy metric to tabulate, a key of results.json's policies entries "
+                             "(return_exact on the racetrack, failure_rate or success_rate on the walker, "
+                             "return_mean on gym tasks; default: %(default)s)")
+    parser.add_argument("--fig2", default=None, help="also draw the paper's Fig. 2 (return against sample episodes) to this PNG and "
+                                                         "write its table fig2.md")
+    parser.add_argument("--walker", action="store_true", help="the walker's test table per training and evaluation "
+                                                                        "seed, and the mean +- CI over training seeds "
+                                                                        "(walker_seeds.md / .json)")
+    parser.add_argument("--min-episodes", type=int, default=1000, help="--walker: count only evaluations of at least this "
+                                                                                  "many traversals (default: %(default)s)")
     parser.add_argument("--compare", action="store_true", help="methods side by side: final, at the common frame "
                                                                   "budget, best; curves against frames")
     parser.add_argument("--lower-better", action="store_true", help="--compare: a smaller metric is better "
-                                                                       "(failure_rate)")
-    parser.add_argument("--figure", default=None, help="--compare: draw the curves to this PNG")
+                                                                       "(e.g. failure_rate)")
+    parser.add_argument("--figure", default=None, help="--compare: draw each method's mean curve against "
+                                                                       "frames to this PNG")
     parser.add_argument("--budget-method", default=None, help="--compare: read every method at this method's final "
                                                                "frames (default: the smallest of all)")
     parser.add_argument("--reference", action="append", default=[], metavar="NAME=VALUE",
@@ -525,7 +531,7 @@ def main(argv: list[str] | None = None) -> int:
             return 2
         _emit(args.root, "walker_seeds", walker_markdown(table), table)
         return 0
-    metric = OLD_METRICS.get(args.metric, args.metric)
+    metric = args.metric
     if args.compare:
         try:
             table = compare_table(runs, metric, lower_better=args.lower_better, budget_method=args.budget_method)
@@ -550,7 +556,6 @@ def main(argv: list[str] | None = None) -> int:
                     return 2
             extra = []
             for name in args.also_plot:
-                name = OLD_METRICS.get(name, name)
                 more = compare_table(runs, name)
                 if not any(more["curves"].values()):
                     print(f"error: --also-plot {name}: no run has a curve of it", file=sys.stderr)

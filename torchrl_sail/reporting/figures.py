@@ -1,9 +1,9 @@
-"""Figures of the paper's experiments, written atomically as PNG files."""
+"""Figures of the racetrack and walker runs (paper Figs. 1 and 3), written atomically as PNG files."""
 from __future__ import annotations
 
 import io
 
-from .utils.io import atomic_write_bytes
+from ..utils.io import atomic_write_bytes
 
 __all__ = ["plot_fig1", "plot_fig3"]
 
