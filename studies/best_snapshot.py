@@ -2,7 +2,7 @@
 
 Usage::
 
-    python -m torchrl_sail.best_snapshot RUN_DIR [--metric success_rate] [--lower-better] [--window 3]
+    python -m studies.best_snapshot RUN_DIR [--metric success_rate] [--lower-better] [--window 3]
 
 A walker (or gym) run evaluates its policy every ``trainer.eval_interval`` iterations on
 traversals of its own (evaluation seed = training seed + 10001, disjoint from the test sets at
@@ -118,7 +118,7 @@ def select_best_snapshot(run_dir: str, metric: str = "success_rate", lower_bette
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m torchrl_sail.best_snapshot", description=__doc__.split("\n")[1])
+    parser = argparse.ArgumentParser(prog="python -m studies.best_snapshot", description=__doc__.split("\n")[1])
     parser.add_argument("run_dir", help="a finished training run (results.json and policies/)")
     parser.add_argument("--metric", default="success_rate", help="a key of results.json's history entries")
     parser.add_argument("--lower-better", action="store_true", help="a smaller metric is better (e.g. failure_rate)")

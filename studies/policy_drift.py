@@ -1,6 +1,6 @@
 """How far a walker SAIL run's policy moved from its BC start, and what pushed it.
 
-    python scripts/policy_drift.py RUN [RUN ...]
+    python -m studies.policy_drift RUN [RUN ...]
 
 For each run (a folder with ``bc_policy.pt``, ``policies/sail_policy_*.pt`` and ``checkpoint.pt``):
 
@@ -11,7 +11,7 @@ For each run (a folder with ``bc_policy.pt``, ``policies/sail_policy_*.pt`` and 
   the likelihood gradient ``mean_D grad log pi(a|s)`` of the policy saved with it; their norms and
   ratio, and how well ``c`` predicts the direction the policy moved (cosine, sign agreement).
 
-The README's account of the walker's late drift (issue 14, "Why the policy drifts") was made with it.
+The walker study page's account of why the policy drifts (studies/walker_reuse, table t06) was made with it.
 """
 from __future__ import annotations
 

@@ -1,10 +1,10 @@
 """Means of a run's training scalars over blocks of iterations, runs side by side.
 
-    python scripts/train_log_means.py RUN [RUN ...] [--scalars loss_likelihood loss_state] [--block 1000]
+    python -m studies.train_log_means RUN [RUN ...] [--scalars loss_likelihood loss_state] [--block 1000]
 
 Reads TorchRL's CSVLogger files ``RUN/logs/scalars/train/<name>.csv`` (rows ``iteration,value``)
 and prints one line per block of ``--block`` iterations: the mean of each scalar in each run.
-The README's account of the walker's late drift (issue 14) was made with it.
+The walker study pages' accounts of the late drift (studies/walker_reuse, tables t05 and the likelihood means) were made with it.
 """
 from __future__ import annotations
 

@@ -1,7 +1,7 @@
 """RelEntIRL on the racetrack from uniform-policy samples: the table in torchrl_sail/baselines/relent_irl.py.
 
-    python scripts/relent_irl_table.py --trials 20            # 10, 100, 1000, 5000 sample episodes
-    python scripts/relent_irl_table.py --samples 100 --trials 4 --json out.json
+    python -m studies.fig2_racetrack.relent_irl_table --trials 20            # 10, 100, 1000, 5000 sample episodes
+    python -m studies.fig2_racetrack.relent_irl_table --samples 100 --trials 4 --json out.json
 
 (The same numbers per point as `sail algo=relent_irl algo.sample_episodes=N`.)
 """

@@ -1,6 +1,0 @@
-- domain=walker
-- algo=bc
-- domain.bc_holdout=0.1
-- domain.bc_patience=300
-- eval.episodes=64
-- seed=2

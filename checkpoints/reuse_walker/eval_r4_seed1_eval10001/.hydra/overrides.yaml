@@ -1,8 +1,0 @@
-- domain=walker
-- algo=sail
-- mode=eval
-- seed=1
-- eval.episodes=1000
-- domain.eval_policies=[bc,sail]
-- domain.checkpoints.bc=/work/main/runs/reuse_walker/r4_seed1/bc_policy.pt
-- domain.checkpoints.sail=/work/main/runs/reuse_walker/r4_seed1/sail_policy.pt

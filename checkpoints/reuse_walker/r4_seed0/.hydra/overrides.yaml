@@ -1,9 +1,0 @@
-- domain=walker
-- algo=sail_reuse
-- trainer.eval_interval=500
-- domain.train_eval_episodes=100
-- eval.episodes=100
-- seed=0
-- algo.replay_ratio=4
-- domain.num_envs=8
-- resume=false

@@ -1,8 +1,0 @@
-- domain=walker
-- algo=sail
-- eval.episodes=50
-- domain.train_eval_episodes=50
-- trainer.eval_interval=500
-- trainer.checkpoint_interval=250
-- seed=0
-- resume=true
