@@ -1,9 +1,9 @@
 """Write an MDP file for `python -m torchrl_sail.verify` and check the estimator on it.
 
-    python examples/verify_my_mdp.py /tmp/my_mdp.pt
-    python -m torchrl_sail.verify --mdp /tmp/my_mdp.pt --transitions 500000
-    python -m torchrl_sail.verify --mdp /tmp/my_mdp.pt --behavior-logits-key behavior_logits
-    python -m torchrl_sail.verify --mdp /tmp/my_mdp.pt --behavior-logits-key behavior_logits --no-weights
+    python examples/verify_my_mdp.py my_mdp.pt
+    python -m torchrl_sail.verify --mdp my_mdp.pt --transitions 500000
+    python -m torchrl_sail.verify --mdp my_mdp.pt --behavior-logits-key behavior_logits
+    python -m torchrl_sail.verify --mdp my_mdp.pt --behavior-logits-key behavior_logits --no-weights
 """
 import sys
 

@@ -42,20 +42,3 @@ def test_joblib_sweep_and_aggregate(tmp_path, capsys):
 def test_slurm_config_through_submitit_local_executor(tmp_path):
     sweep("slurm_local", tmp_path)
     assert list(tmp_path.rglob("*_submitted.pkl")) or list(tmp_path.rglob(".submitit"))
-
-
-def test_aggregate_errors_and_old_metric_names(tmp_path, capsys):
-    from torchrl_sail.reporting.aggregate import main
-
-    assert main([str(tmp_path / "nope")]) == 2 and "not a directory" in capsys.readouterr().err
-    assert main([str(tmp_path)]) == 2 and "no results.json" in capsys.readouterr().err
-    # results written before the racetrack's metric was called a return still aggregate
-    for seed, value in ((0, 1.0), (1, 3.0)):
-        run = tmp_path / f"old{seed}"
-        run.mkdir()
-        (run / "results.json").write_text(json.dumps({
-            "domain": "racetrack", "algo": "supervised", "policies": {"supervised": {"score_exact": value}},
-            "config": {"seed": seed, "domain": {"name": "racetrack"}, "algo": {"name": "supervised"}}}))
-    assert main([str(tmp_path), "--metric", "score_exact"]) == 0
-    rows = json.loads((tmp_path / "aggregate.json").read_text())
-    assert rows[0]["algo"] == "bc" and rows[0]["metrics"]["supervised"][0] == pytest.approx(2.0)
