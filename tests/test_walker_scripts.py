@@ -196,3 +196,13 @@ def test_peers_racetrack_runs_missing_sweeps_then_the_table(tmp_path, capsys):
     cmds = _commands(capsys)
     assert [c.split()[3] for c in cmds[:3]] == ["algo=gail", "algo=gail", "algo=dagger"]
     assert "--budget-method sail" in cmds[-1] and "docs/studies/img/compare_racetrack.png" in cmds[-1]
+
+
+def test_frozen_runs_import_a_copy_of_the_package(tmp_path):
+    runner = _runs.Runner(frozen=True, cwd=tmp_path)
+    snap = Path(runner.env["PYTHONPATH"].split(":")[0])
+    assert snap.parent == tmp_path / "runs" / "_frozen" and (snap / "torchrl_sail" / "__init__.py").is_file()
+    assert runner.env["PYTHONSAFEPATH"] == "1" and not list(snap.rglob("__pycache__"))
+    out = subprocess.run([sys.executable, "-c", "import torchrl_sail; print(torchrl_sail.__file__)"], cwd=ROOT,
+                         env=runner.env, capture_output=True, text=True, check=True).stdout
+    assert out.strip().startswith(str(snap))

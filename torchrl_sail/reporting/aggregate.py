@@ -348,7 +348,7 @@ def compare_table(runs: list[dict], metric: str = "return_exact", lower_better: 
         if run.get("policies") and run.get("timings"):
             groups[method_label(run)].append(run)
     # one start per training seed; the runs of a seed share it (same seed, same file), but some measured
-    # it by a test evaluation (with_test_eval.py lists the policies it replaced in
+    # it by a test evaluation (studies/with_test_eval.py lists the policies it replaced in
     # final_evaluation_policies) and others only by the run's own short final evaluation: the test is
     # preferred, so one table never mixes the two
     starts: dict = {}
