@@ -1,15 +1,18 @@
 """Means of a run's training scalars over blocks of iterations, runs side by side.
 
     python -m studies.train_log_means RUN [RUN ...] [--scalars loss_likelihood loss_state] [--block 1000]
+    python -m studies.train_log_means r4_seed2 --from studies/walker_reuse/train_scalars.csv.gz --block 500
 
-Reads TorchRL's CSVLogger files ``RUN/logs/scalars/train/<name>.csv`` (rows ``iteration,value``)
-and prints one line per block of ``--block`` iterations: the mean of each scalar in each run.
+Reads TorchRL's CSVLogger files ``RUN/logs/scalars/train/<name>.csv`` (rows ``iteration,value``), or with
+``--from`` a study record's ``train_scalars.csv.gz`` (columns run, iteration, one per scalar; RUN is then a
+run's name there), and prints one line per block of ``--block`` iterations: the mean of each scalar in each run.
 The walker study pages' accounts of the late drift (studies/walker_reuse, tables t05 and the likelihood means) were made with it.
 """
 from __future__ import annotations
 
 import argparse
 import csv
+import gzip
 import os
 import sys
 
@@ -23,13 +26,28 @@ def read_scalar(run: str, name: str) -> dict[int, float]:
         return {int(float(row[0])): float(row[1]) for row in csv.reader(fh) if row}
 
 
+def read_record(path: str, run: str, name: str) -> dict[int, float]:
+    """One scalar of one run from a record's ``train_scalars.csv.gz``."""
+    with gzip.open(path, "rt") as fh:
+        rows = [r for r in csv.DictReader(fh) if r["run"] == run]
+    if not rows:
+        raise SystemExit(f"{path}: no run {run!r}")
+    if name not in rows[0]:
+        raise SystemExit(f"{path}: no scalar {name!r} (it has: {sorted(k for k in rows[0] if k not in ('run', 'iteration'))})")
+    return {int(r["iteration"]): float(r[name]) for r in rows if r[name] != ""}
+
+
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    parser.add_argument("runs", nargs="+")
-    parser.add_argument("--scalars", nargs="+", default=["loss_likelihood", "loss_state"])
-    parser.add_argument("--block", type=int, default=1000)
+    parser = argparse.ArgumentParser(prog="python -m studies.train_log_means", description=__doc__.split("\n")[0])
+    parser.add_argument("runs", nargs="+", help="run folders (or, with --from, run names in the record's file)")
+    parser.add_argument("--scalars", nargs="+", default=["loss_likelihood", "loss_state"],
+                        help="training scalars to average (default: loss_likelihood loss_state)")
+    parser.add_argument("--block", type=int, default=1000, help="iterations per block (default: %(default)s)")
+    parser.add_argument("--from", dest="record", default=None, metavar="CSV_GZ",
+                        help="read a study record's train_scalars.csv.gz instead of run folders")
     args = parser.parse_args(argv)
-    data = {(r, s): read_scalar(r, s) for r in args.runs for s in args.scalars}
+    read = (lambda r, s: read_record(args.record, r, s)) if args.record else read_scalar
+    data = {(r, s): read(r, s) for r in args.runs for s in args.scalars}
     last = max(max(d, default=0) for d in data.values())
     cols = [(r, s) for r in args.runs for s in args.scalars]
     print("| iterations | " + " | ".join(f"{os.path.basename(os.path.normpath(r))} {s}" for r, s in cols) + " |")

@@ -206,3 +206,19 @@ def test_frozen_runs_import_a_copy_of_the_package(tmp_path):
     out = subprocess.run([sys.executable, "-c", "import torchrl_sail; print(torchrl_sail.__file__)"], cwd=ROOT,
                          env=runner.env, capture_output=True, text=True, check=True).stdout
     assert out.strip().startswith(str(snap))
+
+
+def test_train_log_means_reads_a_record_file(tmp_path, capsys):
+    import gzip
+
+    from studies.train_log_means import main as means_main
+
+    path = tmp_path / "train_scalars.csv.gz"
+    rows = ["run,iteration,td_error,loss_state"] + [f"a,{i},{i},-1" for i in range(0, 20, 10)] + ["b,0,5,"]
+    with gzip.open(path, "wt") as fh:
+        fh.write("\n".join(rows) + "\n")
+    assert means_main(["a", "b", "--from", str(path), "--scalars", "td_error", "--block", "20"]) == 0
+    out = capsys.readouterr().out.splitlines()
+    assert out[2] == "| 0-19 | 5 | 5 |"
+    with pytest.raises(SystemExit, match="no run 'c'"):
+        means_main(["c", "--from", str(path)])
