@@ -284,6 +284,8 @@ def eval_best(runner: Runner, run: Path, out: Path, seed: int, eval_seed: int, f
         for key in ("policies", "checkpoints"):
             if isinstance(test.get(key), dict) and "sail" in test[key]:
                 test[key] = {"sail_best": test[key]["sail"]}
+        if "sail" in test:  # the final run's training summary, under the policy's new name
+            test["sail_best"] = test.pop("sail")
         test["copied_from"] = final_name
         _write_json(Path(out) / "results.json", test)
         print(f"best snapshot = the final iterate (iteration {best['iteration']}): its test copied to {out}")
@@ -319,7 +321,8 @@ def add_common_options(parser, study: str, runs_default: str) -> None:
     parser.add_argument("--inprogress", default=INPROGRESS, type=Path,
                         help="where an unfinished run's checkpoint waits to resume on another machine "
                              "(default: studies/_inprogress)")
-    parser.add_argument("--dry-run", action="store_true", help="print the commands, run nothing")
+    parser.add_argument("--dry-run", action="store_true",
+                        help="print the commands and start none of them (kept runs are still restored into --runs)")
     parser.add_argument("--frozen", action="store_true",
                         help="run every command on a copy of the package made at the start (in runs/_frozen/), so "
                              "that editing the checkout cannot break a long chain of runs")

@@ -16,7 +16,6 @@ import argparse
 import copy
 import json
 import os
-import sys
 
 
 def merge(run: dict, test: dict | None, test_name: str | None) -> dict:

@@ -11,7 +11,7 @@ import pytest
 import torch
 
 from studies import _runs
-from studies._runs import Record, StudyError, eval_seeds, keep_run, relative, restore_run
+from studies._runs import Record, StudyError, eval_seeds, keep_run, relative
 from studies.fig2_racetrack.__main__ import main as fig2_main
 from studies.peers.__main__ import main as peers_main, parse_run
 from studies.walker.__main__ import main as walker_main

@@ -28,7 +28,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from .._runs import (REPO, Record, Runner, StudyError, add_common_options, eval_seeds, keep_run, keep_tests,
+from .._runs import (REPO, Record, Runner, StudyError, add_common_options, eval_seeds, keep_run,
                      load_json, main_guard, materialize, restore_run, tested, tested_bc, walker_eval, with_test)
 
 STUDY = "peers"

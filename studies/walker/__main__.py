@@ -23,7 +23,7 @@ import sys
 from pathlib import Path
 
 from .._runs import (REPO, Record, Runner, StudyError, add_common_options, eval_best, eval_seeds, keep_run,
-                     keep_tests, main_guard, materialize, restore_run, tested, walker_eval)
+                     keep_tests, load_json, main_guard, materialize, restore_run, tested, walker_eval)
 
 STUDY = "walker"
 TRAIN = ["domain=walker", "algo=sail", "eval.episodes=50", "domain.train_eval_episodes=50",
@@ -103,7 +103,6 @@ def table(runs: Path, record: Record, runner: Runner) -> int:
     entries = dict(record.tests())
     for d in sorted(Path(runs).glob("*_seed*_eval*")):
         if (d / "results.json").exists():
-            from .._runs import load_json
             entries[d.name] = load_json(d / "results.json")
     if not entries:
         raise StudyError(f"no walker test in {runs} or {record.root}")

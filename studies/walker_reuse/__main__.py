@@ -27,8 +27,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from .._runs import (REPO, Record, Runner, StudyError, add_common_options, eval_best, eval_seeds, keep_run,
-                     keep_tests, load_json, main_guard, materialize, restore_run, tested, tested_bc, walker_eval,
-                     with_test)
+                     keep_tests, load_json, main_guard, materialize, restore_run, tested, tested_bc, walker_eval)
 
 STUDY = "walker_reuse"
 COMMON = ["domain=walker", "algo=sail_reuse", "domain.train_eval_episodes=100", "eval.episodes=100"]
