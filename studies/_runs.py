@@ -270,14 +270,12 @@ def eval_best(runner: Runner, run: Path, out: Path, seed: int, eval_seed: int, f
     training evaluations) and test it. When the rule picked the final iterate (its snapshot equals
     ``sail_policy.pt``) and ``final_test`` has the final policy's row on the same traversals, that row is
     copied as ``sail_best`` instead of running the same 1000 traversals again."""
-    from .best_snapshot import select_best_snapshot
+    from .best_snapshot import SnapshotSelectionError, select_best_snapshot
 
-    if runner.dry_run:
-        runner.commands.append(["python", "-m", "studies.best_snapshot", str(run)])
-        print(f"+ python -m studies.best_snapshot {run}")
-        walker_eval(runner, out, seed, eval_seed, ["sail_best"], {"sail_best": run / "sail_best_policy.pt"})
-        return
-    best = select_best_snapshot(str(run))
+    try:  # writes only the run's own sail_best_policy.pt and best_snapshot.json
+        best = select_best_snapshot(str(run))
+    except SnapshotSelectionError as err:  # e.g. a kept run: the record keeps no snapshots
+        raise StudyError(f"{run}: {err}") from None
     if (final_test and "sail" in final_test.get("policies", {}) and best["iteration"] == best["last_iteration"]
             and same_policy_file(run / "sail_best_policy.pt", run / "sail_policy.pt")):
         test = dict(final_test)

@@ -222,3 +222,32 @@ def test_train_log_means_reads_a_record_file(tmp_path, capsys):
     assert out[2] == "| 0-19 | 5 | 5 |"
     with pytest.raises(SystemExit, match="no run 'c'"):
         means_main(["c", "--from", str(path)])
+
+
+def _snapshot_run(run: Path, final_equals_last: bool) -> None:
+    (run / "policies").mkdir(parents=True)
+    history = [{"iteration": i, "success_rate": v, "frames": 10 * i} for i, v in ((0, 0.1), (500, 0.5), (1000, 0.9))]
+    (run / "results.json").write_text(json.dumps({"domain": "walker", "history": history}))
+    for i in (0, 500, 1000):
+        torch.save({"w": torch.full((2,), float(i))}, run / "policies" / f"sail_policy_{i:06d}.pt")
+    torch.save({"w": torch.full((2,), 1000.0 if final_equals_last else -1.0)}, run / "sail_policy.pt")
+
+
+def test_best_copies_the_final_test_when_the_rule_picks_the_final_iterate(tmp_path, capsys):
+    run, out = tmp_path / "run", tmp_path / "best"
+    _snapshot_run(run, final_equals_last=True)
+    final = {"policies": {"sail": {"falls": 7}}, "checkpoints": {"sail": "x.pt"}, "sail": {"seconds": 1}}
+    _runs.eval_best(_runs.Runner(dry_run=True), run, out, 0, 10000, final, "eval_run_eval10000")
+    copied = json.loads((out / "results.json").read_text())
+    assert copied["policies"] == {"sail_best": {"falls": 7}} and copied["copied_from"] == "eval_run_eval10000"
+    assert "sail" not in copied and copied["sail_best"] == {"seconds": 1}
+    assert json.loads((run / "best_snapshot.json").read_text())["iteration"] == 1000
+    assert not _commands(capsys)  # nothing re-run
+
+
+def test_best_tests_a_snapshot_that_is_not_the_final_iterate(tmp_path, capsys):
+    run, out = tmp_path / "run", tmp_path / "best"
+    _snapshot_run(run, final_equals_last=False)
+    _runs.eval_best(_runs.Runner(dry_run=True), run, out, 0, 10000, {"policies": {"sail": {}}}, "final")
+    cmds = _commands(capsys)
+    assert len(cmds) == 1 and "domain.eval_policies=[sail_best]" in cmds[0] and not out.exists()
