@@ -251,3 +251,13 @@ def test_best_tests_a_snapshot_that_is_not_the_final_iterate(tmp_path, capsys):
     _runs.eval_best(_runs.Runner(dry_run=True), run, out, 0, 10000, {"policies": {"sail": {}}}, "final")
     cmds = _commands(capsys)
     assert len(cmds) == 1 and "domain.eval_policies=[sail_best]" in cmds[0] and not out.exists()
+
+
+def test_runs_given_as_one_quoted_argument_still_map_one_to_one(tmp_path, capsys):
+    # the shell drivers took "8:1:::0.25 8:2:::0.25" as one argument; the Python ones take it either way
+    assert reuse_main(["run", "8:1:::0.25 8:2:::0.25", "--runs", str(tmp_path), "--record", str(tmp_path / "r"),
+                       "--dry-run"]) == 0
+    assert [c.split("hydra.run.dir=")[1].split()[0] for c in _commands(capsys)] == [
+        str(tmp_path / "r8_t0.25_seed1"), str(tmp_path / "r8_t0.25_seed2")]
+    assert walker_main(["run", "0 3", "--runs", str(tmp_path / "w"), "--record", str(tmp_path / "r"), "--dry-run"]) == 0
+    assert len(_commands(capsys)) == 2

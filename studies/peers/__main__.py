@@ -111,7 +111,7 @@ def main(argv: list[str] | None = None) -> int:
     record = Record(args.record)
     if args.verb == "table":
         return walker_table(args, record, runner)
-    specs = [parse_run(s) for s in args.specs]
+    specs = [parse_run(x) for s in args.specs for x in s.split()]  # "gail:0 gail:1" as one argument too
     for _, seed in specs:
         eval_seeds(seed, args.sets)
     for method, seed in specs:

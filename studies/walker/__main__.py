@@ -35,8 +35,8 @@ def parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="python -m studies.walker", description=__doc__.split("\n")[0],
                                 epilog=__doc__.split("\n\n", 1)[1], formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("verb", choices=["run", "keep", "eval", "best", "table"], help="what to do (see below)")
-    p.add_argument("seeds", nargs="*", type=int, default=[0, 2, 3, 4],
-                   help="training seeds (default: 0 2 3 4); ignored by table")
+    p.add_argument("seeds", nargs="*", default=["0", "2", "3", "4"],
+                   help="training seeds (default: 0 2 3 4; \"0 2\" as one argument works too); ignored by table")
     p.add_argument("--sets", nargs="+", default=["own", "common"], metavar="SET",
                    help="eval/best: evaluation sets, 'own' (seed + 10000) and/or 'common' (20000); "
                         "default: own common")
@@ -50,6 +50,10 @@ def main(argv: list[str] | None = None) -> int:
     record = Record(args.record)
     if args.verb == "table":
         return table(args.runs, record, runner)
+    try:
+        args.seeds = [int(x) for s in args.seeds for x in str(s).split()]
+    except ValueError:
+        raise StudyError(f"seeds must be integers, got {args.seeds}") from None
     for s in args.seeds:
         eval_seeds(s, args.sets)  # a bad set name fails before anything runs
     for s in args.seeds:

@@ -123,7 +123,7 @@ def bc_candidates(seed: int, eval_seed: int) -> list[tuple[Path, dict | None]]:
 
 def main(argv: list[str] | None = None) -> int:
     args = parser().parse_args(argv)
-    specs = [Spec.parse(s) for s in args.specs]
+    specs = [Spec.parse(x) for s in args.specs for x in s.split()]  # "4:0 4:1" as one argument, as the shell took it
     for s in specs:
         eval_seeds(s.seed, args.sets)
     runner = Runner(dry_run=args.dry_run, frozen=args.frozen)
