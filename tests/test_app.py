@@ -78,8 +78,7 @@ def test_same_seed_same_results_and_given_demos(sail_run, tmp_path):
 
 
 def test_bc_only_evaluates_the_baselines(tmp_path):
-    with pytest.warns(DeprecationWarning, match="algo=supervised"):
-        res = app(tmp_path, *TINY, "algo=supervised", "eval.episodes=30", "demos.episodes=10")
+    res = app(tmp_path, *TINY, "algo=bc", "eval.episodes=30", "demos.episodes=10")
     assert set(res["policies"]) == {"optimal", "supervised"} and res["algo"] == "bc"
     assert res["timings"]["frames"] == 0  # no environment frames: its budget in a comparison
     assert (tmp_path / "fig1.png").exists() and (tmp_path / "results.json").exists()
@@ -131,8 +130,11 @@ def test_bad_demonstrations_are_one_line(tmp_path):
 
 @pytest.mark.parametrize("overrides, message", [
     (["trainer.iteratons=3"], "error: unknown key 'trainer.iteratons' (trainer has: progress, iterations,"),
-    (["algo=sial"], "error: algo=sial is not one of: bc, dagger, gail, relent_irl, sail, sail_reuse, sail_uniform, sqil, "
-                     "supervised"),
+    (["algo=sial"], "error: algo=sial is not one of: bc, dagger, gail, relent_irl, sail, sail_reuse, sail_uniform, sqil"),
+    # names 0.1.0 still accepted: refused, naming the live ones
+    (["algo.first_state=wrap"], "error: algo.first_state='wrap' is not one of: restart, none"),
+    (["domain.f_lr=0.1"], "error: unknown key 'domain.f_lr' (domain has: name, oracle_gamma, track,"),
+    (["trainer.episodes_per_iteration=4"], "error: unknown key 'trainer.episodes_per_iteration' (trainer has:"),
     (["domain=gym"], "error: domain=gym needs demos.path=DIR"),
     (["algo.mu_mode=median"], "error: algo.mu_mode='median' is not one of: batch, ema"),
     (["-m", "algo=sail,relent_irl", "domain=walker"], "error: algo=relent_irl is not available on domain=walker"),
@@ -144,6 +146,19 @@ def test_preflight_errors_name_the_key(overrides, message, capsys):
     assert err.value.code == 2
     lines = capsys.readouterr().err.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith(message)
+
+
+LIVE_ALGOS = "bc, dagger, gail, relent_irl, sail, sail_reuse, sail_uniform, sqil"
+LIVE_DOMAINS = "gym, racetrack, racetrack_quick, walker"
+
+
+@pytest.mark.parametrize("override, live", [("algo=nosuch", LIVE_ALGOS), ("algo=supervised", LIVE_ALGOS),
+                                            ("domain=nosuch", LIVE_DOMAINS), ("domain=bipedal", LIVE_DOMAINS)])
+def test_an_unknown_group_option_lists_exactly_the_live_ones(override, live, tmp_path):
+    """``sail algo=nosuch``: one line, the live options and nothing else (no removed name, no internal group)."""
+    proc = run_sail(override, f"hydra.run.dir={tmp_path}", check=False)
+    assert proc.returncode == 2 and "Traceback" not in proc.stderr
+    assert proc.stderr.strip().splitlines() == [f"error: {override} is not one of: {live}"]
 
 
 def test_preflight_accepts_a_good_sweep_and_help():
@@ -186,15 +201,9 @@ def test_resumed_run_reaches_the_same_result(tmp_path):
     assert "resumed_seconds" not in full and full["timings"]["wall"] <= full["wall_seconds"]
 
 
-def test_old_experiment_modules_still_import_with_a_warning():
-    import importlib
-
-    for old, name in (("racetrack", "oracle_demonstrations"), ("bipedal", "load_walker_policy"),
-                      ("gym", "evaluate_return")):
-        sys.modules.pop(f"torchrl_sail.experiments.{old}", None)
-        with pytest.warns(DeprecationWarning, match=f"torchrl_sail.experiments.{old} is deprecated"):
-            module = importlib.import_module(f"torchrl_sail.experiments.{old}")
-        assert callable(getattr(module, name)) and callable(module.run)
+def test_the_deprecated_modules_are_gone():
+    with pytest.raises(ModuleNotFoundError):
+        __import__("torchrl_sail.experiments")
 
 
 def test_sail_reuse_behavior_epsilon_is_read_and_checked(tmp_path):

@@ -1,14 +1,13 @@
-"""The typed configuration: validation before any work, renames, per-pair defaults, every key read."""
+"""The typed configuration: validation before any work, removed names refused, per-pair defaults, every key read."""
 from __future__ import annotations
 
 import os
-import warnings
 
 import pytest
 import torch
 
 from torchrl_sail.app import compose_config, run_experiment
-from torchrl_sail.config import ConfigError, load_config, rewrite_overrides, unread_keys
+from torchrl_sail.config import ConfigError, load_config, unread_keys
 
 #: A small racetrack (1401 states, the oracle returns 4.80 in 8 steps) for runs that are not about the paper's track.
 TINY = ["domain=racetrack", "domain.track.width=7", "domain.track.height=8", "domain.track.off_x_max=5",
@@ -17,9 +16,7 @@ QUIET = ["trainer.progress=false", "logger.backend=none"]
 
 
 def typed(*overrides):
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", DeprecationWarning)
-        return load_config(compose_config(list(overrides)))
+    return load_config(compose_config(list(overrides)))
 
 
 # --------------------------------------------------------------- validation
@@ -87,28 +84,35 @@ def test_options_an_algorithm_does_not_use_do_not_exist_for_it():
         compose_config(["algo=bc", "trainer.iterations=5"])
 
 
-# ------------------------------------------------------------- renames
-def test_old_names_still_work_with_a_deprecation_warning():
-    with pytest.warns(DeprecationWarning, match="domain=bipedal is deprecated; use domain=walker"):
-        cfg = load_config(compose_config(["domain=bipedal", "algo=sail"]))
-    assert cfg.domain.name == "walker" and cfg.algo.td_lr == 1e-4  # the walker's SAIL defaults came along
-    with pytest.warns(DeprecationWarning, match="algo=supervised is deprecated; use algo=bc"):
-        assert load_config(compose_config(["algo=supervised"])).algo.name == "bc"
-    with pytest.warns(DeprecationWarning, match="first_state=wrap is deprecated"):
-        assert load_config(compose_config(["algo.first_state=wrap"])).algo.first_state == "restart"
-    with pytest.warns(DeprecationWarning, match="domain.sail_policy_lr is deprecated; use algo.policy_lr"):
-        cfg = load_config(compose_config(["domain=walker", "algo=sail", "domain.sail_policy_lr=1e-5"]))
-    assert cfg.algo.policy_lr == pytest.approx(1e-5)
-    # a sweep over old names is rewritten value by value
-    with pytest.warns(DeprecationWarning):
-        assert rewrite_overrides(["algo=supervised,sail"]) == ["algo=bc,sail"]
-    # the key that meant parallel envs on one domain and finished episodes on another: what it meant there
-    with pytest.warns(DeprecationWarning, match="trainer.episodes_per_iteration is deprecated"):
-        assert rewrite_overrides(["trainer.episodes_per_iteration=4"]) == [
-            "domain.num_envs=4", "algo.episodes_per_iteration=4"]
-        assert rewrite_overrides(["domain=bipedal", "trainer.episodes_per_iteration=2"])[1:] == [
-            "algo.episodes_per_iteration=2"]
-        assert rewrite_overrides(["domain=gym", "trainer.episodes_per_iteration=8"])[1:] == ["domain.num_envs=8"]
+# ------------------------------------------------------- removed names
+#: The names 0.1.0 accepted with a DeprecationWarning, and their 0.2.0 successors (CHANGELOG.md).
+REMOVED = [
+    ("domain=bipedal", "domain=walker"),
+    ("algo=supervised", "algo=bc"),
+    ("algo.first_state=wrap", "algo.first_state=restart"),
+    ("domain.f_lr=0.1", "algo.td_lr=0.1"),
+    ("domain.sail_policy_lr=0.1", "algo.policy_lr=0.1"),
+    ("algo.init_logit_scale=5", "domain.init_logit_scale=5"),
+    ("trainer.steps_per_batch=2", "domain.steps_per_batch=2"),
+    ("trainer.episodes_per_iteration=4", "algo.episodes_per_iteration=4"),
+]
+
+
+@pytest.mark.parametrize("old, new", REMOVED)
+def test_removed_names_are_refused_and_their_successors_work(old, new):
+    with pytest.raises(Exception):
+        typed(old)
+    typed(new)
+
+
+def test_removed_names_are_not_in_the_schema_tables():
+    from torchrl_sail.config import ALGO_OPTIONS, DOMAIN_OPTIONS
+
+    assert "bipedal" not in DOMAIN_OPTIONS and "supervised" not in ALGO_OPTIONS
+    with pytest.raises(ConfigError, match=r"^domain='bipedal' is not one of: racetrack, walker, gym$"):
+        load_config({"domain": {"name": "bipedal"}, "algo": {"name": "sail"}})
+    with pytest.raises(ConfigError, match=r"^algo='supervised' is not one of: bc, sail, sail_reuse, "):
+        load_config({"domain": {"name": "racetrack"}, "algo": {"name": "supervised"}})
 
 
 # ------------------------------------------------------ every key is read

@@ -104,8 +104,8 @@ class Algorithm:
         try:
             if self.cfg.resume:
                 CheckpointHook(path, max(1, interval)).load(trainer)
-                # training wall time of the earlier runs (checkpoints from before it was kept: none)
-                results["resumed_seconds"] = float(trainer.timings.get("wall", 0.0))
+                # training wall time of the runs before this one, up to the checkpoint
+                results["resumed_seconds"] = float(trainer.timings["wall"])
                 log.info("resumed from %s at iteration %d", path, trainer.state.iteration)
             trainer.train()
         except TDDivergenceError as err:  # a safe stop: the last good checkpoint stays, results are written

@@ -26,7 +26,7 @@ import hydra
 import torch
 from omegaconf import DictConfig, OmegaConf
 
-from .config import AppConfig, ConfigError, load_config, rewrite_overrides, unread_keys
+from .config import AppConfig, ConfigError, load_config, unread_keys
 from .utils.io import atomic_json_dump
 
 log = logging.getLogger("torchrl_sail")
@@ -82,11 +82,11 @@ def _make_logger(opts, run_dir: str):
 
 
 def compose_config(overrides=(), config_name: str = "config") -> DictConfig:
-    """The composed configuration for ``overrides`` (old names rewritten, with a warning each)."""
+    """The composed configuration for ``overrides``."""
     from hydra import compose, initialize_config_module
 
     with initialize_config_module("torchrl_sail.conf", version_base="1.3"):
-        return compose(config_name, overrides=rewrite_overrides(list(overrides)))
+        return compose(config_name, overrides=list(overrides))
 
 
 def run_experiment(cfg, run_dir: str, *, logger="config", plot: bool = False) -> dict:
@@ -288,11 +288,6 @@ def _preflight(args: list[str]) -> None:
 def main() -> None:
     """Console script ``sail``."""
     args = sys.argv[1:]
-    warnings.filterwarnings("default", category=DeprecationWarning, module=r"torchrl_sail\.")
-    try:
-        args = rewrite_overrides(args)
-    except ConfigError as err:
-        _fail(str(err))
     _preflight(args)
     sys.argv = [sys.argv[0], *args]
     _hydra_main()

@@ -31,7 +31,6 @@ Examples:
 from __future__ import annotations
 
 import dataclasses
-import warnings
 from dataclasses import dataclass, field
 from typing import Any, ClassVar, List, Optional
 
@@ -41,14 +40,9 @@ __all__ = [
     "AppConfig",
     "DOMAIN_OPTIONS",
     "ALGO_OPTIONS",
-    "ALGO_ALIASES",
-    "DOMAIN_ALIASES",
-    "MOVED_KEYS",
-    "SPLIT_MEANING",
     "load_config",
     "unread_keys",
     "reset_reads",
-    "rewrite_overrides",
 ]
 
 
@@ -111,7 +105,7 @@ def unread_keys(cfg: AppConfig, composed: dict | None = None) -> list[str]:
 
 # ------------------------------------------------------------ field helpers
 def _opt(default, *, doc: str = "", **checks):
-    """A field with checks: ``ge``, ``gt``, ``le``, ``lt``, ``choices``, ``each_choice``, ``each_ge``, ``aliases``."""
+    """A field with checks: ``ge``, ``gt``, ``le``, ``lt``, ``choices``, ``each_choice``, ``each_ge``."""
     meta = dict(checks, doc=doc)
     if isinstance(default, (list, dict)):
         return field(default_factory=lambda: type(default)(default), metadata=meta)
@@ -334,7 +328,7 @@ class SailOptions(SailCommon):
     policy_start_episodes: int = _opt(0, ge=0, doc="the policy moves after this many episodes")
     episodes_per_iteration: Optional[int] = _opt(20, ge=1, doc="finished episodes that end an iteration "
                                                                "(null: one collector batch)")
-    first_state: str = _opt("restart", choices=("restart", "none"), aliases={"wrap": "restart"})
+    first_state: str = _opt("restart", choices=("restart", "none"))
 
 
 @dataclass
@@ -463,24 +457,6 @@ DOMAIN_OPTIONS: dict[str, type] = {"racetrack": RacetrackOptions, "walker": Walk
 ALGO_OPTIONS: dict[str, type] = {"bc": BCOptions, "sail": SailOptions, "sail_reuse": SailReuseOptions,
                                  "sail_uniform": SailUniformOptions, "relent_irl": RelEntIRLOptions,
                                  "gail": GAILOptions, "sqil": SQILOptions, "dagger": DAggerOptions}
-#: Old names that still work, with a DeprecationWarning.
-DOMAIN_ALIASES = {"bipedal": "walker"}
-ALGO_ALIASES = {"supervised": "bc"}
-#: Keys that moved: old -> new (rewritten on the command line with a warning).
-MOVED_KEYS: dict[str, str] = {
-    "domain.f_lr": "algo.td_lr",
-    "domain.sail_policy_lr": "algo.policy_lr",
-    "domain.td_minibatch": "algo.td_minibatch",
-    "domain.policy_start_episodes": "algo.policy_start_episodes",
-    "domain.demo_batch_size": "algo.demo_batch_size",
-    "algo.init_logit_scale": "domain.init_logit_scale",
-    "trainer.steps_per_batch": "domain.steps_per_batch",
-}
-#: ``trainer.episodes_per_iteration`` meant parallel envs on one domain and finished episodes on another;
-#: it was split into ``domain.num_envs`` and ``algo.episodes_per_iteration``. What it meant, per domain:
-SPLIT_KEY = "trainer.episodes_per_iteration"
-SPLIT_MEANING = {"racetrack": ("domain.num_envs", "algo.episodes_per_iteration"),
-                 "walker": ("algo.episodes_per_iteration",), "gym": ("domain.num_envs",)}
 
 
 @dataclass
@@ -499,10 +475,6 @@ class AppConfig(Options):
 
 
 # --------------------------------------------------------------- validation
-def _deprecated(msg: str) -> None:
-    warnings.warn(msg, DeprecationWarning, stacklevel=3)
-
-
 def _fmt(value) -> str:
     return repr(value) if not isinstance(value, float) else f"{value:g}"
 
@@ -510,10 +482,6 @@ def _fmt(value) -> str:
 def _check_value(path: str, value, meta: dict):
     if value is None:
         return value
-    aliases = meta.get("aliases") or {}
-    if isinstance(value, str) and value in aliases:
-        _deprecated(f"{path}={value} is deprecated; use {path}={aliases[value]}")
-        value = aliases[value]
     choices = meta.get("choices")
     if choices is not None and value not in choices:
         raise ConfigError(f"{path}={value!r} is not one of: {', '.join(choices)}")
@@ -587,13 +555,10 @@ def load_config(cfg) -> AppConfig:
     else:
         container = OmegaConf.to_container(OmegaConf.create(cfg), resolve=True)
     container = {k: v for k, v in container.items() if k != "hydra"}
-    for group, table, aliases in (("domain", DOMAIN_OPTIONS, DOMAIN_ALIASES), ("algo", ALGO_OPTIONS, ALGO_ALIASES)):
+    for group, table in (("domain", DOMAIN_OPTIONS), ("algo", ALGO_OPTIONS)):
         node = container.get(group)
         if not isinstance(node, dict) or "name" not in node:
             raise ConfigError(f"{group}.name is missing (choose {group}=" + "|".join(table) + ")")
-        if node["name"] in aliases:
-            _deprecated(f"{group}={node['name']} is deprecated; use {group}={aliases[node['name']]}")
-            node["name"] = aliases[node["name"]]
         if node["name"] not in table:
             raise ConfigError(f"{group}={node['name']!r} is not one of: {', '.join(table)}")
     dcls, acls = DOMAIN_OPTIONS[container["domain"]["name"]], ALGO_OPTIONS[container["algo"]["name"]]
@@ -633,55 +598,3 @@ def load_config(cfg) -> AppConfig:
     object.__setattr__(typed, "_composed", container)
     reset_reads(typed)
     return typed
-
-
-# ---------------------------------------------------------- command line
-def _split(arg: str):
-    prefix = ""
-    for p in ("++", "+", "~"):
-        if arg.startswith(p):
-            prefix, arg = p, arg[len(p):]
-            break
-    key, sep, value = arg.partition("=")
-    return prefix, key, sep, value
-
-
-def rewrite_overrides(overrides: list[str]) -> list[str]:
-    """Old names on a command line -> new ones, with a DeprecationWarning each.
-
-    ``domain=bipedal`` -> ``domain=walker``, ``algo=supervised`` -> ``algo=bc`` (also inside
-    a comma sweep), and the keys of :data:`MOVED_KEYS`; a key that was split raises
-    :class:`ConfigError` naming its successors.
-    """
-    out = []
-    domain = "racetrack"
-    for arg in overrides:
-        prefix, key, sep, value = _split(arg)
-        if key == "domain" and sep:
-            domain = DOMAIN_ALIASES.get(value, value).removesuffix("_quick")
-    for arg in overrides:
-        prefix, key, sep, value = _split(arg)
-        if not sep or key.startswith("hydra"):
-            out.append(arg)
-            continue
-        if key == SPLIT_KEY:
-            if domain not in SPLIT_MEANING:
-                raise ConfigError(f"{key} was split: use domain.num_envs (parallel envs) and "
-                                  "algo.episodes_per_iteration (finished episodes that end an iteration)")
-            new = SPLIT_MEANING[domain]
-            _deprecated(f"{key} is deprecated; on domain={domain} it is {' and '.join(new)}")
-            out.extend(f"{prefix}{k}={value}" for k in new)
-            continue
-        if key in ("domain", "algo") and prefix == "":
-            aliases = DOMAIN_ALIASES if key == "domain" else ALGO_ALIASES
-            parts = value.split(",")
-            if any(p in aliases for p in parts):
-                new = ",".join(aliases.get(p, p) for p in parts)
-                _deprecated(f"{key}={value} is deprecated; use {key}={new}")
-                arg = f"{key}={new}"
-        elif key in MOVED_KEYS:
-            new_key = MOVED_KEYS[key]
-            _deprecated(f"{key} is deprecated; use {new_key}")
-            arg = f"{prefix}{new_key}={value}"
-        out.append(arg)
-    return out

@@ -237,4 +237,4 @@ class GAILUpdater:
         self.disc_optimizer.load_state_dict(state["disc_optimizer"])
         self.policy_optimizer.load_state_dict(state["policy_optimizer"])
         self.generator.set_state(state["generator"])
-        self.rounds = int(state.get("rounds", 0))  # checkpoints before critic_warmup_rounds had no count
+        self.rounds = int(state["rounds"])

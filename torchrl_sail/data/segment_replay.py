@@ -195,7 +195,7 @@ class SegmentReplayBuffer:
             rows = self.capacity // self.segment_len
             storage = LazyTensorStorage(rows) if self.device is None else LazyTensorStorage(rows, device=self.device)
             self.rb = TensorDictReplayBuffer(storage=storage, sampler=RandomSampler(), batch_size=1)
-        self.rb.load_state_dict(_with_successors(state["storage"], state.get("successors", {})))
+        self.rb.load_state_dict(_with_successors(state["storage"], state["successors"]))
 
 
 def _flat_rows(buffer_state: dict) -> dict | None:

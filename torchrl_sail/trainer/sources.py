@@ -30,11 +30,6 @@ FIRST_STATE_RULES = ("restart", "none")
 
 
 def check_first_state(rule: str) -> str:
-    if rule == "wrap":  # the old name of "restart"
-        import warnings
-
-        warnings.warn("first_state='wrap' is now called 'restart'", DeprecationWarning, stacklevel=3)
-        return "restart"
     if rule not in FIRST_STATE_RULES:
         raise ValueError(f"first_state must be one of {FIRST_STATE_RULES}, got {rule!r}")
     return rule

@@ -124,7 +124,7 @@ class SAILStep:
         self.td_updater.load_state_dict(state["td_updater"])
         self.policy_optimizer.load_state_dict(state["policy_optimizer"])
         self.generator.set_state(state["generator"])
-        saved = state.get("trust_region")  # absent in checkpoints written before the option existed
+        saved = state["trust_region"]
         if (saved is None) != (self.trust_region is None):
             raise ValueError(f"SAILStep: the checkpoint was written {'without' if saved is None else 'with'} a "
                              f"trust region and this step has {'one' if saved is None else 'none'}")

@@ -1,4 +1,0 @@
-# @package _global_
-# domain=bipedal is the deprecated name of domain=walker.
-defaults:
-  - sail_walker

@@ -1,4 +1,0 @@
-# @package _global_
-# Deprecated name of domain=walker: `sail domain=bipedal ...` runs domain=walker with a warning.
-defaults:
-  - walker
