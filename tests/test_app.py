@@ -202,8 +202,9 @@ def test_resumed_run_reaches_the_same_result(tmp_path):
 
 
 def test_the_deprecated_modules_are_gone():
-    with pytest.raises(ModuleNotFoundError):
-        __import__("torchrl_sail.experiments")
+    import torchrl_sail
+
+    assert not os.path.exists(os.path.join(os.path.dirname(torchrl_sail.__file__), "experiments"))
 
 
 def test_sail_reuse_behavior_epsilon_is_read_and_checked(tmp_path):
