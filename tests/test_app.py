@@ -223,3 +223,20 @@ def test_sail_reuse_behavior_epsilon_is_read_and_checked(tmp_path):
         app(tmp_path / "walker", "domain=walker", "algo=sail_reuse", "algo.behavior_epsilon=0.1")
     with pytest.raises(ConfigError, match=r"algo.behavior_epsilon=1.5 must be <= 1.0"):
         app(tmp_path / "big", *common, "algo.behavior_epsilon=1.5")
+
+
+def test_help_explains_the_app_without_internal_groups_or_the_config_dump():
+    proc = run_sail("--help")
+    text = proc.stdout
+    assert text.startswith("sail: State Aware Imitation Learning")
+    assert "powered by Hydra" not in text and "== Config ==" not in text
+    for name in ("racetrack_quick", "racetrack", "walker", "gym", "bc", "sail", "sail_reuse", "sail_uniform",
+                 "relent_irl", "gail", "sqil", "dagger"):
+        assert f"\n  {name} " in text, name  # one line each
+    assert "--cfg job" in text and "docs/" in text and "README.md" in text
+    for absent in ("algo_domain", "supervised,", "bipedal", "racetrack_quick,", "oracle_gamma", "off_x_min"):
+        assert absent not in text, absent
+    assert len(text.splitlines()) < 60
+    # the full configuration stays one flag away
+    full = run_sail("--cfg", "job").stdout
+    assert "oracle_gamma: 0.99" in full and "off_x_min: 0" in full

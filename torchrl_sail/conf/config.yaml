@@ -15,6 +15,7 @@ defaults:
   - domain: racetrack_quick
   - algo: sail
   - optional algo_domain: ${algo}_${domain}
+  - override hydra/help: sail   # sail --help (conf/hydra/help/sail.yaml)
 
 seed: 0
 mode: train            # train | eval (eval: domains with shipped checkpoints, the walker)
