@@ -16,8 +16,8 @@ one line and exits non-zero; ``HYDRA_FULL_ERROR=1`` shows the traceback instead.
 """
 from __future__ import annotations
 
-import json
 import logging
+import math
 import os
 import sys
 import warnings
@@ -39,9 +39,47 @@ if not OmegaConf.has_resolver("sail_asset"):
 __all__ = ["main", "run_app", "run_experiment", "compose_config", "LOGGER_BACKENDS"]
 
 LOGGER_BACKENDS = ("csv", "tensorboard", "wandb", "none")
-#: Metrics printed in the one-line summary, per policy.
-SUMMARY_METRICS = ("return_mean", "return_std", "optimal_action_mass_all", "optimal_action_mass_visited",
-                   "failure_rate")
+
+#: What each per-policy number of ``results.json`` means, per domain; written there as ``"metrics"``.
+METRICS = {
+    "racetrack": {
+        "return_exact": "expected undiscounted return, computed exactly from the track's model by dynamic "
+                        "programming with the step limit max_steps (no sampling error): the headline metric",
+        "return_mean": "mean undiscounted return of `episodes` Monte-Carlo episodes (a sampled estimate of "
+                       "return_exact)",
+        "return_std": "standard deviation of those episodes' returns",
+        "episodes": "evaluation episodes (eval.episodes)",
+        "finish_rate": "fraction of those episodes that crossed the finish line within the step limit",
+        "mean_length": "mean length of those episodes, in steps",
+        "optimal_action_mass_all": "sum over all states_all grid states of pi(a*(s) | s), the probability the "
+                                   "policy gives the oracle's action (the paper's Fig. 1a soft count; the oracle "
+                                   "scores states_all, the uniform policy chance_all)",
+        "optimal_action_mass_visited": "the same sum over the states_visited grid states those episodes visited "
+                                       "(the uniform policy scores chance_visited)",
+        "states_all": "grid states of the track", "states_visited": "grid states the episodes visited",
+        "chance_all": "optimal_action_mass_all of the uniform policy",
+        "chance_visited": "optimal_action_mass_visited of the uniform policy", "max_steps": "the step limit",
+        "return_exact_unbounded": "relent_irl: mean exact return over trials before the per-trial bound by the "
+                                  "supervised return",
+        "return_std_over_trials": "relent_irl: standard deviation of the bounded exact return over trials",
+        "trials": "relent_irl: independent sample sets averaged",
+    },
+    "walker": {
+        "failure_rate": "fraction of the `episodes` noisy traversals in which the walker falls (lower is better): "
+                        "the headline metric",
+        "success_rate": "fraction of traversals that reached the far end",
+        "episodes": "evaluation traversals (eval.episodes)", "falls": "traversals that fell",
+        "reached_end": "traversals that reached the far end",
+        "timeouts": "traversals that neither fell nor finished within 1600 steps",
+        "return_mean": "mean undiscounted return of the traversals", "length_mean": "mean traversal length, steps",
+        "seconds": "wall time of the evaluation", "eval_seed": "seed of the first evaluation traversal",
+    },
+    "gym": {
+        "return_mean": "mean undiscounted return of the deterministic policy over `episodes` evaluation episodes: "
+                       "the headline metric",
+        "return_std": "standard deviation of those returns", "episodes": "evaluation episodes (eval.episodes)",
+    },
+}
 
 
 def _run_dir() -> str:
@@ -143,10 +181,11 @@ def run_app(cfg, run_dir: str) -> dict:
     results = run_experiment(typed, run_dir, plot=True)
     _warn_unread_overrides(unread_keys(typed))
     results["config"] = object.__getattribute__(typed, "_composed")
+    if results.get("domain") in METRICS:
+        results["metrics"] = METRICS[results["domain"]]
     out = os.path.join(run_dir, "results.json")
     atomic_json_dump(results, out)
-    summary = {k: {m: round(v[m], 3) for m in SUMMARY_METRICS if m in v} for k, v in results["policies"].items()}
-    print(json.dumps(summary))
+    print(summary_table(results))
     print(f"results: {out}")
     if "figure" in results:
         print(f"figure:  {results['figure']}")
@@ -155,6 +194,59 @@ def run_app(cfg, run_dir: str) -> dict:
               file=sys.stderr)
         raise SystemExit(1)
     return results
+
+
+# ------------------------------------------------------- the end-of-run table
+def _wilson(k: int, n: int, z: float = 1.96) -> tuple[float, float]:
+    """The 95% Wilson score interval of a proportion ``k / n``."""
+    p = k / n
+    centre, half = (p + z * z / (2 * n)) / (1 + z * z / n), z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)
+    return max(0.0, centre - half), min(1.0, centre + half)
+
+
+def _mean_interval(pol: dict) -> str:
+    """``mean +- half-width`` of the normal 95% interval of a Monte-Carlo mean return."""
+    n = int(pol.get("episodes", 0))
+    half = 1.96 * pol.get("return_std", 0.0) / math.sqrt(n) if n > 1 else float("nan")
+    return f"{pol['return_mean']:.3f} +- {half:.3f}"
+
+
+def summary_table(results: dict) -> str:
+    """The human-readable end of a run: one row per policy with the domain's headline metric and its
+    uncertainty, and one line saying what it means (the numbers are those of ``results.json``)."""
+    domain, policies = results.get("domain"), results.get("policies", {})
+    rows: list[tuple[str, ...]] = []
+    if domain == "racetrack":
+        head = ("policy", "exact return", "Monte-Carlo return (95%)", "optimal-action mass all / visited")
+        for name, pol in policies.items():
+            if "return_mean" in pol:
+                mc = f"{_mean_interval(pol)} ({pol['episodes']} episodes)"
+                mass = f"{pol['optimal_action_mass_all']:.0f} / {pol['optimal_action_mass_visited']:.0f}"
+            else:  # relent_irl: the exact return of each trial's policy, averaged
+                mc, mass = f"(mean of {pol.get('trials', '?')} trials, sd {pol.get('return_std_over_trials', 0):.3f})", ""
+            rows.append((name, f"{pol['return_exact']:.3f}", mc, mass))
+        states = next((p["states_all"] for p in policies.values() if "states_all" in p), "all")
+        legend = ("exact return: the expected return computed exactly from the track's model (no sampling error); "
+                  f"optimal-action mass: pi(oracle's action | s) summed over the {states} grid states / the visited ones.")
+    elif domain == "walker":
+        head = ("policy", "failure rate", "95% interval", "falls / traversals", "reached the end")
+        for name, pol in policies.items():
+            lo, hi = _wilson(int(pol["falls"]), int(pol["episodes"]))
+            rows.append((name, f"{pol['failure_rate']:.3f}", f"[{lo:.3f}, {hi:.3f}]",
+                         f"{pol['falls']} / {pol['episodes']}", f"{pol['success_rate']:.3f}"))
+        legend = ("failure rate: the fraction of noisy traversals in which the walker falls (lower is better; "
+                  "95% Wilson interval); a policy that stands still neither falls nor reaches the end.")
+    else:
+        head = ("policy", "mean return (95%)", "episodes")
+        for name, pol in policies.items():
+            if "return_mean" in pol:
+                rows.append((name, _mean_interval(pol), str(pol.get("episodes", ""))))
+        env = f" of {results['env_id']}" if "env_id" in results else ""
+        legend = (f"mean return: the undiscounted return of the deterministic policy over the evaluation episodes{env} "
+                  "(higher is better), +- the half-width of its normal 95% interval.")
+    widths = [max(len(r[i]) for r in [head, *rows]) for i in range(len(head))]
+    lines = ["  ".join(c.ljust(w) for c, w in zip(r, widths)).rstrip() for r in [head, *rows]]
+    return "\n".join([*lines, legend])
 
 
 # ---------------------------------------------------------------- the CLI
