@@ -159,32 +159,21 @@ def value_iteration(
     return V, _backup(mdp, V, gamma)
 
 
-def _continuation_matrix(mdp: TabularMDP) -> torch.Tensor:
-    """Sparse CSR ``[S*A, S]``: probability of each non-terminal successor."""
-    S, A, K = mdp.successors.shape
-    rows = torch.arange(S * A).repeat_interleave(K)
-    vals = (mdp.probs.to(torch.float64) * (~mdp.terminal)[mdp.successors].to(torch.float64)).reshape(-1)
-    coo = torch.sparse_coo_tensor(torch.stack([rows, mdp.successors.reshape(-1).long()]), vals, (S * A, S),
-                                  check_invariants=True)
-    return coo.coalesce().to_sparse_csr()
-
-
 def finite_horizon_return(mdp: TabularMDP, policy_probs: torch.Tensor, horizon: int) -> float:
     """Exact expected undiscounted return from ``initial`` within ``horizon`` steps.
 
     Backward dynamic programming on the policy's own chain: ``P_pi[s, s'] =
     sum_a pi(a|s) P(s'|s, a)`` over non-terminal states (a terminal state's value
-    is 0), built once per call, then ``horizon`` sparse products ``V <- R_pi + P_pi V``.
+    is 0), kept in the MDP's successor-list form (``[S, A*K]`` weights and successor indices), then
+    ``horizon`` backups ``V <- R_pi + P_pi V``, each a gather and a row sum.
     """
     S, A, K = mdp.successors.shape
     pi = policy_probs.to(torch.float64)
     live = ~mdp.terminal
-    weights = pi.unsqueeze(-1) * mdp.probs.to(torch.float64) * live[mdp.successors] * live[:, None, None]
-    rows = torch.arange(S).repeat_interleave(A * K)
-    P_pi = torch.sparse_coo_tensor(torch.stack([rows, mdp.successors.reshape(-1).long()]), weights.reshape(-1),
-                                   (S, S)).coalesce().to_sparse_csr()
+    weights = (pi.unsqueeze(-1) * mdp.probs.to(torch.float64) * live[mdp.successors] * live[:, None, None])
+    weights, successors = weights.reshape(S, A * K), mdp.successors.reshape(S, A * K).long()
     R = (pi * mdp.expected_reward().to(torch.float64)).sum(-1) * live
     V = torch.zeros(S, dtype=torch.float64)
     for _ in range(horizon):
-        V = R + P_pi @ V
+        V = R + (weights * V[successors]).sum(-1)
     return float(mdp.initial.to(torch.float64) @ V)
