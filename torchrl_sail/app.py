@@ -20,7 +20,6 @@ import logging
 import math
 import os
 import sys
-import warnings
 
 import hydra
 import torch
@@ -272,7 +271,6 @@ def _configure_process() -> None:
     torch.set_num_threads(1)  # tiny models on shared cores: one thread is fastest
     # the walker's multi-process collectors: the default fd sharing fails on such machines
     torch.multiprocessing.set_sharing_strategy("file_system")
-    warnings.filterwarnings("default", category=DeprecationWarning, module=r"torchrl_sail\.")
 
 
 @hydra.main(config_path="conf", config_name="config", version_base="1.3")

@@ -171,6 +171,8 @@ def make_walker_collector(policy, num_envs: int, *, workers: int = 1, asynchrono
     frames = num_envs * int(steps_per_batch)
     if workers == 1 and not asynchronous and backend == "process":
         env = make_walker_env(num_envs, noise_std=noise_std, noise_hold=noise_hold, seed=seed)
+        # the walker's policies carry no recurrent state: no InitTracker to append (TorchRL warns otherwise)
+        kwargs.setdefault("auto_register_policy_transforms", False)
         return Collector(env, policy, frames_per_batch=frames, total_frames=-1, **kwargs)
     factories = [functools.partial(make_walker_env, num_envs // workers, noise_std=noise_std,
                                    noise_hold=noise_hold, seed=seed + 1000 * w) for w in range(workers)]

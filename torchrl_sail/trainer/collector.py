@@ -32,6 +32,13 @@ class ResumableCollector(Collector):
         >>> collector.shutdown()
     """
 
+    def __init__(self, *args, **kwargs) -> None:
+        # TorchRL warns when a module policy runs in an env without ``InitTracker`` (from 0.15 it appends
+        # one); this package's policies carry no recurrent state, so nothing is appended by default. Pass
+        # ``auto_register_policy_transforms=True`` for a recurrent policy.
+        kwargs.setdefault("auto_register_policy_transforms", False)
+        super().__init__(*args, **kwargs)
+
     def _snapshot_env(self):
         env = self.env
         base = getattr(env, "base_env", env)
