@@ -185,3 +185,14 @@ def test_verify_an_episodic_mdp_on_its_restart_chain(tmp_path):
     loaded, _, _ = load_mdp_file(path)
     assert bool(loaded.terminal[S - 1]) and not bool(loaded.terminal[: S - 1].any())
     assert grad_log_stationary(loaded, logits)[S - 1].abs().max() == 0  # no gradient on a terminal state
+
+
+def test_help_describes_every_option(capsys):
+    with pytest.raises(SystemExit):
+        main(["--help"])
+    text = capsys.readouterr().out
+    assert "relative_error" in text and "torch.save" in text
+    for option in ("--mdp", "--gamma", "--transitions", "--seed", "--out", "--behavior-logits-key", "--no-weights",
+                   "--weight-mode", "--truncation", "--beta", "--trace-clip"):
+        entry = text.split(f"\n  {option}", 1)[1].split("\n  --", 1)[0]
+        assert len(entry.split()) > 3, option  # the option and its text

@@ -252,19 +252,37 @@ def verify(
 
 def main(argv: list[str] | None = None) -> int:
     """The command line; process-wide settings (one torch thread) are made by ``__main__`` only."""
-    parser = argparse.ArgumentParser(prog="python -m torchrl_sail.verify", description=__doc__.split("\n")[1])
-    parser.add_argument("--mdp", required=True, help="torch.save'd dict with transition, initial, logits")
-    parser.add_argument("--gamma", type=float, default=1.0)
-    parser.add_argument("--transitions", type=int, default=1_000_000)
-    parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--out", default=None, help="where to write the centred estimate [S, S*A]")
-    parser.add_argument("--behavior-logits-key", default=None,
-                        help="key of an [S, A] entry with a behaviour policy's logits: learn off-policy")
-    parser.add_argument("--no-weights", action="store_true", help="off-policy without importance weights")
-    parser.add_argument("--weight-mode", default="trace", choices=["trace", "rho"])
-    parser.add_argument("--truncation", type=float, default=None, help="c, the truncation of rho")
-    parser.add_argument("--beta", type=float, default=None, help="emphatic trace decay")
-    parser.add_argument("--trace-clip", type=float, default=None, help="upper clip of the trace F")
+    parser = argparse.ArgumentParser(
+        prog="python -m torchrl_sail.verify",
+        description="Check the package's TD estimator of grad log d^pi against the exact gradient of a small "
+                    "MDP: collect transitions with the policy, learn f with StateDistGradLoss, and print one JSON "
+                    "line with relative_error = ||estimate - exact||_F / ||exact||_F (and the budget, seed, time).",
+        epilog="The MDP file: a torch.save'd dict with transition [S, A, S] (rows sum to 1), initial [S], "
+               "logits [S, A] and optionally terminal [S] (bool: episodes end there and restart from initial). "
+               "A bad file prints one line and exits with code 2. Example: python -m torchrl_sail.verify "
+               "--mdp mdp.pt --transitions 200000")
+    parser.add_argument("--mdp", required=True, metavar="FILE",
+                        help="the MDP and policy: a torch.save'd dict with transition, initial, logits (see below)")
+    parser.add_argument("--gamma", type=float, default=1.0,
+                        help="discount of the TD update in [0, 1]: 1 estimates grad log d^pi itself (the paper's "
+                             "eq. 5), < 1 the discounted update's exact fixed point (eq. 6) (default: 1.0)")
+    parser.add_argument("--transitions", type=int, default=1_000_000, metavar="N",
+                        help="transitions to learn from (default: 1000000)")
+    parser.add_argument("--seed", type=int, default=0, help="seed of the collected transitions (default: 0)")
+    parser.add_argument("--out", default=None, metavar="FILE",
+                        help="also write the centred estimate, a float tensor [S, S*A], to FILE (default: none)")
+    parser.add_argument("--behavior-logits-key", default=None, metavar="KEY",
+                        help="learn off-policy: collect with the policy whose [S, A] logits are the file's entry "
+                             "KEY, importance-weighted towards logits (default: on-policy)")
+    parser.add_argument("--no-weights", action="store_true",
+                        help="off-policy without importance weights (biased; for comparison)")
+    parser.add_argument("--weight-mode", default="trace", choices=["trace", "rho"],
+                        help="off-policy weights: trace (emphatic trace times truncated rho) or rho (truncated "
+                             "rho alone) (default: trace)")
+    parser.add_argument("--truncation", type=float, default=None, metavar="C",
+                        help="c, the truncation of the importance ratio rho (default: 10)")
+    parser.add_argument("--beta", type=float, default=None, help="decay of the emphatic trace (default: 0.9)")
+    parser.add_argument("--trace-clip", type=float, default=None, help="upper clip of the trace F (default: 10)")
     args = parser.parse_args(argv)
     weighting = {"mode": "none" if args.no_weights else args.weight_mode}
     for name in ("truncation", "beta", "trace_clip"):
