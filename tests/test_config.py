@@ -236,7 +236,7 @@ def test_every_pair_is_covered():
 
 
 def test_walker_policy_lr_override_reaches_the_optimiser(tmp_path, monkeypatch):
-    """algo.policy_lr on the walker is the policy optimiser's rate (it used to be ignored)."""
+    """algo.policy_lr on the walker is the policy optimiser's rate."""
     from torchrl_sail import trainer as trainer_mod
 
     seen = {}

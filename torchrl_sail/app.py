@@ -268,8 +268,8 @@ def _user_errors() -> tuple:
 
 def _configure_process() -> None:
     """Process-wide settings of a ``sail`` job (only here, never in library code)."""
-    torch.set_num_threads(1)  # tiny models on shared cores: one thread is fastest
-    # the walker's multi-process collectors: the default fd sharing fails on such machines
+    torch.set_num_threads(1)  # tiny models: one thread is fastest
+    # the walker's multi-process collectors: where the default file-descriptor sharing fails ("unable to resize file")
     torch.multiprocessing.set_sharing_strategy("file_system")
 
 

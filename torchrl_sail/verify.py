@@ -302,5 +302,5 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    torch.set_num_threads(1)  # tiny tabular ops: one thread is much faster on a shared machine
+    torch.set_num_threads(1)  # tiny tabular ops: one thread is fastest
     sys.exit(main())

@@ -1,5 +1,5 @@
 # @package _global_
-# GAIL on the racetrack (issue 13, part 4): a tabular discriminator and value, the tabular softmax
+# GAIL on the racetrack: a tabular discriminator and value, the tabular softmax
 # policy from SAIL's supervised start, on the same 100 demonstrations, and SAIL's frame budget:
 # 1150 rounds x 20 envs x 50 steps = 1.15M frames (SAIL's 5000 iterations x 20 episodes used 1.149M).
 domain:

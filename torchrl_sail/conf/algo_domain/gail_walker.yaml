@@ -20,8 +20,7 @@ algo:
   ppo_minibatch: 512
   policy_lr: 3.0e-4
 trainer:
-  iterations: 5500            # 22.5M frames (SAIL's budget); a smoke run took 2.5 s of updates and 5 s of
-                              # collection per round on a busy 2-core machine: hours, like SAIL's run
+  iterations: 5500            # 22.5M frames (SAIL's budget): CPU-hours, like SAIL's run
   eval_interval: 100
   log_interval: 10
   checkpoint_interval: 50

@@ -3,7 +3,7 @@
 # per iteration; the TD update samples `replay_episodes` of the last `replay_capacity` episodes. The
 # run lasts `sample_episodes` iterations (= episodes). The paper's setting is replay_capacity=20 (the
 # new episode and the last 19, all of them each time); 100 reached 4.39-4.43 at 1000 episodes on
-# seeds 0 and 1, against 4.02 with 20 (README, Fig. 2).
+# seeds 0 and 1, against 4.02 with 20 (docs/studies/fig2_racetrack.md).
 algo:
   sample_episodes: 1000    # unsupervised sample episodes (= iterations)
   replay_capacity: 100     # the last 100 episodes (the paper: 20, the new one + the last 19)

@@ -1,5 +1,5 @@
 # @package _global_
-# Off-policy SAIL on the noisy walker (issue 14): each iteration one collector batch of
+# Off-policy SAIL on the noisy walker: each iteration one collector batch of
 # num_envs x steps_per_batch = 8 x 48 = 384 new frames goes into a replay buffer of the last
 # replay_frames frames, and f_w takes replay_ratio = 4 TD transitions per new frame (1536 per
 # iteration; on-policy SAIL takes its ~1520 new frames once). 14800 iterations are 5.68M frames,

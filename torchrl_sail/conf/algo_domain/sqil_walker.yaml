@@ -13,8 +13,8 @@ algo:
   alpha_init: 0.1
   buffer_capacity: 300000     # the last 300k agent transitions (a checkpoint holds them: about 70 MB)
 trainer:
-  iterations: 20000           # 5.1M frames and 1.28M SAC steps: at the ~68 ms a step measured on a busy
-                              # 2-core machine, about a day; untuned (a BC-start trial collapsed, see README)
+  iterations: 20000           # 5.1M frames and 1.28M SAC steps; untuned (the peers study,
+                              # docs/studies/peers.md, has its runs)
   eval_interval: 500
   log_interval: 10
   checkpoint_interval: 500

@@ -26,7 +26,7 @@ domain:
     off_track_finish_ends: false
     max_steps: 500     # step limit (truncation); the paper sets none
   eval_policies: [supervised, sail, gail, dagger, optimal]   # mode=eval: which policies (supervised, optimal: rebuilt)
-  checkpoints:         # mode=eval reads these: the best seed of each method in the README's comparison
+  checkpoints:         # mode=eval reads these: the best seed of each method in the peers study (docs/studies/peers.md)
     sail: ${sail_asset:racetrack/sail_policy.pt}
     gail: ${sail_asset:racetrack/gail_policy.pt}
     dagger: ${sail_asset:racetrack/dagger_policy.pt}
