@@ -240,3 +240,36 @@ def test_help_explains_the_app_without_internal_groups_or_the_config_dump():
     # the full configuration stays one flag away
     full = run_sail("--cfg", "job").stdout
     assert "oracle_gamma: 0.99" in full and "off_x_min: 0" in full
+
+
+def test_a_run_ends_with_a_table_of_the_headline_metric(sail_run):
+    out, proc = sail_run
+    lines = proc.stdout.strip().splitlines()
+    start = next(i for i, ln in enumerate(lines) if ln.startswith("policy "))
+    head, rows = lines[start], lines[start + 1:start + 4]
+    assert "exact return" in head and "Monte-Carlo return (95%)" in head
+    res = json.loads((out / "results.json").read_text())
+    for row, (name, pol) in zip(rows, res["policies"].items()):
+        assert row.split()[:2] == [name, f"{pol['return_exact']:.3f}"]
+        assert "+-" in row and "(50 episodes)" in row
+    assert lines[start + 4].startswith("exact return: the expected return computed exactly")
+    assert lines[start + 5] == f"results: {out / 'results.json'}"
+    # what every number means is in results.json
+    assert set(res["metrics"]) >= {"return_exact", "optimal_action_mass_all", "optimal_action_mass_visited"}
+    assert "Warning" not in proc.stderr  # no library warnings (sparse CSR, InitTracker)
+
+
+def test_summary_table_of_the_neural_domains():
+    from torchrl_sail.app import summary_table
+
+    walker = summary_table({"domain": "walker", "policies": {
+        "bc": {"failure_rate": 0.2, "falls": 200, "episodes": 1000, "success_rate": 0.8},
+        "sail": {"failure_rate": 0.0, "falls": 0, "episodes": 1000, "success_rate": 1.0}}}).splitlines()
+    assert walker[0].split()[:3] == ["policy", "failure", "rate"]
+    assert walker[1].split()[:4] == ["bc", "0.200", "[0.176,", "0.226]"]  # 95% Wilson interval
+    assert walker[2].split()[:4] == ["sail", "0.000", "[0.000,", "0.004]"]
+    assert walker[3].startswith("failure rate: the fraction of noisy traversals")
+    gym = summary_table({"domain": "gym", "env_id": "Pendulum-v1", "policies": {
+        "supervised": {"return_mean": -150.0, "return_std": 10.0, "episodes": 100}}}).splitlines()
+    assert gym[1].split() == ["supervised", "-150.000", "+-", "1.960", "100"]
+    assert "Pendulum-v1" in gym[2]
