@@ -249,8 +249,10 @@ def test_a_run_ends_with_a_table_of_the_headline_metric(sail_run):
     head, rows = lines[start], lines[start + 1:start + 4]
     assert "exact return" in head and "Monte-Carlo return (95%)" in head
     res = json.loads((out / "results.json").read_text())
-    for row, (name, pol) in zip(rows, res["policies"].items()):
-        assert row.split()[:2] == [name, f"{pol['return_exact']:.3f}"]
+    assert sorted(row.split()[0] for row in rows) == sorted(res["policies"])
+    for row in rows:
+        name = row.split()[0]
+        assert row.split()[1] == f"{res['policies'][name]['return_exact']:.3f}"
         assert "+-" in row and "(50 episodes)" in row
     assert lines[start + 4].startswith("exact return: the expected return computed exactly")
     assert lines[start + 5] == f"results: {out / 'results.json'}"

@@ -35,7 +35,7 @@ template: |
 
   Key options (key=value):
     seed=0                 training seed; demonstrations and evaluation follow from it
-    mode=train             train | eval (racetrack, walker: evaluate the shipped policies, no training)
+    mode=train             train | eval (evaluate saved policies, no training; racetrack, walker: the shipped ones)
     demos.path=DIR         a demonstration dataset (gym: required; else generated or shipped)
     eval.episodes=1000     evaluation episodes per policy (racetrack_quick: 500)
     trainer.iterations=N   the training budget of the SAIL variants, GAIL and SQIL
