@@ -108,19 +108,13 @@ def test_state_dict_leaves_out_successors_that_are_the_next_frame_and_rebuilds_t
     assert torch.equal(a.sample(4)["observation"], b.sample(4)["observation"])  # the sampler's generator too
 
 
-def test_state_dict_of_the_uncompacted_format_still_loads():
-    """Checkpoints written before successors were left out (the kept walker runs) keep every ("next", obs)."""
+def test_state_dict_without_its_successor_record_is_refused():
+    """A state must carry the ("next", obs) record its stored rows were compacted with."""
     a = SegmentReplayBuffer(12, seed=3)
     a.extend(_batch([[0, 1, 2], [10, 11, 12]], [[False, True, False], [False] * 3]))
-    state = a.state_dict()
-    rows = a.storage_rows(torch.arange(2))
-    old = {k: v for k, v in state.items() if k != "successors"}
-    flat = state["storage"]["_storage"]["_storage"]
-    assert "next.observation" not in flat
-    old["storage"] = a.rb.state_dict()  # TorchRL's own state: every successor stored
-    b = SegmentReplayBuffer(12)
-    b.load_state_dict(old)
-    assert torch.equal(b.storage_rows(torch.arange(2))["next", "observation"], rows["next", "observation"])
+    state = {k: v for k, v in a.state_dict().items() if k != "successors"}
+    with pytest.raises(KeyError, match="successors"):
+        SegmentReplayBuffer(12).load_state_dict(state)
 
 
 class _Stream:
