@@ -18,7 +18,7 @@ template: |
   ${hydra.help.header}
   Domains (domain=...):
     racetrack_quick  the default: the paper's racetrack with a short budget (400 SAIL iterations)
-    racetrack        the paper's racetrack (section 4.1): 7425 states, 5 actions, exact returns
+    racetrack        the paper's racetrack (section 4.1): 7425 grid states, 5 actions, exact returns
     walker           the noisy BipedalWalker (section 4.2, Fig. 3); mode=eval runs the shipped policies
     gym              any gymnasium env with your demonstrations (domain.env_id=..., demos.path=DIR)
 
@@ -35,7 +35,7 @@ template: |
 
   Key options (key=value):
     seed=0                 training seed; demonstrations and evaluation follow from it
-    mode=train             train | eval (evaluate saved policies, no training; racetrack, walker: the shipped ones)
+    mode=train             train | eval (saved policies, no training; racetrack, walker: the shipped ones)
     demos.path=DIR         a demonstration dataset (gym: required; else generated or shipped)
     eval.episodes=1000     evaluation episodes per policy (racetrack_quick: 500)
     trainer.iterations=N   the training budget of the SAIL variants, GAIL and SQIL
