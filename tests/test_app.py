@@ -78,8 +78,7 @@ def test_same_seed_same_results_and_given_demos(sail_run, tmp_path):
 
 
 def test_bc_only_evaluates_the_baselines(tmp_path):
-    with pytest.warns(DeprecationWarning, match="algo=supervised"):
-        res = app(tmp_path, *TINY, "algo=supervised", "eval.episodes=30", "demos.episodes=10")
+    res = app(tmp_path, *TINY, "algo=bc", "eval.episodes=30", "demos.episodes=10")
     assert set(res["policies"]) == {"optimal", "supervised"} and res["algo"] == "bc"
     assert res["timings"]["frames"] == 0  # no environment frames: its budget in a comparison
     assert (tmp_path / "fig1.png").exists() and (tmp_path / "results.json").exists()
@@ -131,8 +130,11 @@ def test_bad_demonstrations_are_one_line(tmp_path):
 
 @pytest.mark.parametrize("overrides, message", [
     (["trainer.iteratons=3"], "error: unknown key 'trainer.iteratons' (trainer has: progress, iterations,"),
-    (["algo=sial"], "error: algo=sial is not one of: bc, dagger, gail, relent_irl, sail, sail_reuse, sail_uniform, sqil, "
-                     "supervised"),
+    (["algo=sial"], "error: algo=sial is not one of: bc, dagger, gail, relent_irl, sail, sail_reuse, sail_uniform, sqil"),
+    # names 0.1.0 still accepted: refused, naming the live ones
+    (["algo.first_state=wrap"], "error: algo.first_state='wrap' is not one of: restart, none"),
+    (["domain.f_lr=0.1"], "error: unknown key 'domain.f_lr' (domain has: name, oracle_gamma, track,"),
+    (["trainer.episodes_per_iteration=4"], "error: unknown key 'trainer.episodes_per_iteration' (trainer has:"),
     (["domain=gym"], "error: domain=gym needs demos.path=DIR"),
     (["algo.mu_mode=median"], "error: algo.mu_mode='median' is not one of: batch, ema"),
     (["-m", "algo=sail,relent_irl", "domain=walker"], "error: algo=relent_irl is not available on domain=walker"),
@@ -144,6 +146,19 @@ def test_preflight_errors_name_the_key(overrides, message, capsys):
     assert err.value.code == 2
     lines = capsys.readouterr().err.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith(message)
+
+
+LIVE_ALGOS = "bc, dagger, gail, relent_irl, sail, sail_reuse, sail_uniform, sqil"
+LIVE_DOMAINS = "gym, racetrack, racetrack_quick, walker"
+
+
+@pytest.mark.parametrize("override, live", [("algo=nosuch", LIVE_ALGOS), ("algo=supervised", LIVE_ALGOS),
+                                            ("domain=nosuch", LIVE_DOMAINS), ("domain=bipedal", LIVE_DOMAINS)])
+def test_an_unknown_group_option_lists_exactly_the_live_ones(override, live, tmp_path):
+    """``sail algo=nosuch``: one line, the live options and nothing else (no removed name, no internal group)."""
+    proc = run_sail(override, f"hydra.run.dir={tmp_path}", check=False)
+    assert proc.returncode == 2 and "Traceback" not in proc.stderr
+    assert proc.stderr.strip().splitlines() == [f"error: {override} is not one of: {live}"]
 
 
 def test_preflight_accepts_a_good_sweep_and_help():
@@ -186,15 +201,10 @@ def test_resumed_run_reaches_the_same_result(tmp_path):
     assert "resumed_seconds" not in full and full["timings"]["wall"] <= full["wall_seconds"]
 
 
-def test_old_experiment_modules_still_import_with_a_warning():
-    import importlib
+def test_the_deprecated_modules_are_gone():
+    import torchrl_sail
 
-    for old, name in (("racetrack", "oracle_demonstrations"), ("bipedal", "load_walker_policy"),
-                      ("gym", "evaluate_return")):
-        sys.modules.pop(f"torchrl_sail.experiments.{old}", None)
-        with pytest.warns(DeprecationWarning, match=f"torchrl_sail.experiments.{old} is deprecated"):
-            module = importlib.import_module(f"torchrl_sail.experiments.{old}")
-        assert callable(getattr(module, name)) and callable(module.run)
+    assert not os.path.exists(os.path.join(os.path.dirname(torchrl_sail.__file__), "experiments"))
 
 
 def test_sail_reuse_behavior_epsilon_is_read_and_checked(tmp_path):
@@ -213,3 +223,55 @@ def test_sail_reuse_behavior_epsilon_is_read_and_checked(tmp_path):
         app(tmp_path / "walker", "domain=walker", "algo=sail_reuse", "algo.behavior_epsilon=0.1")
     with pytest.raises(ConfigError, match=r"algo.behavior_epsilon=1.5 must be <= 1.0"):
         app(tmp_path / "big", *common, "algo.behavior_epsilon=1.5")
+
+
+def test_help_explains_the_app_without_internal_groups_or_the_config_dump():
+    proc = run_sail("--help")
+    text = proc.stdout
+    assert text.startswith("sail: State Aware Imitation Learning")
+    assert "powered by Hydra" not in text and "== Config ==" not in text
+    for name in ("racetrack_quick", "racetrack", "walker", "gym", "bc", "sail", "sail_reuse", "sail_uniform",
+                 "relent_irl", "gail", "sqil", "dagger"):
+        assert f"\n  {name} " in text, name  # one line each
+    assert "--cfg job" in text and "docs/" in text and "README.md" in text
+    for absent in ("algo_domain", "supervised,", "bipedal", "racetrack_quick,", "oracle_gamma", "off_x_min"):
+        assert absent not in text, absent
+    assert len(text.splitlines()) < 60
+    # the full configuration stays one flag away
+    full = run_sail("--cfg", "job").stdout
+    assert "oracle_gamma: 0.99" in full and "off_x_min: 0" in full
+
+
+def test_a_run_ends_with_a_table_of_the_headline_metric(sail_run):
+    out, proc = sail_run
+    lines = proc.stdout.strip().splitlines()
+    start = next(i for i, ln in enumerate(lines) if ln.startswith("policy "))
+    head, rows = lines[start], lines[start + 1:start + 4]
+    assert "exact return" in head and "Monte-Carlo return (95%)" in head
+    res = json.loads((out / "results.json").read_text())
+    assert sorted(row.split()[0] for row in rows) == sorted(res["policies"])
+    for row in rows:
+        name = row.split()[0]
+        assert row.split()[1] == f"{res['policies'][name]['return_exact']:.3f}"
+        assert "+-" in row and "(50 episodes)" in row
+    assert lines[start + 4].startswith("exact return: the expected return computed exactly")
+    assert lines[start + 5] == f"results: {out / 'results.json'}"
+    # what every number means is in results.json
+    assert set(res["metrics"]) >= {"return_exact", "optimal_action_mass_all", "optimal_action_mass_visited"}
+    assert "Warning" not in proc.stderr  # no library warnings (sparse CSR, InitTracker)
+
+
+def test_summary_table_of_the_neural_domains():
+    from torchrl_sail.app import summary_table
+
+    walker = summary_table({"domain": "walker", "policies": {
+        "bc": {"failure_rate": 0.2, "falls": 200, "episodes": 1000, "success_rate": 0.8},
+        "sail": {"failure_rate": 0.0, "falls": 0, "episodes": 1000, "success_rate": 1.0}}}).splitlines()
+    assert walker[0].split()[:3] == ["policy", "failure", "rate"]
+    assert walker[1].split()[:4] == ["bc", "0.200", "[0.176,", "0.226]"]  # 95% Wilson interval
+    assert walker[2].split()[:4] == ["sail", "0.000", "[0.000,", "0.004]"]
+    assert walker[3].startswith("failure rate: the fraction of noisy traversals")
+    gym = summary_table({"domain": "gym", "env_id": "Pendulum-v1", "policies": {
+        "supervised": {"return_mean": -150.0, "return_std": 10.0, "episodes": 100}}}).splitlines()
+    assert gym[1].split() == ["supervised", "-150.000", "+-", "1.960", "100"]
+    assert "Pendulum-v1" in gym[2]
