@@ -1,0 +1,156 @@
+"""Sphinx configuration of the torchrl-sail documentation.
+
+Build (warnings are errors)::
+
+    python -m sphinx -W --keep-going -b html docs docs/_build/html
+
+Generated at build time, never committed: the API stubs (``api/generated/``), the
+executed tutorials (``gallery/``) and the option tables of the algorithm pages
+(``algorithms/generated/``, read from the package's ``conf/`` YAML files).
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import sys
+from pathlib import Path
+
+DOCS = Path(__file__).resolve().parent
+ROOT = DOCS.parent
+sys.path.insert(0, str(ROOT))  # the checkout's torchrl_sail, not an installed copy
+
+import torchrl_sail  # noqa: E402
+
+project = "torchrl-sail"
+author = "torchrl-sail contributors"
+copyright = "torchrl-sail contributors"
+release = torchrl_sail.__version__
+version = release
+
+extensions = [
+    "myst_parser",
+    "sphinx.ext.autodoc",
+    "sphinx.ext.autosummary",
+    "sphinx.ext.napoleon",
+    "sphinx.ext.mathjax",
+    "sphinx.ext.viewcode",
+    "sphinx_gallery.gen_gallery",
+]
+
+source_suffix = {".md": "markdown", ".rst": "restructuredtext"}
+root_doc = "index"
+exclude_patterns = ["_build", "Thumbs.db", ".DS_Store", "sg_execution_times.rst", "gallery/*.ipynb"]
+templates_path = ["_templates"]
+
+html_theme = "furo"
+html_title = f"torchrl-sail {release}"
+
+# Markdown pages: $...$ maths, ::: fences, anchors for headings (links like page.md#section).
+myst_enable_extensions = ["dollarmath", "amsmath", "colon_fence", "deflist"]
+myst_heading_anchors = 3
+
+# The API reference: a stub per public name (each subpackage's __all__), generated at build time.
+autosummary_generate = True
+autosummary_ignore_module_all = False
+autosummary_imported_members = True
+autodoc_typehints = "description"
+autodoc_member_order = "bysource"
+# Our classes subclass TorchRL / torch classes (LossModule, Optimizer, Collector, Transform) whose
+# docstrings are written for those projects' builds (their own roles and cross-references); an
+# override of ours without a docstring shows no text rather than the parent's.
+autodoc_inherit_docstrings = False
+autodoc_default_options = {"members": True, "show-inheritance": True, "inherited-members": False}
+napoleon_google_docstring = True
+napoleon_numpy_docstring = False
+napoleon_use_rtype = False
+
+# Executed tutorials: docs/tutorials/*.py, each on tiny settings (seconds).
+sphinx_gallery_conf = {
+    "examples_dirs": ["tutorials"],
+    "gallery_dirs": ["gallery"],
+    "filename_pattern": r".*\.py$",
+    "download_all_examples": False,
+    "remove_config_comments": True,
+    "within_subsection_order": "FileNameSortKey",
+    "reset_modules": ("matplotlib",),
+    "abort_on_example_error": True,
+    "plot_gallery": os.environ.get("SAIL_DOCS_GALLERY", "True"),
+    "write_computation_times": False,
+}
+
+
+# --------------------------------------------------------------------------------------------
+# Option tables of the algorithm pages, read from torchrl_sail/conf/ at build time.
+
+CONF = ROOT / "torchrl_sail" / "conf"
+_LINE = re.compile(r"^(?P<indent> *)(?P<key>[A-Za-z_][\w]*):(?P<value>[^#]*?)\s*(?:#\s?(?P<comment>.*))?$")
+
+
+def _yaml_options(path: Path) -> list[tuple[str, str, str]]:
+    """``(dotted key, default, comment)`` of every leaf of a conf YAML file, in file order."""
+    rows, stack = [], []
+    for raw in path.read_text().splitlines():
+        if not raw.strip() or raw.lstrip().startswith("#") or raw.lstrip().startswith("-"):
+            continue
+        m = _LINE.match(raw)
+        if m is None:
+            continue
+        depth = len(m["indent"]) // 2
+        stack = stack[:depth] + [m["key"]]
+        value = m["value"].strip()
+        if value == "" or m["key"] == "defaults":
+            continue  # a group (its leaves follow)
+        key = ".".join(stack)
+        if key.startswith("hydra."):
+            continue
+        if key == "algo.name" or key == "domain.name":
+            continue
+        rows.append((key, value, (m["comment"] or "").strip()))
+    return rows
+
+
+def _md_cell(text: str) -> str:
+    return text.replace("|", "\\|")
+
+
+def _options_table(rows) -> list[str]:
+    out = ["| option | default | what it does |", "|---|---|---|"]
+    for key, value, comment in rows:
+        out.append(f"| `{key}` | `{_md_cell(value)}` | {_md_cell(comment)} |")
+    return out
+
+
+def write_option_tables(app=None) -> None:
+    """``algorithms/generated/<algo>.md``: the algorithm's options and each domain's overrides."""
+    out_dir = DOCS / "algorithms" / "generated"
+    out_dir.mkdir(parents=True, exist_ok=True)
+    for algo_file in sorted((CONF / "algo").glob("*.yaml")):
+        name = algo_file.stem
+        lines = [f"Defaults of `algo={name}` (`torchrl_sail/conf/algo/{name}.yaml`):", ""]
+        lines += _options_table(_yaml_options(algo_file))
+        for pair in sorted((CONF / "algo_domain").glob(f"{name}_*.yaml")):
+            domain = pair.stem[len(name) + 1:]
+            if not (CONF / "domain" / f"{domain}.yaml").exists():
+                continue  # a longer algorithm's file (sail_reuse_walker under sail)
+            rows = _yaml_options(pair)
+            if not rows:
+                continue  # an alias file that only includes another
+            lines += ["", f"With `domain={domain}` these replace or add to them "
+                          f"(`torchrl_sail/conf/algo_domain/{pair.name}`):", ""]
+            lines += _options_table(rows)
+        (out_dir / f"{name}.md").write_text("\n".join(lines) + "\n")
+    for group in ("domain", "top"):
+        files = sorted((CONF / "domain").glob("*.yaml")) if group == "domain" else [CONF / "config.yaml"]
+        lines = []
+        for path in files:
+            rows = _yaml_options(path)
+            if not rows:
+                continue
+            where = f"conf/domain/{path.name}" if group == "domain" else "conf/config.yaml"
+            title = f"`domain={path.stem}`" if group == "domain" else "Top-level options"
+            lines += [f"#### {title}", "", f"(`torchrl_sail/{where}`)", ""] + _options_table(rows) + [""]
+        (out_dir / f"_{group}_options.md").write_text("\n".join(lines) + "\n")
+
+
+write_option_tables()
