@@ -40,7 +40,8 @@ extensions = [
 
 source_suffix = {".md": "markdown", ".rst": "restructuredtext"}
 root_doc = "index"
-exclude_patterns = ["_build", "Thumbs.db", ".DS_Store", "sg_execution_times.rst", "gallery/*.ipynb"]
+exclude_patterns = ["_build", "Thumbs.db", ".DS_Store", "sg_execution_times.rst", "gallery/*.ipynb",
+                    "algorithms/generated/*"]  # the option tables are included by the algorithm pages
 templates_path = ["_templates"]
 
 html_theme = "furo"
@@ -64,6 +65,37 @@ autodoc_default_options = {"members": True, "show-inheritance": True, "inherited
 napoleon_google_docstring = True
 napoleon_numpy_docstring = False
 napoleon_use_rtype = False
+
+# A name two subpackages export (TDDivergenceError: objectives and updaters) is documented once,
+# on the page of the subpackage whose module defines it; the other lists it without a stub.
+API_PACKAGES = ["objectives", "updaters", "trainer", "data", "modules", "optim", "scores", "tabular", "envs",
+                "baselines", "integrations", "verify"]
+
+
+def _elsewhere() -> dict[str, list[str]]:
+    """``{package: [names documented on another package's page]}`` for classes two packages export."""
+    import importlib
+
+    owners = {}
+    for short in API_PACKAGES:
+        pkg = f"torchrl_sail.{short}"
+        mod = importlib.import_module(pkg)
+        for name in getattr(mod, "__all__", []):
+            obj = getattr(mod, name)
+            if isinstance(obj, type):
+                owners.setdefault(id(obj), []).append((pkg, name, obj))
+    out = {}
+    for entries in owners.values():
+        if len(entries) < 2:
+            continue
+        home = next((p for p, _, o in entries if o.__module__ == p or o.__module__.startswith(p + ".")), entries[0][0])
+        for pkg, name, _ in entries:
+            if pkg != home:
+                out.setdefault(pkg, []).append(name)
+    return out
+
+
+autosummary_context = {"elsewhere": _elsewhere()}
 
 # Executed tutorials: docs/tutorials/*.py, each on tiny settings (seconds).
 sphinx_gallery_conf = {

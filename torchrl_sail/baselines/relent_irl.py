@@ -295,14 +295,13 @@ def relent_irl_reward(
         horizon: feature window in steps; ``None`` = the demos' longest
             episode, ``"all"`` = no window (needs ``discount < 1`` with ``absorbing``).
         discount: per-step discount of the feature counts.
-
-    The defaults (``epsilon=0.1, lr=1, iterations=1000, discount=0.9``) were
-    tuned on the racetrack (module docstring).
         absorbing: bool ``[S]`` states an ended episode keeps occupying
             until the window closes (e.g. ``mdp.terminal``); ``None``: off.
         return_info: also return ``{"dual": [iterations + 1] best-so-far dual values
             (entry 0 is g(0)), "horizon": H, "best_iteration": k}``.
 
+    The defaults (``epsilon=0.1, lr=1, iterations=1000, discount=0.9``) were
+    tuned on the racetrack (module docstring).
     The samples must come from the uniform policy: the importance weights
     ``Q(tau) / pi(tau)`` are then all 1 and are left out.
     """
