@@ -136,6 +136,20 @@ class OnPolicySource(_CollectorStream):
             restart link needs, are kept in the transitions, which makes linking a batch
             cheaper (the racetrack collector writes 14 leaves, the TD reads 3). A key the
             batch lacks is an error. None (default) keeps every key.
+
+    Examples:
+        >>> from torchrl.collectors import Collector
+        >>> from torchrl_sail.modules import make_tabular_actor
+        >>> from torchrl_sail.tabular import TabularEnv, random_mdp
+        >>> from torchrl_sail.trainer import OnPolicySource
+        >>> mdp, logits = random_mdp(5, 2, seed=0)
+        >>> actor = make_tabular_actor(5, 2, logits.float())
+        >>> collector = Collector(TabularEnv(mdp, num_envs=4), actor, frames_per_batch=40, total_frames=-1)
+        >>> source = OnPolicySource(collector)  # one collector batch per iteration
+        >>> part, = source.iteration()
+        >>> part.transitions.shape, part.frames, part.weights is None  # on-policy: no weights
+        (torch.Size([40]), 40, True)
+        >>> source.shutdown()
     """
 
     def __init__(self, collector, *, episodes_per_iteration: int | None = None, first_state: str = "restart",
@@ -216,6 +230,23 @@ class EpisodeReplaySource(_CollectorStream):
         weight_key (NestedKey, optional): where the transform writes the weights
             (default: the transform's ``out_key``; None: unweighted).
         observation_keys: the keys ``f_w`` reads.
+
+    Examples:
+        A fixed set of episodes (no collector), unweighted:
+
+        >>> import torch
+        >>> from tensordict import TensorDict
+        >>> from torchrl_sail.data import EpisodeReplayBuffer
+        >>> from torchrl_sail.trainer import EpisodeReplaySource
+        >>> ep = TensorDict({"observation": torch.tensor([0, 1]), "action": torch.tensor([1, 1]),
+        ...                  "next": {"observation": torch.tensor([1, 2]), "done": torch.tensor([[False], [True]]),
+        ...                           "terminated": torch.tensor([[False], [True]])}}, [2])
+        >>> replay = EpisodeReplayBuffer(capacity=10, max_steps=4)
+        >>> replay.extend([ep, ep, ep])
+        >>> source = EpisodeReplaySource(replay, new_episodes=0, sample_episodes=2, weight_key=None)
+        >>> part, = source.iteration()
+        >>> part.transitions.shape, part.episodes  # two sampled episodes of 2 steps; nothing new collected
+        (torch.Size([4]), 0)
     """
 
     def __init__(self, replay: EpisodeReplayBuffer, *, collector=None, new_episodes: int = 1,
@@ -336,6 +367,22 @@ class GroupedSource:
 
     Args:
         sources: the sources (each an :class:`EpisodeReplaySource` or :class:`OnPolicySource`).
+
+    Examples:
+        >>> import torch
+        >>> from tensordict import TensorDict
+        >>> from torchrl_sail.data import EpisodeReplayBuffer
+        >>> from torchrl_sail.trainer import EpisodeReplaySource, GroupedSource
+        >>> ep = TensorDict({"observation": torch.tensor([0, 1]), "action": torch.tensor([1, 1]),
+        ...                  "next": {"observation": torch.tensor([1, 2]), "done": torch.tensor([[False], [True]]),
+        ...                           "terminated": torch.tensor([[False], [True]])}}, [2])
+        >>> halves = []
+        >>> for _ in range(2):
+        ...     replay = EpisodeReplayBuffer(capacity=4, max_steps=4)
+        ...     replay.extend([ep, ep])
+        ...     halves.append(EpisodeReplaySource(replay, new_episodes=0, sample_episodes=1, weight_key=None))
+        >>> [part.group for part in GroupedSource(halves).iteration()]
+        [0, 1]
     """
 
     def __init__(self, sources) -> None:

@@ -391,6 +391,18 @@ def make_minibatch_td(td_loss, *, lr: float, minibatch: int | None = None, lr_de
     naming the reason where not) or ``"autograd"`` (``MinibatchTD`` with
     ``torch.optim.RMSprop``). ``compile`` and ``cuda_graph`` are :class:`FlatMLPTD`'s
     options (an error with ``"autograd"``).
+
+    Examples:
+        >>> from torchrl_sail.modules import make_gaussian_actor, make_mlp_grad_net
+        >>> from torchrl_sail.objectives import StateDistGradLoss
+        >>> from torchrl_sail.scores import num_parameters
+        >>> from torchrl_sail.updaters import make_minibatch_td
+        >>> actor = make_gaussian_actor(3, 1, hidden=(8,), std=0.3)
+        >>> td_loss = StateDistGradLoss(make_mlp_grad_net(3, num_parameters(actor), hidden=(8,)), actor)
+        >>> type(make_minibatch_td(td_loss, lr=1e-4, minibatch=16)).__name__  # an MLP f: the flat step
+        'FlatMLPTD'
+        >>> type(make_minibatch_td(td_loss, lr=1e-4, minibatch=16, implementation="autograd")).__name__
+        'MinibatchTD'
     """
     if implementation not in ("auto", "flat", "autograd"):
         raise ValueError(f"implementation must be 'auto', 'flat' or 'autograd', got {implementation!r}")
