@@ -321,6 +321,22 @@ class SegmentReplaySource(_CollectorStream):
         weight_key (NestedKey, optional): where the transform writes the weights (default: its
             ``out_key``; None: unweighted).
         observation_keys: the keys ``f_w`` reads.
+
+    Examples:
+        >>> from torchrl.collectors import Collector
+        >>> from torchrl_sail.data import OffPolicyWeights, SegmentReplayBuffer
+        >>> from torchrl_sail.modules import make_tabular_actor
+        >>> from torchrl_sail.tabular import TabularEnv, random_mdp
+        >>> from torchrl_sail.trainer import SegmentReplaySource
+        >>> mdp, logits = random_mdp(5, 2, seed=0)
+        >>> actor = make_tabular_actor(5, 2, logits.float())  # writes the behaviour's action_log_prob
+        >>> collector = Collector(TabularEnv(mdp, num_envs=4), actor, frames_per_batch=32, total_frames=-1)
+        >>> replay = SegmentReplayBuffer(200, transform=OffPolicyWeights(actor))  # rows of 8 frames
+        >>> source = SegmentReplaySource(replay, collector, replay_ratio=2.0)
+        >>> part, = source.iteration()
+        >>> part.frames, part.transitions.shape, part.weights.shape  # 2 TD transitions per new frame
+        (32, torch.Size([64]), torch.Size([64]))
+        >>> source.shutdown()
     """
 
     def __init__(self, replay: SegmentReplayBuffer, collector, *, replay_ratio: float = 4.0, new_batches: int = 1,

@@ -42,7 +42,20 @@ __all__ = ["FlatMLPTD", "flat_mlp_support", "make_minibatch_td"]
 
 
 def flat_mlp_support(td_loss) -> str | None:
-    """None when :class:`FlatMLPTD` can run ``td_loss``, else the reason it cannot."""
+    """None when :class:`FlatMLPTD` can run ``td_loss``, else the reason it cannot.
+
+    Examples:
+        >>> from torchrl_sail.modules import make_gaussian_actor, make_mlp_grad_net
+        >>> from torchrl_sail.objectives import StateDistGradLoss
+        >>> from torchrl_sail.scores import num_parameters
+        >>> from torchrl_sail.updaters import flat_mlp_support
+        >>> actor = make_gaussian_actor(3, 1, hidden=(8,), std=0.3)
+        >>> f = make_mlp_grad_net(3, num_parameters(actor), hidden=(8,))
+        >>> flat_mlp_support(StateDistGradLoss(f, actor)) is None
+        True
+        >>> flat_mlp_support(StateDistGradLoss(f, actor, reduction="none"))
+        "reduction 'none' (an optimiser step needs 'mean' or 'sum')"
+    """
     if td_loss.reduction not in ("mean", "sum"):
         return f"reduction {td_loss.reduction!r} (an optimiser step needs 'mean' or 'sum')"
     _, why = mlp_layout(td_loss.grad_net)
