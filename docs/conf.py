@@ -66,23 +66,31 @@ napoleon_google_docstring = True
 napoleon_numpy_docstring = False
 napoleon_use_rtype = False
 
-# A name two subpackages export (TDDivergenceError: objectives and updaters) is documented once,
-# on the page of the subpackage whose module defines it; the other lists it without a stub.
+# A name two documented modules export (TDDivergenceError: objectives and updaters; SAILTrainer: trainer
+# and trainer.loop) is documented once; the other pages list it without a stub.
 API_PACKAGES = ["objectives", "updaters", "trainer", "data", "modules", "optim", "scores", "tabular", "envs",
                 "baselines", "integrations", "verify"]
+# Modules with public names their subpackage does not re-export (docs/api.md lists them too).
+API_MODULES = ["objectives.mlp_semi_gradient", "updaters.captured_step", "updaters.divergence", "trainer.loop",
+               "trainer.rounds", "data.episodes", "data.offpolicy", "modules.discriminators",
+               "modules.mlp_layout", "modules.standardize", "tabular.collector", "tabular.diagnostics",
+               "tabular.exact", "tabular.mdp", "envs.bipedal", "baselines.relent_irl"]
 
 
 def _elsewhere() -> dict[str, list[str]]:
-    """``{package: [names documented on another package's page]}`` for classes two packages export."""
+    """``{package: [names documented on another package's page]}`` for classes and functions two
+    of the documented (sub)packages export: each is documented once, where its home is the first
+    listed package that contains its defining module."""
     import importlib
+    import inspect
 
     owners = {}
-    for short in API_PACKAGES:
+    for short in API_PACKAGES + API_MODULES:
         pkg = f"torchrl_sail.{short}"
         mod = importlib.import_module(pkg)
         for name in getattr(mod, "__all__", []):
             obj = getattr(mod, name)
-            if isinstance(obj, type):
+            if inspect.isclass(obj) or inspect.isfunction(obj):
                 owners.setdefault(id(obj), []).append((pkg, name, obj))
     out = {}
     for entries in owners.values():

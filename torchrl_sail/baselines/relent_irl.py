@@ -9,7 +9,7 @@ This module is generic over :class:`~torchrl_sail.tabular.TabularMDP`.
 
 **The dual.** With trajectory features ``f_tau`` (below), demonstration mean
 ``f_D`` and ``N`` sample trajectories drawn from a sampling policy ``pi``,
-RelEntIRL maximises
+RelEntIRL maximises::
 
     g(theta) = theta . f_D - log( (1/N) sum_tau w_tau exp(theta . f_tau) )
                - sum_i eps_i |theta_i|,
