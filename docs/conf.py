@@ -194,3 +194,32 @@ def write_option_tables(app=None) -> None:
 
 
 write_option_tables()
+
+
+# --------------------------------------------------------------------------------------------
+# Links from a page to repository files outside docs/ (e.g. the study record, ../../studies/walker/)
+# work on GitHub as written. In the built site they point to the repository's web view when
+# SAIL_DOCS_REPO_URL is set (e.g. https://github.com/OWNER/torchrl-sail/tree/main), else the
+# path is shown as code without a link.
+_LINK = re.compile(r"\[(?P<text>[^\]]+)\]\((?P<target>\.\./[^)\s]+)\)")
+REPO_URL = os.environ.get("SAIL_DOCS_REPO_URL", "").rstrip("/")
+
+
+def _outside_links(app, docname, source):
+    page_dir = (DOCS / docname).parent
+
+    def fix(m):
+        target = (page_dir / m["target"]).resolve()
+        try:
+            target.relative_to(DOCS)
+            return m[0]  # a page or file of the site: Sphinx resolves it
+        except ValueError:
+            pass
+        rel = target.relative_to(ROOT).as_posix() + ("/" if m["target"].endswith("/") else "")
+        return f"[{m['text']}]({REPO_URL}/{rel})" if REPO_URL else m["text"]
+
+    source[0] = _LINK.sub(fix, source[0])
+
+
+def setup(app):
+    app.connect("source-read", _outside_links)
