@@ -9,7 +9,7 @@
 * ``sqil``: SQIL (TorchRL's SACLoss on half-demonstrated batches), continuous-action domains;
 * ``dagger``: DAgger with the oracle as the interactive expert (tabular domains): an upper reference.
 
-Each builds the library's pieces (docs/architecture.md) from the typed ``algo`` and
+Each builds the library's pieces (docs/concepts.md, "Architecture") from the typed ``algo`` and
 ``trainer`` options and asks the :class:`~torchrl_sail.domains.Domain` for the rest.
 Which domain runs which algorithm is the domain options' ``algorithms`` (checked by
 :func:`~torchrl_sail.config.load_config`).
