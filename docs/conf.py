@@ -150,6 +150,61 @@ def _yaml_options(path: Path) -> list[tuple[str, str, str]]:
     return rows
 
 
+# Options whose YAML lines carry no comment anywhere in conf/.
+_TEXT = {
+    "resume": "continue from <run dir>/checkpoint.pt (same hydra.run.dir)",
+    "trainer.iterations": "iterations (SAIL) or rounds (GAIL, SQIL: one collector batch each)",
+    "trainer.log_interval": "iterations between log lines",
+    "algo.mu_decay": "mu_mode=ema: the moving average's decay",
+    "seed": "training seed (also the demonstrations' and the evaluation's, unless set)",
+    "algo.ppo_epochs": "PPO epochs over each round's batch",
+    "algo.ppo_minibatch": "PPO minibatch size",
+    "algo.entropy_coef": "PPO entropy bonus",
+    "algo.clip_epsilon": "PPO's clipping range",
+    "algo.critic_coef": "weight of the value loss",
+    "algo.max_grad_norm": "gradient-norm clip of the PPO step",
+    "algo.lmbda": "GAE lambda",
+    "algo.trials": "independent sample sets (trials) per run; each bounded below by the supervised return",
+    "algo.episodes_per_round": "episodes of the current policy labelled by the oracle per round",
+    "domain.value_hidden": "GAIL's value network (hidden sizes)",
+    "domain.qvalue_hidden": "SQIL's Q networks (hidden sizes)",
+    "domain.disc_hidden": "GAIL's discriminator (hidden sizes)",
+    "domain.checkpoints.bc": "mode=eval: the BC policy file",
+    "domain.checkpoints.sail": "mode=eval: the SAIL policy file",
+    "domain.checkpoints.dagger": "mode=eval: the DAgger policy file",
+    "domain.checkpoints.oracle": "mode=eval: the oracle policy file",
+    "domain.eval_num_envs": "walkers per batched evaluation",
+    "domain.bc_batch_size": "behaviour cloning's minibatch",
+    "domain.activation": "the policy's hidden activation",
+    "domain.env_id": "the gymnasium environment id",
+    "demos.seed": "seed of the generated oracle demonstrations",
+    "domain.track.height": "grid height (y in 0..height-1)",
+    "domain.track.start": "the start position (x, y); the start velocity is (0, 0)",
+    "domain.track.off_x_max": "x > off_x_max is off-track",
+    "domain.track.off_y_max": "y > off_y_max is off-track",
+    "domain.track.inner_x": "exclusive x bounds of the off-track infield",
+    "domain.track.inner_y": "exclusive y bounds of the off-track infield",
+    "domain.track.off_track_penalty": "reward of a step that lands off-track",
+    "domain.track.finish_reward": "reward of completing the lap (the episode ends)",
+    "domain.track.wrong_way_penalty": "reward of crossing the finish line the wrong way",
+    "domain.track.off_track_finish_ends": "whether a finish that lands off-track ends the episode (the author's code: no)",
+}
+
+
+def _described(rows, comments):
+    """Rows with an empty comment take the key's comment from another conf file (or _TEXT)."""
+    return [(k, v, c or comments.get(k) or _TEXT.get(k, "")) for k, v, c in rows]
+
+
+def _all_comments() -> dict[str, str]:
+    out = {}
+    for path in sorted(CONF.rglob("*.yaml")):
+        for key, _, comment in _yaml_options(path):
+            if comment and key not in out:
+                out[key] = comment
+    return out
+
+
 def _md_cell(text: str) -> str:
     return text.replace("|", "\\|")
 
@@ -165,15 +220,16 @@ def write_option_tables(app=None) -> None:
     """``algorithms/generated/<algo>.md``: the algorithm's options and each domain's overrides."""
     out_dir = DOCS / "algorithms" / "generated"
     out_dir.mkdir(parents=True, exist_ok=True)
+    comments = _all_comments()
     for algo_file in sorted((CONF / "algo").glob("*.yaml")):
         name = algo_file.stem
         lines = [f"Defaults of `algo={name}` (`torchrl_sail/conf/algo/{name}.yaml`):", ""]
-        lines += _options_table(_yaml_options(algo_file))
+        lines += _options_table(_described(_yaml_options(algo_file), comments))
         for pair in sorted((CONF / "algo_domain").glob(f"{name}_*.yaml")):
             domain = pair.stem[len(name) + 1:]
             if not (CONF / "domain" / f"{domain}.yaml").exists():
                 continue  # a longer algorithm's file (sail_reuse_walker under sail)
-            rows = _yaml_options(pair)
+            rows = _described(_yaml_options(pair), comments)
             if not rows:
                 continue  # an alias file that only includes another
             lines += ["", f"With `domain={domain}` these replace or add to them "
@@ -184,7 +240,7 @@ def write_option_tables(app=None) -> None:
         files = sorted((CONF / "domain").glob("*.yaml")) if group == "domain" else [CONF / "config.yaml"]
         lines = []
         for path in files:
-            rows = _yaml_options(path)
+            rows = _described(_yaml_options(path), comments)
             if not rows:
                 continue
             where = f"conf/domain/{path.name}" if group == "domain" else "conf/config.yaml"
