@@ -11,6 +11,15 @@ computes the policy's exact expected return. A few iterations only (the full run
 """
 
 # %%
+import warnings
+
+# Two library notices that say nothing about this script: torch's beta note on the sparse CSR
+# matrices the exact return is computed with, and TorchRL's note on transforms it will add to
+# collectors in a later version.
+warnings.filterwarnings("ignore", message="Sparse CSR tensor support is in beta")
+warnings.filterwarnings("ignore", message="Sparse invariant checks are implicitly disabled")
+warnings.filterwarnings("ignore", message=".*missing transforms required by the policy")
+
 import matplotlib.pyplot as plt
 import torch
 

@@ -9,6 +9,12 @@ point is the loop).
 """
 
 # %%
+import warnings
+
+# TorchRL's note on transforms it will add to collectors in a later version says nothing
+# about this script.
+warnings.filterwarnings("ignore", message=".*missing transforms required by the policy")
+
 import math
 
 import torch
