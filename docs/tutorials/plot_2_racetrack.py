@@ -13,7 +13,7 @@ computes the policy's exact expected return. A few iterations only (the full run
 # %%
 import warnings
 
-# Two library notices that say nothing about this script: torch's beta note on the sparse CSR
+# Library notices that say nothing about this script: torch's beta note on the sparse CSR
 # matrices the exact return is computed with, and TorchRL's note on transforms it will add to
 # collectors in a later version.
 warnings.filterwarnings("ignore", message="Sparse CSR tensor support is in beta")
