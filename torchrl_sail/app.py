@@ -6,7 +6,7 @@ Examples::
     sail domain=racetrack algo=sail seed=1      # the paper's setting
     sail domain=racetrack algo=bc
     sail domain=walker algo=sail mode=eval eval.episodes=1000   # shipped walker checkpoints
-    sail trainer.iterations=50 hydra.run.dir=/tmp/run
+    sail trainer.iterations=50 hydra.run.dir=runs/short
 
 The app validates the composed configuration (:func:`torchrl_sail.config.load_config`),
 builds the domain (:mod:`torchrl_sail.domains`) and the algorithm

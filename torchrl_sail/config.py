@@ -218,7 +218,7 @@ class WalkerCheckpoints(Options):
     gail: str = _opt("", doc="a gail_policy.pt of a GAIL run (none is shipped yet)")
     sqil: str = _opt("", doc="a sqil_policy.pt of a SQIL run (none is shipped yet)")
     sail_best: str = _opt("", doc="a sail_best_policy.pt: a SAIL run's best snapshot by its training-time "
-                                  "evaluations (python -m torchrl_sail.best_snapshot RUN)")
+                                  "evaluations (python -m studies.best_snapshot RUN)")
 
 
 @dataclass

@@ -52,7 +52,7 @@ demonstrations (about 9 steps on the racetrack) and the uniform samples
 
 **Measured on the racetrack** (100 oracle demos, seed 0; exact expected score
 within 500 steps; supervised 2.926, optimal 4.795; 20 trials, sample seeds
-0-19; ``python scripts/relent_irl_table.py --trials 20``)::
+0-19; ``python -m studies.fig2_racetrack.relent_irl_table --trials 20`` in the repository)::
 
     samples  raw mean +- std   near-opt / park / cheat / idle   bounded mean
     10        -0.00 +-  0.00        0 /  0 / 16 / 4              2.926

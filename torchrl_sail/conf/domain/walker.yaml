@@ -27,7 +27,7 @@ domain:
     oracle: ${sail_asset:walker/oracle_actor.pt}
     gail: ""                # a run's gail_policy.pt (with domain.eval_policies=[gail])
     sqil: ""                # a run's sqil_policy.pt (with domain.eval_policies=[sqil])
-    sail_best: ""           # a run's sail_best_policy.pt (python -m torchrl_sail.best_snapshot RUN)
+    sail_best: ""           # a run's sail_best_policy.pt (python -m studies.best_snapshot RUN)
 demos:
   path: null                # null: the shipped demonstration (scripts/make_walker_demo.py)
 eval:
