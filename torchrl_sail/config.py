@@ -271,9 +271,20 @@ class WalkerOptions(Options):
 
 
 @dataclass
+class GymCheckpoints(Options):
+    """``mode=eval`` on ``domain=gym``: the policy files a run wrote; the ones given are evaluated."""
+
+    bc: str = _opt("", doc="a bc_policy.pt of a domain=gym run")
+    sail: str = _opt("", doc="a sail_policy.pt of a domain=gym run")
+    sail_reuse: str = _opt("", doc="a sail_reuse_policy.pt of a domain=gym run")
+    gail: str = _opt("", doc="a gail_policy.pt of a domain=gym run")
+    sqil: str = _opt("", doc="a sqil_policy.pt of a domain=gym run")
+
+
+@dataclass
 class GymOptions(Options):
     algorithms: ClassVar[tuple] = ("bc", "sail", "sail_reuse", "gail", "sqil")
-    modes: ClassVar[tuple] = ("train",)
+    modes: ClassVar[tuple] = ("train", "eval")
 
     name: str = "gym"
     env_id: str = "Pendulum-v1"
@@ -286,6 +297,7 @@ class GymOptions(Options):
                                                    "the best held-out epoch's weights are kept")
     bc_patience: Optional[int] = _opt(None, ge=1, doc="BC: stop after this many epochs without a better held-out "
                                                       "loss (needs bc_holdout > 0)")
+    checkpoints: GymCheckpoints = _sub(GymCheckpoints)
     # SAIL on gym (conf/algo_domain/sail_gym.yaml)
     f_hidden: Optional[List[int]] = _opt(None, each_ge=1)
     num_envs: Optional[int] = _opt(None, ge=1)

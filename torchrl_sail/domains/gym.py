@@ -5,10 +5,16 @@ discrete actions: an MLP-logits Categorical policy. ``f_w`` is an MLP trained wi
 RMSprop on minibatches of transitions. The policy starts from behaviour cloning
 (Algorithm 1, line 2); policies are evaluated by their mean undiscounted return
 (:func:`evaluate_return`).
+
+A run writes ``bc_policy.pt`` and ``<algo>_policy.pt`` (:func:`save_gym_policy`; read them back
+with :func:`load_gym_policy`) and ``curve.png``, the evaluation return against the training
+iterations. ``mode=eval`` evaluates the policy files named by ``domain.checkpoints.<name>=PATH``.
 """
 from __future__ import annotations
 
 import logging
+import math
+import os
 
 import torch
 from torchrl.data import Categorical
@@ -17,11 +23,18 @@ from torchrl.envs.utils import ExplorationType, set_exploration_type
 from ..config import ConfigError
 from ..data import DemonstrationError, load_demonstrations
 from ..envs import make_gym_env
+from ..utils.io import atomic_torch_save, atomic_write_bytes, load_format_file
 from .base import Domain
 
 log = logging.getLogger(__name__)
 
-__all__ = ["GymDomain", "evaluate_return"]
+__all__ = ["GymDomain", "GymPolicyError", "evaluate_return", "load_gym_policy", "save_gym_policy", "plot_curve"]
+
+POLICY_FORMAT = "torchrl_sail.gym_policy/1"
+#: Student's t 97.5% quantiles by degrees of freedom (the normal's 1.96 beyond the table).
+_T975 = {1: 12.706, 2: 4.303, 3: 3.182, 4: 2.776, 5: 2.571, 6: 2.447, 7: 2.365, 8: 2.306, 9: 2.262, 10: 2.228,
+         11: 2.201, 12: 2.179, 13: 2.160, 14: 2.145, 15: 2.131, 16: 2.120, 17: 2.110, 18: 2.101, 19: 2.093,
+         20: 2.086, 25: 2.060, 30: 2.042, 40: 2.021, 60: 2.000, 120: 1.980}
 
 #: Episodes per evaluation during training (at most ``eval.episodes``).
 TRAIN_EVAL_EPISODES = 5
@@ -32,6 +45,7 @@ def evaluate_return(env, actor, episodes: int, seed: int) -> dict:
     """Mean undiscounted return of the deterministic policy over ``episodes`` episodes.
 
     ``env`` is a one-env batch; episode ``k`` is seeded ``seed + k``.
+    ``return_ci95`` is the 95% confidence interval of the mean (Student's t over the episodes).
     """
     returns = []
     for k in range(episodes):
@@ -40,7 +54,116 @@ def evaluate_return(env, actor, episodes: int, seed: int) -> dict:
             roll = env.rollout(100_000, actor)
         returns.append(float(roll.get(("next", "reward")).sum()))
     t = torch.tensor(returns, dtype=torch.float64)
-    return {"return_mean": float(t.mean()), "return_std": float(t.std(unbiased=False)), "episodes": len(returns)}
+    mean, n = float(t.mean()), len(returns)
+    half = float("nan")
+    if n > 1:
+        df = n - 1
+        q = _T975.get(df) or next((v for d, v in sorted(_T975.items()) if d >= df), 1.96)
+        half = q * float(t.std(unbiased=True)) / math.sqrt(n)
+    return {"return_mean": mean, "return_std": float(t.std(unbiased=False)), "return_ci95": [mean - half, mean + half],
+            "episodes": n}
+
+
+class GymPolicyError(ValueError):
+    """A gym policy file is missing, unreadable, not a gym policy, or for another env."""
+
+
+def _policy_net(actor):
+    """The network inside a gym actor: a :class:`~torchrl_sail.modules.GaussianMLP` or the logits MLP."""
+    from ..modules import GaussianMLP
+
+    for m in actor.modules():
+        if isinstance(m, GaussianMLP):
+            return "gaussian", m
+    return "categorical", actor.module[0].module
+
+
+def save_gym_policy(actor, path: str, *, env_id: str, **meta) -> None:
+    """Write a ``domain=gym`` actor (Gaussian or Categorical MLP) and how to rebuild it to ``path``, atomically.
+
+    Examples:
+        >>> import os, tempfile, torch
+        >>> from tensordict import TensorDict
+        >>> from torchrl_sail.modules import make_gaussian_actor
+        >>> from torchrl_sail.domains.gym import load_gym_policy, save_gym_policy
+        >>> path = os.path.join(tempfile.mkdtemp(), "sail_policy.pt")
+        >>> save_gym_policy(make_gaussian_actor(8, 2, (16,), std=0.3), path, env_id="LunarLanderContinuous-v3")
+        >>> actor, meta = load_gym_policy(path)
+        >>> meta["env_id"], actor(TensorDict({"observation": torch.zeros(1, 8)}, [1]))["action"].shape
+        ('LunarLanderContinuous-v3', torch.Size([1, 2]))
+    """
+    kind, net = _policy_net(actor)
+    mlp = net.net if kind == "gaussian" else net
+    linears = [m for m in mlp if isinstance(m, torch.nn.Linear)]
+    ck = {"format": POLICY_FORMAT, "env_id": str(env_id), "kind": kind, "in_features": linears[0].in_features,
+          "out_features": linears[-1].out_features, "hidden": [m.out_features for m in linears[:-1]],
+          "activation": "tanh" if any(isinstance(m, torch.nn.Tanh) for m in mlp) else "relu",
+          "state_dict": {k: v.detach().cpu() for k, v in net.state_dict().items()}, "meta": meta}
+    if kind == "gaussian":
+        ck.update(std=float(net.log_std.detach().exp()[0]), learn_std=bool(net.learn_std))
+    atomic_torch_save(ck, path)
+
+
+def load_gym_policy(path: str, env_id: str | None = None):
+    """Rebuild an actor saved by :func:`save_gym_policy`; returns ``(actor, meta)`` (``meta["env_id"]``: its env).
+
+    With ``env_id``, a policy trained on another env is a :class:`GymPolicyError`. The actor is a TorchRL
+    ``ProbabilisticActor``: under ``ExplorationType.DETERMINISTIC`` it acts with its mean (or most likely) action.
+    """
+    from ..modules import make_categorical_mlp_actor, make_gaussian_actor
+
+    ck = load_format_file(os.fspath(path), POLICY_FORMAT, GymPolicyError, "gym policy")
+    if env_id is not None and ck["env_id"] != env_id:
+        raise GymPolicyError(f"{path} is a policy for {ck['env_id']}, not for domain.env_id={env_id}")
+    if ck["kind"] == "gaussian":
+        actor = make_gaussian_actor(ck["in_features"], ck["out_features"], tuple(ck["hidden"]),
+                                    activation=ck["activation"], std=ck["std"], learn_std=ck["learn_std"])
+    else:
+        actor = make_categorical_mlp_actor(ck["in_features"], ck["out_features"], tuple(ck["hidden"]),
+                                           activation=ck["activation"])
+    try:
+        _policy_net(actor)[1].load_state_dict(ck["state_dict"])
+    except RuntimeError as err:
+        raise GymPolicyError(f"{path} does not match its own architecture: {str(err).splitlines()[0]}") from None
+    return actor, {"env_id": ck["env_id"], **ck.get("meta", {})}
+
+
+def plot_curve(results: dict, path: str) -> None:
+    """The learning curve: evaluation return against training iterations, the BC start and the final policy."""
+    import io
+
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(5.5, 3.6))
+    pols = results.get("policies") or {}
+    algo = str(results.get("algo", "sail"))
+    bc = pols.get("supervised")
+    if bc is not None:
+        ax.axhline(bc["return_mean"], color="C1", ls="--",
+                   label=f"BC: {bc['return_mean']:.1f} over {bc['episodes']} episodes")
+    history = [h for h in results.get("history") or [] if "return_mean" in h]
+    if history:
+        ax.plot([h["iteration"] for h in history], [h["return_mean"] for h in history], "o-", color="C0", ms=3,
+                label=f"{algo} during training")
+    final = pols.get(algo)
+    if final is not None and algo != "supervised":
+        x = history[-1]["iteration"] if history else (results.get("timings") or {}).get("iterations", 0)
+        lo, hi = final.get("return_ci95", [float("nan")] * 2)
+        ax.errorbar([x], [final["return_mean"]], yerr=[[final["return_mean"] - lo], [hi - final["return_mean"]]],
+                    fmt="*", color="C0", ms=12, capsize=4,
+                    label=f"{algo} final: {final['return_mean']:.1f} over {final['episodes']} (95% CI)")
+    frames = (results.get("timings") or {}).get("frames")
+    ax.set_xlabel("iterations" + (f" ({frames} frames)" if frames else ""))
+    ax.set_ylabel("return (deterministic policy)")
+    ax.set_title(f"{results.get('env_id', 'gym')}: {algo}", fontsize=9)
+    ax.legend(fontsize=7)
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=110, bbox_inches="tight")
+    plt.close(fig)
+    atomic_write_bytes(path, buf.getvalue())
 
 
 class GymDomain(Domain):
@@ -49,11 +172,15 @@ class GymDomain(Domain):
     name = "gym"
     tabular = False
     baseline_key = "supervised"
+    figure = "curve.png"
+    #: ``domain.checkpoints`` entries, in the order ``mode=eval`` evaluates them.
+    policy_names = ("bc", "sail", "sail_reuse", "gail", "sqil")
 
     def __init__(self, cfg, run_dir: str) -> None:
         super().__init__(cfg, run_dir)
-        if not cfg.demos.path:
-            raise ConfigError("domain=gym needs demos.path=DIR (make one with scripts/make_gym_demos.py)")
+        if cfg.mode == "train" and not cfg.demos.path:
+            raise ConfigError("domain=gym needs demos.path=DIR (record one with: python -m torchrl_sail.demos "
+                              "--env ENV_ID --expert EXPERT --out DIR)")
         import gymnasium
 
         self.env_id = str(self.opts.env_id)
@@ -111,6 +238,7 @@ class GymDomain(Domain):
         actor = self._actor()
         losses = behaviour_cloning(actor, demos, epochs=int(o.bc_epochs), lr=float(o.bc_lr), seed=self.seed,
                                    progress=self.progress, **tuned_bc_kwargs(o))
+        self.save_policy(actor, name="bc", bc_epochs=int(o.bc_epochs), bc_lr=float(o.bc_lr))
         return actor, {"bc_final_loss": losses[-1], **bc_record(losses)}
 
     def sail_start(self, demos, supervised_policy):
@@ -167,6 +295,32 @@ class GymDomain(Domain):
 
         return fn
 
+    def save_policy(self, policy, *, name: str, **meta) -> None:
+        save_gym_policy(policy, os.path.join(self.run_dir, f"{name}_policy.pt"), env_id=self.env_id,
+                        seed=self.seed, **meta)
+
     # ---------------------------------------------------------- evaluation
     def evaluate(self, policy) -> dict:
         return evaluate_return(self.eval_env, policy, int(self.cfg.eval.episodes), self.eval_seed())
+
+    def evaluate_checkpoints(self) -> dict:
+        """``mode=eval``: the mean return (95% CI) of every policy file ``domain.checkpoints.<name>`` names."""
+        ck = self.opts.checkpoints
+        paths = {name: str(getattr(ck, name) or "") for name in self.policy_names}
+        given = {name: path for name, path in paths.items() if path}
+        if not given:
+            raise ConfigError("mode=eval on domain=gym needs a policy file: domain.checkpoints.sail=RUN_DIR/"
+                              f"sail_policy.pt (any of: {', '.join(self.policy_names)})")
+        n = int(self.cfg.eval.episodes)
+        results = {"domain": self.name, "mode": "eval", "env_id": self.env_id, "checkpoints": given, "policies": {}}
+        for name, path in given.items():
+            policy, _ = load_gym_policy(path, env_id=self.env_id)
+            log.info("evaluating %s (%s) on %d episodes of %s", name, path, n, self.env_id)
+            res = dict(self.evaluate(policy), eval_seed=self.eval_seed())
+            results["policies"][name] = res
+            lo, hi = res["return_ci95"]
+            print(f"{name}: return {res['return_mean']:.1f} (95% CI {lo:.1f} to {hi:.1f}, {res['episodes']} episodes)")
+        return results
+
+    def plot(self, results: dict, path: str) -> None:
+        plot_curve(results, path)
