@@ -97,7 +97,7 @@ def _torchrl_expert(module, what: str) -> Callable:
 
 
 def _policy_file_expert(path: str) -> Callable:
-    from .data import UnsafeFileError, safe_torch_load
+    from .data.demonstrations import UnsafeFileError, safe_torch_load
 
     try:
         obj = safe_torch_load(path)
@@ -216,7 +216,7 @@ def _space_value(space, value, what: str, env_id: str):
 
     arr = np.asarray(value.detach().cpu().numpy() if isinstance(value, torch.Tensor) else value)
     if isinstance(space, spaces.Discrete):
-        if arr.size != 1 or not (np.issubdtype(arr.dtype, np.integer) or np.all(np.mod(arr, 1) == 0)):
+        if arr.size != 1 or not np.issubdtype(arr.dtype, np.integer):
             raise ExpertError(f"the expert's {what} has shape {arr.shape} and dtype {arr.dtype}, but {env_id}'s "
                               f"{what} space {space} wants one integer")
         v = int(arr.reshape(-1)[0]) - int(space.start)
