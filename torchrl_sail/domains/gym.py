@@ -143,11 +143,13 @@ def plot_curve(results: dict, path: str) -> None:
     bc = pols.get("supervised")
     if bc is not None:
         ax.axhline(bc["return_mean"], color="C1", ls="--",
-                   label=f"BC: {bc['return_mean']:.1f} over {bc['episodes']} episodes")
+                   label=f"BC: {bc['return_mean']:.1f} over {bc['episodes']} episodes (band: 95% CI)")
+        if "return_ci95" in bc:
+            ax.axhspan(*bc["return_ci95"], color="C1", alpha=0.12)
     history = [h for h in results.get("history") or [] if "return_mean" in h]
     if history:
         ax.plot([h["iteration"] for h in history], [h["return_mean"] for h in history], "o-", color="C0", ms=3,
-                label=f"{algo} during training")
+                label=f"{algo} during training ({history[-1].get('episodes_evaluated', '?')} episodes a point)")
     final = pols.get(algo)
     if final is not None and algo != "supervised":
         x = history[-1]["iteration"] if history else (results.get("timings") or {}).get("iterations", 0)
@@ -291,7 +293,8 @@ class GymDomain(Domain):
         n = min(int(self.cfg.eval.episodes), TRAIN_EVAL_EPISODES)
 
         def fn(iteration: int) -> dict:
-            return {"return_mean": evaluate_return(self.eval_env, actor, n, self.seed + 10_000)["return_mean"]}
+            return {"return_mean": evaluate_return(self.eval_env, actor, n, self.seed + 10_000)["return_mean"],
+                    "episodes_evaluated": n}
 
         return fn
 
