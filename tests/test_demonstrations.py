@@ -152,6 +152,7 @@ def test_replay_buffer_dump(tmp_path):
     assert torch.equal(out["action"], demos(4)["action"])
 
 
+@pytest.mark.filterwarnings("ignore::UserWarning")  # minari asks for author and description metadata
 def test_minari_dataset(tmp_path, monkeypatch):
     minari = pytest.importorskip("minari")
     import gymnasium
