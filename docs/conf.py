@@ -74,7 +74,8 @@ API_PACKAGES = ["objectives", "updaters", "trainer", "data", "modules", "optim",
 API_MODULES = ["objectives.mlp_semi_gradient", "updaters.captured_step", "updaters.divergence", "trainer.loop",
                "trainer.rounds", "data.episodes", "data.offpolicy", "modules.discriminators",
                "modules.mlp_layout", "modules.standardize", "tabular.collector", "tabular.diagnostics",
-               "tabular.exact", "tabular.mdp", "envs.bipedal", "baselines.relent_irl"]
+               "tabular.exact", "tabular.mdp", "envs.bipedal", "baselines.relent_irl", "data.demonstrations",
+               "demos", "domains.gym", "reporting.aggregate", "reporting.figures"]
 
 
 def _elsewhere() -> dict[str, list[str]]:

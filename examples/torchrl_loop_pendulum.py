@@ -1,6 +1,6 @@
 """SAIL's two losses in a hand-written TorchRL loop on Pendulum-v1 (no SAILTrainer).
 
-    python scripts/make_gym_demos.py --env Pendulum-v1 --episodes 10 --out demos/pendulum
+    python -m torchrl_sail.demos --env Pendulum-v1 --expert torchrl_sail.demos:pendulum_swingup --episodes 10 --out demos/pendulum
     python examples/torchrl_loop_pendulum.py --demos demos/pendulum [--batches 100]
 """
 import argparse

@@ -1,6 +1,6 @@
 """SAIL's losses inside `torchrl.trainers.Trainer` on Pendulum-v1, as a TorchRL user would wire them.
 
-    python scripts/make_gym_demos.py --env Pendulum-v1 --episodes 10 --out demos/pendulum
+    python -m torchrl_sail.demos --env Pendulum-v1 --expert torchrl_sail.demos:pendulum_swingup --episodes 10 --out demos/pendulum
     python examples/torchrl_trainer_pendulum.py --demos demos/pendulum [--frames 20000]
 """
 import argparse

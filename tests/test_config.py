@@ -46,8 +46,6 @@ def test_unsupported_pair_names_the_allowed_algorithms():
         typed("domain=walker", "algo=relent_irl")
     with pytest.raises(ConfigError, match="not available on domain=gym"):
         typed("domain=gym", "algo=sail_uniform")
-    with pytest.raises(ConfigError, match=r"mode=eval is not available on domain=gym \(it has: train\)"):
-        typed("domain=gym", "algo=sail", "mode=eval")
     with pytest.raises(ConfigError, match=r"algo=sqil is not available on domain=racetrack"):
         typed("domain=racetrack", "algo=sqil")
     with pytest.raises(ConfigError, match=r"algo.reward='positive' is not one of: logit, survival"):
@@ -191,11 +189,19 @@ PAIRS = {
 }
 
 
+# gym's saved-policy options are read in eval mode: each gym pair also runs there, on the policy
+# file its own training run wrote
+GYM_EVAL = ["domain.checkpoints.bc=RUN0/bc_policy.pt"]
+for _pair, _runs in PAIRS.items():
+    if _pair[0] == "gym":
+        PAIRS[_pair] = [_runs[0] + GYM_EVAL, _runs[0] + GYM_EVAL + ["mode=eval"]]
+
+
 def _run_pair(runs, tmp_path, demos_path, extra=()):
     """Run each override list of a pair; the reads of all of its runs; the unread composed keys."""
     first = None
     for i, overrides in enumerate(runs):
-        overrides = [o.replace("DEMOS", demos_path) for o in overrides] + QUIET + list(extra)
+        overrides = [o.replace("DEMOS", demos_path).replace("RUN0", str(tmp_path / "run0")) for o in overrides] + QUIET + list(extra)
         cfg = typed(*overrides)
         if first is None:
             first = cfg

@@ -222,9 +222,8 @@ def pendulum(args, runner: Runner) -> int:
     common = ["domain=gym", f"demos.path={demos}", "eval.episodes=50", "trainer.progress=false"]
     if args.verb == "run":
         if not demos.is_dir():
-            maker = (["-m", "torchrl_sail.demos"] if (REPO / "torchrl_sail" / "demos.py").exists()
-                     else ["scripts/make_gym_demos.py"])
-            runner.python(*maker, "--env", "Pendulum-v1", "--episodes", "2", "--out", str(demos))
+            runner.python("-m", "torchrl_sail.demos", "--env", "Pendulum-v1", "--expert",
+                          "torchrl_sail.demos:pendulum_swingup", "--episodes", "2", "--out", str(demos))
         if not (root / "gail").is_dir():
             runner.sail("-m", *common, "algo=gail", f"seed={args.seeds}", f"hydra.sweep.dir={root / 'gail'}")
         # SAIL's gym defaults (policy_lr 1e-5, 200 iterations) barely move the policy here: lr 1e-3 and 512
