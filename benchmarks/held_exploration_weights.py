@@ -1,4 +1,4 @@
-"""Which importance ratio for held exploration noise? An exact tabular analogue (issue 14, part 1).
+"""Which importance ratio for held exploration noise? An exact tabular analogue of the walker's held exploration."""
 
 The walker's SAIL policy explores with Gaussian noise held for 8 frames: ``a_t = loc(s_t) + std * z``
 with ``z`` redrawn every 8 frames. Off-policy SAIL (``algo=sail_reuse``) weighs a replayed frame by

@@ -1,4 +1,4 @@
-"""GAIL (issue 13): the reward formulas, the discriminator's labels, the PPO wiring, bad input, the app."""
+"""GAIL: the reward formulas, the discriminator's labels, the PPO wiring, bad input, the app."""
 from __future__ import annotations
 
 import pytest

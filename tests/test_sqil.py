@@ -1,4 +1,4 @@
-"""SQIL (issue 13): demonstration transitions, the half-and-half batch with rewards 1 and 0, learning, state, the app."""
+"""SQIL: demonstration transitions, the half-and-half batch with rewards 1 and 0, learning, state, the app."""
 from __future__ import annotations
 
 import pytest

@@ -5,7 +5,7 @@ Usage::
     python -m torchrl_sail.verify --mdp FILE [--gamma G] [--transitions N] [--seed S] [--out OUT]
                                   [--behavior-logits-key KEY [--no-weights]]
 
-``FILE`` is a ``torch.save``d dict with ``transition [S, A, S]`` (each ``[s, a]``
+``FILE`` is a dict saved with ``torch.save``, with ``transition [S, A, S]`` (each ``[s, a]``
 row sums to 1), ``initial [S]`` and ``logits [S, A]`` (the policy), and optionally
 ``terminal [S]`` (bool: an episode ends on entering such a state and restarts
 from ``initial``; the estimate and the reference are those of that restart

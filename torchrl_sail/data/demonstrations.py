@@ -4,7 +4,7 @@ A demonstration dataset is a flat TensorDict ``[N]`` of transitions with at
 least the observation key(s) and the action; ``("next", ...)`` entries,
 ``("next", "done")`` and ``"episode"`` (episode index) are kept when present.
 It is stored as a TensorDict memory-mapped directory (``TensorDict.memmap``),
-a ``torch.save``d TensorDict / dict of tensors (``.pt``, read with
+a TensorDict or dict of tensors saved with ``torch.save`` (``.pt``, read with
 ``torch.load(weights_only=True)``: a file that holds anything else, e.g. a pickled
 callable, is refused and nothing in it runs), a TorchRL replay
 buffer dumped with ``rb.dumps(path)`` (its filled part is read), or a local
@@ -50,7 +50,7 @@ class UnsafeFileError(pickle.UnpicklingError):
 
 
 def _tensordict_safe_globals() -> list:
-    """The tensordict objects a ``torch.save``d TensorDict pickles, and nothing else.
+    """The tensordict objects that a TensorDict saved with ``torch.save`` pickles, and nothing else.
 
     ``torch.save(td)`` pickles ``_make_td(TensorDict, state)`` (a lazy stack: the same with
     ``LazyStackedTensorDict``; a locked TensorDict adds ``_LockedSchema``, a named tuple of its
@@ -82,7 +82,7 @@ def _one_line(err: BaseException) -> str:
 
 
 def safe_torch_load(path, map_location="cpu"):
-    """``torch.load(path, weights_only=True)`` that also accepts a ``torch.save``d TensorDict.
+    """``torch.load(path, weights_only=True)`` that also accepts a TensorDict saved with ``torch.save``.
 
     Tensors, plain containers (dict, list, tuple, numbers, strings) and TensorDicts load; a
     file that holds anything else (a pickled function or class, e.g. ``os.system`` or an object
