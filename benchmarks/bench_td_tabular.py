@@ -6,7 +6,7 @@ whole episodes (lengths 10..30, about 400 transitions) of racetrack-like
 dynamics (33 x 9 grid, velocities in {-2..2}^2, the paper's action-failure
 rule, position clipping at the borders, so self-loops s == s' occur), with the
 last transition of each episode linked back to the start state (the trainer's
-``first_state="wrap"``), and the keys a collector adds. gamma = 1, lr = 0.1.
+``first_state="restart"``), and the keys a collector adds. gamma = 1, lr = 0.1.
 
 Variants, alternated in one run (median of the repeats):
 
