@@ -143,17 +143,17 @@ def main() -> None:
     from tensordict import TensorDict
 
     from torchrl_sail.modules import make_mlp_grad_net
-    from torchrl_sail.objectives import SAILObjective, StateDistGradLoss
+    from torchrl_sail.objectives import SAILLoss, StateDistGradLoss
     from torchrl_sail.scores import num_parameters
     from torchrl_sail.trainer import OnPolicySource, SAILStep, SAILTrainer
-    from torchrl_sail.updaters import make_minibatch_td
+    from torchrl_sail.updaters import StateDistMean, make_minibatch_td
 
     e2e = {}
     for name, asynchronous, workers in (("trainer_e2e_local", False, 1), ("trainer_e2e_async", True, 1),
                                         ("trainer_e2e_sync2", False, 2)):
         actor = make_walker_policy(std=STD)
         f = make_mlp_grad_net(24, num_parameters(actor), (80, 80), input_norm=True)
-        td_loss, objective = StateDistGradLoss(f, actor), SAILObjective(actor, f)
+        td_loss, objective = StateDistGradLoss(f, actor), SAILLoss(actor, f, state_dist_mean=StateDistMean(f))
         demos = TensorDict({"observation": torch.randn(1000, 24), "action": torch.rand(1000, 4) * 2 - 1}, [1000])
         coll = make_walker_collector(make_exploration_policy(actor, HOLD, seed=0), 16, asynchronous=asynchronous,
                                      workers=workers, seed=0, steps_per_batch=50)

@@ -24,9 +24,10 @@ fraction of the floor it reaches (floor time per step / its time per step; 1.0 =
   ``torch.optim.RMSprop``), per minibatch;
 * ``README path``: ``StateDistGradLoss`` + ``torch.optim.RMSprop`` (default and
   ``foreach=True``) or :class:`~torchrl_sail.optim.FlatRMSprop`, per minibatch: what a
-  TorchRL user writes (the loss's default ``implementation="auto"`` runs an MLP ``f``
-  as one fused node; ``implementation='autograd'`` is the same loss through autograd,
-  the README path before it); and the same update wrapped in ``torch.compile`` (as TorchRL's sota
+  TorchRL user writes, with the loss run as one fused node for an MLP ``f``
+  (:class:`~torchrl_sail.updaters.FusedTDLoss`, what ``MinibatchTD`` does by default;
+  ``implementation='autograd'`` is the loss's own forward, plain autograd); and the
+  same update wrapped in ``torch.compile`` (as TorchRL's sota
   scripts compile theirs; compiled before the timing) where a compiler is present;
 * ``trainer: FlatMLPTD``: what the trainer runs (``make_minibatch_td``, the default for an
   MLP ``f``), called on an iteration's 1,520 transitions (95 minibatches, scores included);
@@ -58,7 +59,7 @@ from torchrl_sail.modules import GaussianMLP, make_gaussian_actor, make_mlp_grad
 from torchrl_sail.objectives import StateDistGradLoss
 from torchrl_sail.optim import FlatRMSprop
 from torchrl_sail.scores import FuncScore, GaussianMLPScore, num_parameters
-from torchrl_sail.updaters import FlatMLPTD, MinibatchTD, make_minibatch_td
+from torchrl_sail.updaters import FlatMLPTD, FusedTDLoss, MinibatchTD, make_minibatch_td
 
 OBS, ACT, STD = 24, 4, 0.1
 
@@ -127,12 +128,13 @@ class OursTD:
     def __init__(self, actor, P: int, opt_kwargs: dict, gamma: float = 1.0, optimizer=torch.optim.RMSprop,
                  compile: bool = False, implementation: str = "auto"):
         self.f = make_mlp_grad_net(OBS, P, hidden=(80, 80))
-        self.loss = StateDistGradLoss(self.f, actor, gamma=gamma, implementation=implementation)
+        self.loss = StateDistGradLoss(self.f, actor, gamma=gamma)
+        self.run = self.loss if implementation == "autograd" else FusedTDLoss(self.loss)
         self.opt = optimizer(self.loss.parameters(), lr=1e-4, **opt_kwargs)
         self._update = torch.compile(self._eager) if compile else self._eager
 
     def _eager(self, td: TensorDict) -> None:
-        out = self.loss(td)
+        out = self.run(td)
         self.opt.zero_grad(set_to_none=True)
         out["loss_state_dist_grad"].backward()
         self.opt.step()
@@ -245,11 +247,12 @@ def readme_path_weights(actor64, P: int, variants: list[tuple[type, str]], seed:
     for opt_cls, implementation in variants:
         torch.manual_seed(seed + 1)
         f = make_mlp_grad_net(OBS, P, hidden=(80, 80), input_norm=input_norm, zero_last=False).to(torch.float64)
-        loss = StateDistGradLoss(f, actor64, implementation=implementation)
+        loss = StateDistGradLoss(f, actor64)
+        run = loss if implementation == "autograd" else FusedTDLoss(loss)
         opt = opt_cls(loss.parameters(), lr=1e-4)
         for b in batches:
             opt.zero_grad()
-            loss(b)["loss_state_dist_grad"].backward()
+            run(b)["loss_state_dist_grad"].backward()
             opt.step()
         fs.append(f)
     return max((p - q).abs().max().item() for p, q in zip(*(f.parameters() for f in fs)))

@@ -7,7 +7,7 @@ dense 7426 x 37130 f, RMSprop lr 0.01 on the policy):
 * ``trainer``: the package's pieces as ``sail domain=racetrack algo=sail`` builds
   them: a ``ResumableCollector`` over the batched :class:`TabularEnv` in an
   ``OnPolicySource`` (restart link), ``SequentialTabularTD`` on
-  ``StateDistGradLoss``, ``StateDistMean``, ``SAILObjective``, ``SAILStep``, ``SAILTrainer``.
+  ``StateDistGradLoss``, ``StateDistMean``, ``SAILLoss``, ``SAILStep``, ``SAILTrainer``.
 * ``plain``: the same math in plain torch: env stepping on the model's
   successor arrays, a Python loop of row updates, the closed-form policy
   gradient, the same optimiser. No TensorDict, no TorchRL.
@@ -33,10 +33,10 @@ from tensordict import TensorDict
 from torchrl_sail.baselines import tabular_supervised_logits
 from torchrl_sail.domains.racetrack import build_racetrack, oracle_demonstrations
 from torchrl_sail.modules import make_tabular_actor, make_tabular_grad_net
-from torchrl_sail.objectives import SAILObjective, StateDistGradLoss
+from torchrl_sail.objectives import SAILLoss, StateDistGradLoss
 from torchrl_sail.tabular.collector import TabularModelCollector
 from torchrl_sail.trainer import OnPolicySource, ResumableCollector, SAILStep, SAILTrainer
-from torchrl_sail.updaters import SequentialTabularTD
+from torchrl_sail.updaters import SequentialTabularTD, StateDistMean
 
 
 class PlainSAIL:
@@ -203,7 +203,7 @@ def main():
 
     def make_trainer(collector_kind: str):
         actor, f = make_tabular_actor(S, A, logits0), make_tabular_grad_net(S, S * A)
-        objective = SAILObjective(actor, f)
+        objective = SAILLoss(actor, f, state_dist_mean=StateDistMean(f))
         td_loss = StateDistGradLoss(f, actor)
         step = SAILStep(SequentialTabularTD(td_loss, lr=0.1), objective,
                         torch.optim.RMSprop(objective.parameters(), lr=0.01), demos, grad_net=f)

@@ -5,15 +5,15 @@
 Builds the racetrack, the oracle and 100 demonstrations, starts from the
 supervised softmax table and runs Algorithm 1 with the trainer's pieces: a
 collector source, a SAILStep (per-transition tabular TD on StateDistGradLoss,
-mu, RMSprop on SAILObjective) and an evaluation hook printing the exact
+mu, RMSprop on SAILLoss) and an evaluation hook printing the exact
 expected return as it goes.
 """
 import argparse
 
 import torch
-from torchrl_sail.objectives import SAILObjective, StateDistGradLoss
+from torchrl_sail.objectives import SAILLoss, StateDistGradLoss
 from torchrl_sail.trainer import EvaluationHook, OnPolicySource, ResumableCollector, SAILStep, SAILTrainer
-from torchrl_sail.updaters import SequentialTabularTD
+from torchrl_sail.updaters import SequentialTabularTD, StateDistMean
 from torchrl_sail.baselines import tabular_supervised_logits, tabular_supervised_policy
 from torchrl_sail.envs import make_racetrack, optimal_policy
 from torchrl_sail.domains.racetrack import oracle_demonstrations
@@ -40,7 +40,7 @@ def main():
 
     actor = make_tabular_actor(S, A, tabular_supervised_logits(demos, S, A, logit_scale=10.0))
     f = make_tabular_grad_net(S, S * A)  # a dense 7426 x 37130 table (1.1 GB)
-    objective = SAILObjective(actor, f)
+    objective = SAILLoss(actor, f, state_dist_mean=StateDistMean(f))
     step = SAILStep(SequentialTabularTD(StateDistGradLoss(f, actor, gamma=1.0), lr=0.1), objective,
                     torch.optim.RMSprop(objective.parameters(), lr=0.01), demos, grad_net=f)
     env = track.make_env(num_envs=20, seed=args.seed)

@@ -22,9 +22,10 @@ from torchrl_sail.domains.walker import (evaluate_failure_rate, gaussian_mlp, lo
                                          make_exploration_policy, make_walker_policy)
 from torchrl_sail.envs.bipedal import make_walker_env
 from torchrl_sail.modules import make_mlp_grad_net
-from torchrl_sail.objectives import SAILObjective, StateDistGradLoss
+from torchrl_sail.objectives import SAILLoss, StateDistGradLoss
 from torchrl_sail.optim import FlatRMSprop
 from torchrl_sail.scores import num_parameters
+from torchrl_sail.updaters import StateDistMean
 
 
 def main():
@@ -54,7 +55,7 @@ def main():
     norm = gaussian_mlp(actor).input_norm                       # f sees the inputs standardised like the policy
     f.module[0].set_(norm.loc, norm.scale)
     td_loss = StateDistGradLoss(f, actor, gamma=1.0)            # eq. 5, a pure TorchRL loss
-    objective = SAILObjective(actor, f)                         # likelihood + state term + prior
+    objective = SAILLoss(actor, f, state_dist_mean=StateDistMean(f))  # likelihood + state term + prior
     f_opt = FlatRMSprop(td_loss.parameters(), lr=1e-4)         # torch.optim.RMSprop's update on one flat buffer
     pi_opt = torch.optim.RMSprop(objective.parameters(), lr=1e-6)
 
@@ -87,7 +88,7 @@ def main():
             states.append(batch.select("observation").reshape(-1))
         episodes += ended
         with timeit("mu"):                                      # line 6
-            objective.update_mu(torch.cat(states))
+            objective.state_dist_mean.update(torch.cat(states))
         if episodes >= args.policy_start_episodes:              # line 7, after the first episodes
             with timeit("policy"):
                 losses = objective(demos)

@@ -9,12 +9,13 @@ import torch
 from torchrl.collectors import Collector
 from tqdm import tqdm
 
-from torchrl_sail import SAILObjective, StateDistGradLoss, load_demonstrations, make_gaussian_actor, make_mlp_grad_net
+from torchrl_sail import SAILLoss, StateDistGradLoss, load_demonstrations, make_gaussian_actor, make_mlp_grad_net
 from torchrl_sail.baselines import behaviour_cloning
 from torchrl_sail.data import RestartLinker
 from torchrl_sail.envs import make_gym_env
 from torchrl_sail.domains.gym import evaluate_return
 from torchrl_sail.scores import num_parameters
+from torchrl_sail.updaters import StateDistMean
 
 
 def main():
@@ -30,7 +31,7 @@ def main():
     behaviour_cloning(actor, demos, epochs=300)
     f = make_mlp_grad_net(3, num_parameters(actor), hidden=(64, 64))
     td_loss = StateDistGradLoss(f, actor, gamma=1.0)
-    objective = SAILObjective(actor, f)
+    objective = SAILLoss(actor, f, state_dist_mean=StateDistMean(f))
     f_opt = torch.optim.RMSprop(td_loss.parameters(), lr=1e-4)
     pi_opt = torch.optim.RMSprop(objective.parameters(), lr=1e-5)
     linker = RestartLinker()  # the restart chain at episode ends (Pendulum only truncates, so a no-op here)
@@ -43,7 +44,7 @@ def main():
             f_opt.zero_grad()
             loss.backward()
             f_opt.step()
-        objective.update_mu(batch.reshape(-1))
+        objective.state_dist_mean.update(batch.reshape(-1))
         losses = objective(demos)
         total = sum(v for k, v in losses.items() if k.startswith("loss_"))
         pi_opt.zero_grad()

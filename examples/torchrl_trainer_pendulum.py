@@ -9,14 +9,14 @@ import torch
 from torchrl.collectors import Collector
 from torchrl.trainers import Trainer
 
-from torchrl_sail import SAILObjective, StateDistGradLoss, load_demonstrations, make_gaussian_actor, make_mlp_grad_net
+from torchrl_sail import SAILLoss, StateDistGradLoss, load_demonstrations, make_gaussian_actor, make_mlp_grad_net
 from torchrl_sail.baselines import behaviour_cloning
 from torchrl_sail.envs import make_gym_env
 from torchrl_sail.domains.gym import evaluate_return
 from torchrl_sail.integrations import SAILOptimizationStepper
 from torchrl_sail.scores import num_parameters
 from torchrl_sail.trainer import SAILStep
-from torchrl_sail.updaters import MinibatchTD
+from torchrl_sail.updaters import MinibatchTD, StateDistMean
 
 
 def main():
@@ -32,7 +32,7 @@ def main():
     behaviour_cloning(actor, demos, epochs=300)  # Algorithm 1, line 2
     f = make_mlp_grad_net(3, num_parameters(actor), hidden=(64, 64))
     td_loss = StateDistGradLoss(f, actor, gamma=1.0)
-    objective = SAILObjective(actor, f)
+    objective = SAILLoss(actor, f, state_dist_mean=StateDistMean(f))
     pi_opt = torch.optim.RMSprop(objective.parameters(), lr=1e-5)
     td = MinibatchTD(td_loss, torch.optim.RMSprop(td_loss.parameters(), lr=1e-4), minibatch=16)
     stepper = SAILOptimizationStepper(SAILStep(td, objective, pi_opt, demos, grad_net=f, demo_batch_size=128))

@@ -13,7 +13,7 @@ State Aware Imitation Learning (Schroecker & Isbell, 2017), Algorithm 1::
 
 written to do, number for number, what the package's collector-driven trainer does
 on the racetrack (``torchrl_sail`` SAILTrainer with a TabularEnv, a TorchRL Collector,
-the restart link, per-transition TD on a dense table and RMSprop on SAILObjective).
+the restart link, per-transition TD on a dense table and RMSprop on SAILLoss).
 Started from the same logits with the same seeds it reaches the same policy, so the
 tests compare the package against it. Read it top to bottom against the paper.
 

@@ -3,7 +3,7 @@
 a. Restart-linked per-transition TD on an EPISODIC MDP (package: TabularEnv, a TorchRL
    Collector, RestartLinker, SequentialTabularTD) converges to grad log d^pi of the
    restart chain (terminal -> initial); without the link it does not.
-b. With f = the exact grad log d^pi (plus any constant), SAILObjective's state term is the
+b. With f = the exact grad log d^pi (plus any constant), SAILLoss's state term is the
    gradient of the demonstrated states' log-likelihood, mean_D log d^pi(s).
 c. A short SAIL run from a supervised start raises sum_D log d^pi(s).
 """
@@ -14,7 +14,7 @@ from torchrl.collectors import Collector
 
 from torchrl_sail.data import RestartLinker
 from torchrl_sail.modules import make_tabular_actor, make_tabular_grad_net
-from torchrl_sail.objectives import SAILObjective, StateDistGradLoss
+from torchrl_sail.objectives import SAILLoss, StateDistGradLoss
 from torchrl_sail.tabular import (
     TabularEnv,
     TabularMDP,
@@ -121,7 +121,7 @@ def test_state_term_is_the_gradient_of_the_demo_state_log_likelihood():
     mu = StateDistMean(f).double()
     mu.update(TensorDict({"observation": torch.arange(S)}, [S]), weights=d)  # mu = E_{d^pi}[f]
     assert torch.allclose(mu.mu, shift, atol=1e-6)
-    objective = SAILObjective(actor, f, state_dist_mean=mu, state_coef=1.0)
+    objective = SAILLoss(actor, f, state_dist_mean=mu, state_coef=1.0)
 
     ds = torch.tensor([0, 2, 2, 5, 1, 2, 4])  # repeated states count with their multiplicity
     da = torch.tensor([1, 0, 0, 2, 1, 1, 0])

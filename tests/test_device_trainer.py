@@ -5,7 +5,7 @@ from tensordict import TensorDict
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from torchrl_sail.modules import make_gaussian_actor, make_mlp_grad_net
-from torchrl_sail.objectives import SAILObjective, StateDistGradLoss
+from torchrl_sail.objectives import SAILLoss, StateDistGradLoss
 from torchrl_sail.scores import num_parameters
 from torchrl_sail.trainer import OnPolicySource, SAILStep, SAILTrainer
 from torchrl_sail.updaters import MinibatchTD, StateDistMean
@@ -53,7 +53,7 @@ def run_on(device: str | None, seed: int = 0):
     f = make_mlp_grad_net(3, num_parameters(actor), hidden=(16,), zero_last=False, **kw)
     td_loss = StateDistGradLoss(f, actor)
     mu = StateDistMean(f)
-    objective = SAILObjective(actor, f, state_dist_mean=mu, prior_weight=1e-3)
+    objective = SAILLoss(actor, f, state_dist_mean=mu, prior_weight=1e-3)
     demos = TensorDict({"observation": torch.randn(10, 3), "action": torch.rand(10, 2) - 0.5}, [10])
     demos = demos if device is None else demos.to(dev)
     step = SAILStep(MinibatchTD(td_loss, torch.optim.RMSprop(td_loss.parameters(), lr=1e-3), minibatch=16),
@@ -99,7 +99,7 @@ def run_reuse_on(device: str, seed: int = 0):
     weigher = OffPolicyWeights(actor, truncation=2.0, trace_clip=2.0)  # the policy moves fast here (lr 1e-3)
     td_loss.set_keys(weight=weigher.out_key)
     mu = StateDistMean(f)
-    objective = SAILObjective(actor, f, state_dist_mean=mu, prior_weight=1e-3)
+    objective = SAILLoss(actor, f, state_dist_mean=mu, prior_weight=1e-3)
     demos = TensorDict({"observation": torch.randn(10, 3), "action": torch.rand(10, 2) - 0.5}, [10]).to(dev)
     step = SAILStep(MinibatchTD(td_loss, torch.optim.RMSprop(td_loss.parameters(), lr=1e-3), minibatch=16),
                     objective, torch.optim.RMSprop(objective.parameters(), lr=1e-3), demos, grad_net=f,

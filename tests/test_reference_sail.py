@@ -3,7 +3,7 @@
 * the reference's pieces on hand-checked inputs (one TD step, the restart link);
 * its TD part alone converges to the exact ``grad log d^pi`` (``grad_log_stationary``);
 * THE ORACLE: the package's trainer (TabularEnv + ResumableCollector, OnPolicySource,
-  SequentialTabularTD, StateDistMean, SAILObjective, RMSprop) and the reference, started
+  SequentialTabularTD, StateDistMean, SAILLoss, RMSprop) and the reference, started
   from the same logits with the same seeds, end with the same policy, f and mu.
 """
 import pytest
@@ -22,7 +22,7 @@ from torchrl.envs import StepCounter, TransformedEnv
 
 from torchrl_sail.data import RestartLinker
 from torchrl_sail.modules import make_tabular_actor, make_tabular_grad_net
-from torchrl_sail.objectives import SAILObjective, StateDistGradLoss
+from torchrl_sail.objectives import SAILLoss, StateDistGradLoss
 from torchrl_sail.tabular import TabularEnv, TabularMDP, grad_log_stationary, random_mdp
 from torchrl_sail.trainer import OnPolicySource, ResumableCollector, SAILStep, SAILTrainer
 from torchrl_sail.updaters import SequentialTabularTD, StateDistMean
@@ -151,7 +151,7 @@ def package_run(mdp, logits0, demos, *, num_envs, steps, episodes, iterations, m
     actor = make_tabular_actor(S, A, logits0)
     f = make_tabular_grad_net(S, S * A)
     mu = StateDistMean(f)
-    objective = SAILObjective(actor, f, state_dist_mean=mu, prior_weight=prior_weight)
+    objective = SAILLoss(actor, f, state_dist_mean=mu, prior_weight=prior_weight)
     td = SequentialTabularTD(StateDistGradLoss(f, actor), lr=td_lr, lr_decay=td_lr_decay)
     step = SAILStep(td, objective, torch.optim.RMSprop(objective.parameters(), lr=policy_lr), demos, grad_net=f)
     env = TabularEnv(mdp, num_envs, seed=env_seed)

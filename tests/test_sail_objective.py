@@ -1,4 +1,4 @@
-"""SAILObjective: its gradient is Algorithm 1, line 7, computed by hand."""
+"""SAILLoss: its gradient is Algorithm 1, line 7, computed by hand."""
 from __future__ import annotations
 
 import pytest
@@ -8,7 +8,7 @@ from torch.nn.utils import parameters_to_vector
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from torchrl_sail.modules import make_gaussian_actor, make_mlp_grad_net, make_tabular_actor, make_tabular_grad_net
-from torchrl_sail.objectives import SAILObjective
+from torchrl_sail.objectives import SAILLoss
 from torchrl_sail.updaters import StateDistMean
 from torchrl_sail.scores import make_score_function
 
@@ -22,14 +22,15 @@ def total_grad(objective, td):
     return torch.cat([g.reshape(-1) for g in grads]), losses
 
 
-def tabular_setup(S=5, A=3, *, state_coef=0.7, prior_weight=0.05, **kw):
+def tabular_setup(S=5, A=3, *, state_coef=0.7, prior_weight=0.05, mu_mode="batch", mu_decay=0.99):
     gen = torch.Generator().manual_seed(0)
     logits = torch.randn(S, A, generator=gen)
     actor = make_tabular_actor(S, A, logits)
     f = make_tabular_grad_net(S, S * A)
     with torch.no_grad():
         f.module.table.copy_(torch.randn(S, S * A, generator=gen))
-    objective = SAILObjective(actor, f, state_coef=state_coef, prior_weight=prior_weight, **kw)
+    mu = StateDistMean(f, mode=mu_mode, decay=mu_decay)
+    objective = SAILLoss(actor, f, state_dist_mean=mu, state_coef=state_coef, prior_weight=prior_weight)
     demos = TensorDict(
         {"observation": torch.tensor([0, 1, 1, 3, 4, 0]), "action": torch.tensor([2, 0, 1, 1, 0, 2])}, [6]
     )
@@ -41,7 +42,7 @@ def test_tabular_gradient_by_hand():
     c, pw = 0.7, 0.05
     actor, f, objective, demos, sampled, logits = tabular_setup(state_coef=c, prior_weight=pw)
     table = f.module.table.detach()
-    mu = objective.update_mu(sampled)
+    mu = objective.state_dist_mean.update(sampled)
     torch.testing.assert_close(mu, table[sampled["observation"]].mean(0))
     grad, losses = total_grad(objective, demos)
     # hand-written softmax score: e_s (x) (e_a - pi(.|s))
@@ -71,13 +72,13 @@ def test_gaussian_gradient_by_hand_with_mlp_f():
     actor = make_gaussian_actor(obs_dim, act_dim, (6,), std=0.4, learn_std=True)
     P = sum(p.numel() for p in actor.parameters())
     f = make_mlp_grad_net(obs_dim, P, (16,), zero_last=False)
-    objective = SAILObjective(actor, f, state_coef=c, prior_weight=pw)
+    objective = SAILLoss(actor, f, state_dist_mean=StateDistMean(f), state_coef=c, prior_weight=pw)
     gen = torch.Generator().manual_seed(1)
     with set_exploration_type(ExplorationType.RANDOM), torch.no_grad():
         demos = actor(TensorDict({"observation": torch.randn(10, obs_dim, generator=gen)}, [10]))
     demos = demos.select("observation", "action")
     sampled = TensorDict({"observation": torch.randn(15, obs_dim, generator=gen)}, [15])
-    mu = objective.update_mu(sampled)
+    mu = objective.state_dist_mean.update(sampled)
     with torch.no_grad():
         f_sampled = f(sampled.clone())["state_dist_grad"]
         f_demo = f(demos.clone())["state_dist_grad"]
@@ -97,7 +98,7 @@ def test_gaussian_gradient_by_hand_with_mlp_f():
 
 def test_descent_on_objective_raises_demo_likelihood():
     actor, f, objective, demos, sampled, _ = tabular_setup(state_coef=0.0, prior_weight=0.0)
-    objective.update_mu(sampled)
+    objective.state_dist_mean.update(sampled)
     opt = torch.optim.SGD(objective.parameters(), lr=0.5)
     before = objective(demos)["loss_likelihood"].item()
     for _ in range(20):
@@ -122,11 +123,11 @@ def test_update_mu_batch_and_ema():
     m2 = table[other["observation"]].mean(0)
     assert not batch_obj.state_dist_mean.is_set
     for obj in (batch_obj, ema_obj):
-        torch.testing.assert_close(obj.update_mu(sampled), m1)  # the first call copies
+        torch.testing.assert_close(obj.state_dist_mean.update(sampled), m1)  # the first call copies
         assert obj.state_dist_mean.is_set
-    torch.testing.assert_close(batch_obj.update_mu(other), m2)
-    torch.testing.assert_close(ema_obj.update_mu(other), 0.9 * m1 + 0.1 * m2)
-    torch.testing.assert_close(ema_obj.update_mu(other), 0.81 * m1 + 0.19 * m2)
+    torch.testing.assert_close(batch_obj.state_dist_mean.update(other), m2)
+    torch.testing.assert_close(ema_obj.state_dist_mean.update(other), 0.9 * m1 + 0.1 * m2)
+    torch.testing.assert_close(ema_obj.state_dist_mean.update(other), 0.81 * m1 + 0.19 * m2)
     # mu lives in its estimator's state dict (checkpointing), and a restored estimator is set
     state = ema_obj.state_dist_mean.state_dict()
     assert sorted(state) == ["initialized", "mu"]
@@ -136,36 +137,39 @@ def test_update_mu_batch_and_ema():
     torch.testing.assert_close(fresh.mu, ema_obj.mu)
 
 
-def test_forward_before_mu_raises():
-    _, _, objective, demos, _, _ = tabular_setup()
-    with pytest.raises(RuntimeError, match="mu is not set"):
-        objective(demos)
+def test_forward_before_mu_reads_zero():
+    """A fresh loss is self-contained: mu is zero until a StateDistMean (or the input) sets it."""
+    actor, f, objective, demos, _, logits = tabular_setup(state_coef=1.0)
+    assert not objective.state_dist_mean.is_set
+    mean_f = f.module.table.detach()[demos["observation"]].mean(0)
+    torch.testing.assert_close(objective(demos)["loss_state"], -(mean_f * logits.reshape(-1)).sum())
 
 
 def test_empty_demonstrations_raise():
     _, _, objective, demos, sampled, _ = tabular_setup()
-    objective.update_mu(sampled)
+    objective.state_dist_mean.update(sampled)
     with pytest.raises(ValueError, match="empty"):
         objective(demos[:0])
     with pytest.raises(ValueError, match="zero states"):
-        objective.update_mu(sampled[:0])
+        objective.state_dist_mean.update(sampled[:0])
 
 
 def test_bad_arguments_and_inputs():
     actor = make_tabular_actor(3, 2)
     f = make_tabular_grad_net(3, 6)
-    with pytest.raises(ValueError, match="mu_mode"):
-        SAILObjective(actor, f, mu_mode="mean")
-    with pytest.raises(ValueError, match="mu_decay"):
-        SAILObjective(actor, f, mu_mode="ema", mu_decay=1.0)
+    with pytest.raises(ValueError, match="mode"):
+        StateDistMean(f, mode="mean")
+    with pytest.raises(ValueError, match="decay"):
+        StateDistMean(f, mode="ema", decay=1.0)
+    with pytest.raises(ValueError, match="reduction"):
+        SAILLoss(actor, f, reduction="max")
     g_actor = make_gaussian_actor(3, 2, (4,))
     P = sum(p.numel() for p in g_actor.parameters())
-    obj = SAILObjective(g_actor, make_mlp_grad_net(3, P + 2, (4,)))
-    with pytest.raises(ValueError, match=rf"{P + 2} entries.*\|theta\| = {P}"):
-        obj.update_mu(TensorDict({"observation": torch.randn(4, 3)}, [4]))
-    obj = SAILObjective(g_actor, make_mlp_grad_net(3, P, (4,)))
-    obj.update_mu(TensorDict({"observation": torch.randn(4, 3)}, [4]))
     demos = TensorDict({"observation": torch.randn(4, 3), "action": torch.randn(4, 2)}, [4])
+    obj = SAILLoss(g_actor, make_mlp_grad_net(3, P + 2, (4,)))
+    with pytest.raises(ValueError, match=rf"{P + 2} entries.*\|theta\| = {P}"):
+        obj(demos)
+    obj = SAILLoss(g_actor, make_mlp_grad_net(3, P, (4,)))
     with pytest.raises(KeyError) as excinfo:
         obj(demos.exclude("action"))
     assert "'action'" in excinfo.value.args[0]
@@ -180,7 +184,7 @@ def test_parameters_are_only_the_policy(kind):
     else:
         actor = make_gaussian_actor(3, 2, (5,), learn_std=True)
         f = make_mlp_grad_net(3, sum(p.numel() for p in actor.parameters()), (4,))
-    objective = SAILObjective(actor, f)
+    objective = SAILLoss(actor, f)
     assert [id(p) for p in objective.parameters()] == [id(p) for p in actor.parameters()]
     f_ids = {id(p) for p in f.parameters()}
     assert not f_ids & {id(p) for p in objective.parameters()}
@@ -191,7 +195,7 @@ def test_parameters_are_only_the_policy(kind):
 def test_forward_is_pure():
     """forward reads mu and the parameters and writes nothing: same inputs, same outputs, same state."""
     actor, f, objective, demos, sampled, _ = tabular_setup(state_coef=0.7, prior_weight=0.05)
-    objective.update_mu(sampled)
+    objective.state_dist_mean.update(sampled)
     before = {k: v.clone() for k, v in objective.state_dict().items()}
     mu_before = objective.state_dist_mean.state_dict()["mu"].clone()
     table_before = f.module.table.detach().clone()
@@ -210,18 +214,18 @@ def test_forward_is_pure():
 def test_shared_state_dist_mean_is_read_not_copied():
     actor, f, _, demos, sampled, _ = tabular_setup()
     mu = StateDistMean(f)
-    objective = SAILObjective(actor, f, state_dist_mean=mu)
+    objective = SAILLoss(actor, f, state_dist_mean=mu)
     mu.update(sampled)
     torch.testing.assert_close(objective.mu, mu.mu)
     mu.update(sampled[:3])  # a later refresh is seen by the next forward
     torch.testing.assert_close(objective.mu, f.module.table.detach()[sampled["observation"][:3]].mean(0))
     with pytest.raises(ValueError, match="entries"):
-        SAILObjective(actor, f, state_dist_mean=StateDistMean(f, num_params=3))
+        SAILLoss(actor, f, state_dist_mean=StateDistMean(f, num_params=3))
 
 
 def test_batched_demonstrations_are_flattened():
     actor, f, objective, demos, sampled, _ = tabular_setup()
-    objective.update_mu(sampled)
+    objective.state_dist_mean.update(sampled)
     g_flat, _ = total_grad(objective, demos)
     g_2d, _ = total_grad(objective, demos.reshape(2, 3))
     torch.testing.assert_close(g_2d, g_flat)

@@ -9,7 +9,7 @@ import torch
 from tensordict import TensorDict
 
 from torchrl_sail.modules import make_tabular_actor, make_tabular_grad_net
-from torchrl_sail.objectives import SAILObjective, StateDistGradLoss
+from torchrl_sail.objectives import SAILLoss, StateDistGradLoss
 from torchrl_sail.trainer import AveragedStateDistMean, GroupedSource, SAILStep, SplitHalfSAILStep, Transitions
 from torchrl_sail.updaters import SequentialTabularTD, StateDistMean
 
@@ -30,7 +30,7 @@ def _split_step(rows_a, rows_b, shrink=True, lr=0.01):
     (fa, tda, mua), (fb, tdb, mub) = _half(actor), _half(actor)
     fa.module.table.data.copy_(rows_a)
     fb.module.table.data.copy_(rows_b)
-    objective = SAILObjective(actor, fa, state_dist_mean=AveragedStateDistMean([mua, mub]))
+    objective = SAILLoss(actor, fa, state_dist_mean=AveragedStateDistMean([mua, mub]))
     opt = torch.optim.RMSprop(objective.parameters(), lr=lr)
     state_opt = torch.optim.RMSprop(objective.parameters(), lr=lr) if shrink else None
     step = SplitHalfSAILStep([tda, tdb], objective, opt, _demos(), grad_nets=[fa, fb], state_optimizer=state_opt,
@@ -73,7 +73,7 @@ def test_average_mode_with_agreeing_halves_is_plain_sail():
     f2.module.table.data.copy_(rows)
     mu2 = StateDistMean(f2)
     mu2.update(TensorDict({"observation": torch.tensor([3, 3])}, [2]))
-    obj2 = SAILObjective(actor2, f2, state_dist_mean=mu2)
+    obj2 = SAILLoss(actor2, f2, state_dist_mean=mu2)
     plain = SAILStep(SequentialTabularTD(StateDistGradLoss(f2, actor2), lr=0.1), obj2,
                      torch.optim.RMSprop(obj2.parameters(), lr=0.01), _demos(), grad_net=f2)
     plain.policy_step()
@@ -136,7 +136,7 @@ def test_split_half_step_routes_parts_and_restores_its_state():
     assert other_state_opt.state_dict()["param_groups"] == step.state_optimizer.state_dict()["param_groups"]
     with pytest.raises(ValueError, match="AveragedStateDistMean"):
         f, td, mu = _half(actor)
-        SplitHalfSAILStep([td, td], SAILObjective(actor, f, state_dist_mean=mu),
+        SplitHalfSAILStep([td, td], SAILLoss(actor, f, state_dist_mean=mu),
                           torch.optim.RMSprop(actor.parameters()), _demos(), grad_nets=[f, f])
     with pytest.raises(TypeError, match="each StateDistMean"):
         step.state_dist_mean.update(t)

@@ -12,7 +12,7 @@ from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from torchrl_sail.modules import make_gaussian_actor, make_mlp_grad_net, make_tabular_actor, make_tabular_grad_net
 from torchrl_sail.objectives import StateDistGradLoss
-from torchrl_sail.updaters import MinibatchTD, SequentialTabularTD, TDDivergenceError
+from torchrl_sail.updaters import FusedTDLoss, MinibatchTD, SequentialTabularTD, TDDivergenceError
 from torchrl_sail.scores import make_score_function
 from torchrl_sail.tabular import grad_log_stationary, random_mdp, td_fixed_point
 from torchrl_sail.verify import estimate_state_dist_grad
@@ -305,10 +305,10 @@ def test_mlp_f_with_gaussian_actor_learns():
     assert all(p.grad is None for p in actor.parameters())
 
 
-# ------------------------------------------------------------ the fused MLP path
+# ------------------------------------------------------------ the fused MLP path (in the updaters)
 def fused_and_autograd(actor, obs_dim, *, gamma=1.0, reduction="mean", hidden=(7, 5), activation=None,
                        input_norm=True, keys=None, seed=3):
-    """Two StateDistGradLoss on copies of one random float64 MLP f: implementation 'fused' and 'autograd'."""
+    """Two StateDistGradLoss on copies of one random float64 MLP f: one run by FusedTDLoss, one plain."""
     torch.manual_seed(seed)
     P = sum(p.numel() for p in actor.parameters())
     f = make_mlp_grad_net(obs_dim, P, hidden, input_norm=input_norm, zero_last=False).to(torch.float64)
@@ -320,11 +320,11 @@ def fused_and_autograd(actor, obs_dim, *, gamma=1.0, reduction="mean", hidden=(7
             if isinstance(layer, nn.ReLU):
                 mlp[i] = activation()
     losses = []
-    for impl in ("fused", "autograd"):
-        loss = StateDistGradLoss(copy.deepcopy(f), actor, gamma=gamma, reduction=reduction, implementation=impl)
+    for fused in (True, False):
+        loss = StateDistGradLoss(copy.deepcopy(f), actor, gamma=gamma, reduction=reduction)
         if keys:
             loss.set_keys(**keys)
-        losses.append(loss)
+        losses.append(FusedTDLoss(loss) if fused else loss)
     return losses
 
 
@@ -332,7 +332,7 @@ def loss_and_grads(loss, td):
     out = loss(td)
     value = out["loss_state_dist_grad"]
     value.sum().backward()  # reduction="none" gives one loss per transition
-    grads = [None if p.grad is None else p.grad.clone() for p in loss.parameters()]
+    grads = [None if p.grad is None else p.grad.clone() for p in getattr(loss, "td_loss", loss).parameters()]
     return value.detach(), out["td_error"], grads
 
 
@@ -348,7 +348,7 @@ def test_fused_mlp_path_equals_autograd_at_float64(gamma, reduction, activation,
     keys = {"weight": "w", "mask": "valid"} if weighted_masked else None
     fused, ref = fused_and_autograd(actor, obs_dim, gamma=gamma, reduction=reduction, activation=activation,
                                     input_norm=input_norm, keys=keys)
-    assert fused.semi_gradient is not None and ref.semi_gradient is None
+    assert isinstance(fused, FusedTDLoss) and isinstance(ref, StateDistGradLoss)
     td = gaussian_transitions(actor.float(), 12, obs_dim).to(torch.float64).reshape(3, 4)  # batch dims too
     actor.double()
     gen = torch.Generator().manual_seed(1)
@@ -368,7 +368,7 @@ def test_fused_path_frozen_layer_and_grad_requiring_states():
     obs_dim = 3
     actor = make_gaussian_actor(obs_dim, 2, (4,), std=0.4).to(torch.float64)
     fused, ref = fused_and_autograd(actor, obs_dim, input_norm=False)
-    for loss in (fused, ref):  # freeze the first layer: it gets no gradient, the others theirs
+    for loss in (fused.td_loss, ref):  # freeze the first layer: it gets no gradient, the others theirs
         loss.grad_net.module[0].weight.requires_grad_(False)
     td = gaussian_transitions(actor.float(), 6, obs_dim).to(torch.float64)
     actor.double()
@@ -386,32 +386,37 @@ def test_fused_path_frozen_layer_and_grad_requiring_states():
 def test_fused_path_follows_the_parameters_when_the_loss_moves():
     obs_dim = 3
     actor = make_gaussian_actor(obs_dim, 2, (4,), std=0.4)
-    fused = StateDistGradLoss(make_mlp_grad_net(obs_dim, 26, (5,), zero_last=False), actor)
-    ref = StateDistGradLoss(make_mlp_grad_net(obs_dim, 26, (5,), zero_last=False), actor, implementation="autograd")
-    ref.load_state_dict(fused.state_dict())
+    loss = StateDistGradLoss(make_mlp_grad_net(obs_dim, 26, (5,), zero_last=False), actor)
+    fused = FusedTDLoss(loss)
+    ref = StateDistGradLoss(make_mlp_grad_net(obs_dim, 26, (5,), zero_last=False), actor)
+    ref.load_state_dict(loss.state_dict())
     td = gaussian_transitions(actor, 6, obs_dim).to(torch.float64)
-    actor.double()
-    fused.double()
+    loss.double()  # moves the shared actor too
     ref.double()
     with torch.no_grad():  # new weights through the state dict: the fused path reads the loss's current ones
-        fused.load_state_dict({k: v * 1.5 for k, v in fused.state_dict().items()})
-        ref.load_state_dict(fused.state_dict())
+        loss.load_state_dict({k: v * 1.5 if k.startswith("grad_net") else v for k, v in loss.state_dict().items()})
+        ref.load_state_dict(loss.state_dict())
     torch.testing.assert_close(fused(td)["loss_state_dist_grad"], ref(td)["loss_state_dist_grad"], rtol=1e-12, atol=0)
 
 
 def test_implementation_option_errors():
     actor = make_gaussian_actor(3, 2, (4,))
     P = sum(p.numel() for p in actor.parameters())
+    loss = StateDistGradLoss(make_mlp_grad_net(3, P, (8,)), actor)
+    opt = torch.optim.SGD(loss.parameters(), lr=0.1)
     with pytest.raises(ValueError, match="implementation must be 'auto', 'fused' or 'autograd', got 'fast'"):
-        StateDistGradLoss(make_mlp_grad_net(3, P, (8,)), actor, implementation="fast")
-    odd = TensorDictModule(nn.Sequential(nn.Linear(3, 8), nn.LayerNorm(8), nn.ReLU(), nn.Linear(8, P)),
-                           in_keys=["observation"], out_keys=["state_dist_grad"])
+        MinibatchTD(loss, opt, implementation="fast")
+    assert isinstance(MinibatchTD(loss, opt).fused, FusedTDLoss)  # auto: fused for a plain MLP
+    assert MinibatchTD(loss, opt, implementation="autograd").fused is None
+    odd = StateDistGradLoss(TensorDictModule(nn.Sequential(nn.Linear(3, 8), nn.LayerNorm(8), nn.ReLU(),
+                                                           nn.Linear(8, P)),
+                                             in_keys=["observation"], out_keys=["state_dist_grad"]), actor)
     with pytest.raises(TypeError, match="implementation='fused'.*LayerNorm is not supported"):
-        StateDistGradLoss(odd, actor, implementation="fused")
-    assert StateDistGradLoss(odd, actor).semi_gradient is None  # auto: autograd for it
+        MinibatchTD(odd, opt, implementation="fused")
+    assert MinibatchTD(odd, opt).fused is None  # auto: autograd for it
     t_actor = make_tabular_actor(4, 2)
     with pytest.raises(TypeError, match="TabularGradNet is not supported"):
-        StateDistGradLoss(make_tabular_grad_net(4, 8), t_actor, implementation="fused")
+        FusedTDLoss(StateDistGradLoss(make_tabular_grad_net(4, 8), t_actor))
 
 
 # ------------------------------------------------------------ errors
@@ -430,10 +435,10 @@ def test_output_size_mismatch_at_forward():
     P = sum(p.numel() for p in actor.parameters())
     # an nn.Sequential has no out_features: the fused path reads its last weight at construction ...
     f = TensorDictModule(nn.Sequential(nn.Linear(3, P - 1)), in_keys=["observation"], out_keys=["state_dist_grad"])
+    loss = StateDistGradLoss(f, actor)
     with pytest.raises(ValueError, match=rf"outputs {P - 1} entries.*\|theta\| = {P}"):
-        StateDistGradLoss(f, actor)
-    # ... and on autograd only forward can tell
-    loss = StateDistGradLoss(f, actor, implementation="autograd")
+        FusedTDLoss(loss)
+    # ... and the loss's forward tells
     td = gaussian_transitions(actor, 5, 3)
     with pytest.raises(ValueError, match=rf"output has {P - 1} entries.*\|theta\| = {P}"):
         loss(td)

@@ -4,11 +4,11 @@ from tensordict import TensorDict
 from torchrl.collectors import Collector
 from torchrl.envs import GymEnv
 
-from torchrl_sail import SAILObjective, StateDistGradLoss, make_gaussian_actor, make_mlp_grad_net
+from torchrl_sail import SAILLoss, StateDistGradLoss, make_gaussian_actor, make_mlp_grad_net
 from torchrl_sail.integrations import SAILOptimizationStepper
 from torchrl_sail.scores import num_parameters
 from torchrl_sail.trainer import SAILStep
-from torchrl_sail.updaters import MinibatchTD
+from torchrl_sail.updaters import MinibatchTD, StateDistMean
 
 
 def pendulum_setup(seed=0):
@@ -19,7 +19,7 @@ def pendulum_setup(seed=0):
     f = make_mlp_grad_net(3, num_parameters(actor), hidden=(16, 16), zero_last=False)
     demos = TensorDict({"observation": torch.randn(32, 3), "action": torch.randn(32, 1).clamp(-2, 2)}, [32])
     td_loss = StateDistGradLoss(f, actor, gamma=0.9)
-    objective = SAILObjective(actor, f, prior_weight=1e-3)
+    objective = SAILLoss(actor, f, state_dist_mean=StateDistMean(f), prior_weight=1e-3)
     return env, actor, f, demos, td_loss, objective
 
 
@@ -61,7 +61,7 @@ def test_losses_in_a_hand_written_torchrl_loop():
     collector = Collector(env, actor, frames_per_batch=64, total_frames=64 * 6)
     td_opt = torch.optim.Adam(td_loss.parameters(), lr=3e-3)
     pi_opt = torch.optim.Adam(objective.parameters(), lr=1e-3)
-    objective.update_mu(demos)
+    objective.state_dist_mean.update(demos)
     nll_start = float(objective(demos)["loss_likelihood"].detach())
     drops = []
     f0 = [p.detach().clone() for p in f.parameters()]
@@ -75,7 +75,7 @@ def test_losses_in_a_hand_written_torchrl_loop():
             td_opt.step()
             epoch_losses.append(float(out["loss_state_dist_grad"].detach()))
         drops.append(epoch_losses)
-        objective.update_mu(flat)
+        objective.state_dist_mean.update(flat)
         total = sum(v for k, v in objective(demos).items() if k.startswith("loss_"))
         pi_opt.zero_grad()
         total.backward()

@@ -6,7 +6,7 @@ from torchrl.envs import StepCounter, TransformedEnv
 
 from torchrl_sail.data import EpisodeReplayBuffer, OffPolicyWeights, RestartLinker
 from torchrl_sail.modules import make_tabular_actor, make_tabular_grad_net
-from torchrl_sail.objectives import SAILObjective, StateDistGradLoss
+from torchrl_sail.objectives import SAILLoss, StateDistGradLoss
 from torchrl_sail.tabular import TabularEnv, TabularMDP
 from torchrl_sail.trainer import (CheckpointError, CheckpointHook, EpisodeReplaySource, EvaluationHook,
                                   OnPolicySource, ResumableCollector, SAILStep, SAILTrainer)
@@ -36,7 +36,7 @@ def make_parts(*, lr=0.05, gamma=1.0, td_lr=0.1, td_lr_decay=1.0, mu_mode="batch
     f = make_tabular_grad_net(S, S * A)
     td_loss = StateDistGradLoss(f, actor, gamma=gamma)
     mu = StateDistMean(f, mode=mu_mode, decay=0.5)
-    objective = SAILObjective(actor, f, state_dist_mean=mu, prior_weight=prior)
+    objective = SAILLoss(actor, f, state_dist_mean=mu, prior_weight=prior)
     step = SAILStep(SequentialTabularTD(td_loss, lr=td_lr, lr_decay=td_lr_decay), objective,
                     torch.optim.SGD(objective.parameters(), lr=lr), demos_for(S), grad_net=f,
                     demo_batch_size=demo_batch_size, generator=torch.Generator().manual_seed(seed))

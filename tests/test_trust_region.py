@@ -6,7 +6,7 @@ from tensordict import TensorDict
 from torchrl_sail.app import compose_config, run_app
 from torchrl_sail.config import ConfigError
 from torchrl_sail.modules import make_tabular_actor, make_tabular_grad_net
-from torchrl_sail.objectives import SAILObjective, StateDistGradLoss
+from torchrl_sail.objectives import SAILLoss, StateDistGradLoss
 from torchrl_sail.trainer import SAILStep
 from torchrl_sail.updaters import ParameterTrustRegion, SequentialTabularTD, StateDistMean
 
@@ -77,7 +77,7 @@ def _step(radius, lr=0.5):
     actor = make_tabular_actor(S, A, torch.randn(S, A, generator=torch.Generator().manual_seed(2)))
     f = make_tabular_grad_net(S, S * A)
     mu = StateDistMean(f)
-    objective = SAILObjective(actor, f, state_dist_mean=mu, prior_weight=0.0)
+    objective = SAILLoss(actor, f, state_dist_mean=mu, prior_weight=0.0)
     mu.update(TensorDict({"observation": torch.tensor([0, 1, 3])}, [3]))
     demos = TensorDict({"observation": torch.tensor([0, 1, 2]), "action": torch.tensor([1, 1, 0])}, [3])
     region = None if radius is None else ParameterTrustRegion(objective.parameters(), radius)
@@ -158,10 +158,10 @@ def test_on_the_walker_policy_the_region_bounds_exactly_the_stepped_weights():
                         "action": torch.rand(20, 4, generator=gen) * 2 - 1}, [20])
     actor = make_walker_policy(demonstrations=demos)
     f = make_mlp_grad_net(24, sum(p.numel() for p in actor.parameters() if p.requires_grad), (8,))
-    objective = SAILObjective(actor, f)
+    objective = SAILLoss(actor, f, state_dist_mean=StateDistMean(f))
     region = ParameterTrustRegion(objective.parameters(), radius=1e-3)
     assert sum(p.numel() for p in region.params) == objective.num_params  # the fixed log-std is not bounded
-    objective.update_mu(demos[:5])
+    objective.state_dist_mean.update(demos[:5])
     opt = torch.optim.RMSprop(objective.parameters(), lr=1e-2)
     for _ in range(3):
         losses = objective(demos)

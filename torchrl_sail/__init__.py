@@ -3,7 +3,7 @@
 The public API:
 
 * losses: :class:`StateDistGradLoss` (TD objective for ``f_w ~ grad log d^pi``),
-  :class:`SAILObjective` (demo likelihood + state term + prior);
+  :class:`SAILLoss` (demo likelihood + state term + prior);
 * networks: :func:`make_tabular_actor`, :func:`make_gaussian_actor`,
   :func:`make_tabular_grad_net`, :func:`make_mlp_grad_net`;
 * per-sample scores: :func:`make_score_function`;
@@ -24,7 +24,7 @@ _EXPORTS = {
     "GaussianMLP": ".modules", "TabularGradNet": ".modules", "TabularSoftmaxPolicy": ".modules",
     "make_gaussian_actor": ".modules", "make_mlp_grad_net": ".modules", "make_tabular_actor": ".modules",
     "make_tabular_grad_net": ".modules",
-    "SAILObjective": ".objectives", "StateDistGradLoss": ".objectives", "TDDivergenceError": ".objectives",
+    "SAILLoss": ".objectives", "StateDistGradLoss": ".objectives", "TDDivergenceError": ".updaters",
     "FuncScore": ".scores", "GaussianMLPScore": ".scores", "TabularSoftmaxScore": ".scores",
     "make_score_function": ".scores",
     "TabularEnv": ".tabular", "TabularMDP": ".tabular",
@@ -61,7 +61,7 @@ __all__ = [
     "FuncScore",
     "GaussianMLP",
     "GaussianMLPScore",
-    "SAILObjective",
+    "SAILLoss",
     "SAILTrainer",
     "StateDistGradLoss",
     "TDDivergenceError",

@@ -152,7 +152,7 @@ class _SAILBase(Algorithm):
         raise NotImplementedError
 
     def train(self, demos, supervised, results: dict) -> None:
-        from .objectives import SAILObjective
+        from .objectives import SAILLoss
         from .trainer import SAILStep
         from .updaters import ParameterTrustRegion
 
@@ -166,7 +166,7 @@ class _SAILBase(Algorithm):
             self._train_split_half(actor, demos, results)
             return
         f, td_loss, mu, td = self._estimator(actor)
-        objective = SAILObjective(actor, f, state_dist_mean=mu, state_coef=float(o.state_coef),
+        objective = SAILLoss(actor, f, state_dist_mean=mu, state_coef=float(o.state_coef),
                                   prior_weight=float(o.prior_weight))
         policy_opt = torch.optim.RMSprop(objective.parameters(), lr=float(o.policy_lr))
         trust = None if o.trust_radius is None else ParameterTrustRegion(objective.parameters(), float(o.trust_radius))
@@ -197,15 +197,15 @@ class _SAILBase(Algorithm):
         return f, td_loss, mu, td
 
     def _train_split_half(self, actor, demos, results: dict) -> None:
-        from .objectives import SAILObjective
+        from .objectives import SAILLoss
         from .trainer import SplitHalfSAILStep
-        from .trainer.split_half import AveragedStateDistMean
+        from .trainer.split_half import AveragedGradNet, AveragedStateDistMean
 
         o = self.opts
         halves = [self._estimator(actor) for _ in range(2)]
         fs, losses, mus, tds = (list(x) for x in zip(*halves))
         mean = AveragedStateDistMean(mus)
-        objective = SAILObjective(actor, fs[0], state_dist_mean=mean, state_coef=float(o.state_coef),
+        objective = SAILLoss(actor, AveragedGradNet(fs), state_dist_mean=mean, state_coef=float(o.state_coef),
                                   prior_weight=float(o.prior_weight))
         shrink = self.split_half() == "shrink"
         policy_opt = torch.optim.RMSprop(objective.parameters(), lr=float(o.policy_lr))

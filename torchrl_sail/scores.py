@@ -66,6 +66,12 @@ class ScoreFunction:
         self.actor = actor
         self.action_key = action_key
         self.num_params = num_parameters(actor)
+        self._inputs = [k for k in getattr(actor, "in_keys", []) if k != action_key]
+
+    @property
+    def in_keys(self) -> list:
+        """The keys a call reads: the actor's inputs and the action (``action_key`` may be changed)."""
+        return [*self._inputs, self.action_key]
 
     def __call__(self, tensordict: TensorDictBase) -> torch.Tensor:
         batch = tensordict.batch_size
@@ -96,11 +102,10 @@ class FuncScore(ScoreFunction):
 
     def __init__(self, actor: nn.Module, action_key: NestedKey = "action", chunk_size: int | None = None):
         super().__init__(actor, action_key)
-        self.in_keys = [k for k in actor.in_keys if k != action_key]
         self.chunk_size = chunk_size
         actor_ref = actor
-        key = action_key
-        in_keys = self.in_keys
+        key = action_key  # the action's key inside the one-row TensorDict built here
+        in_keys = self._inputs
 
         def log_prob(params, action, *inputs):
             td = TensorDict({k: x.unsqueeze(0) for k, x in zip(in_keys, inputs)}, batch_size=[1])
@@ -115,7 +120,7 @@ class FuncScore(ScoreFunction):
     def _flat(self, td: TensorDictBase) -> torch.Tensor:
         names = [n for n, p in self.actor.named_parameters() if p.requires_grad]
         params = {n: p.detach() for n, p in self.actor.named_parameters() if p.requires_grad}
-        inputs = [td.get(k) for k in self.in_keys]
+        inputs = [td.get(k) for k in self._inputs]
         vm = torch.func.vmap(self._grad, in_dims=(None, 0, *([0] * len(inputs))), chunk_size=self.chunk_size)
         grads = vm(params, td.get(self.action_key), *inputs)
         B = td.shape[0]
@@ -142,7 +147,8 @@ class TabularSoftmaxScore(ScoreFunction):
         if policy is None:
             raise TypeError("TabularSoftmaxScore needs an actor whose only parameters are a TabularSoftmaxPolicy")
         self.policy = policy
-        self.observation_key = observation_key or [k for k in actor.in_keys if k != action_key][0]
+        self.observation_key = observation_key or self._inputs[0]
+        self._inputs = [self.observation_key]
 
     def blocks(self, td: TensorDictBase) -> tuple[torch.Tensor, torch.Tensor]:
         """``(s [B], values [B, A])``: ``g`` is ``values`` in columns ``s*A .. s*A+A-1``."""
@@ -192,7 +198,8 @@ class GaussianMLPScore(ScoreFunction):
             if not isinstance(layer, (nn.Linear, nn.Tanh, nn.ReLU, nn.Identity)):
                 raise TypeError(f"GaussianMLPScore supports Linear/Tanh/ReLU layers, found {type(layer).__name__}")
         self.gmlp = net
-        self.observation_key = [k for k in actor.in_keys if k != action_key][0]
+        self.observation_key = self._inputs[0]
+        self._inputs = [self.observation_key]
 
     def _columns(self) -> dict[int, int]:
         """Column offset of every trainable parameter, in ``parameters()`` order (cached per layout)."""

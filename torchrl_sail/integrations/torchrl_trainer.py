@@ -34,14 +34,14 @@ class SAILOptimizationStepper(OptimizationStepper):
         >>> from tensordict import TensorDict
         >>> from torchrl.collectors import Collector
         >>> from torchrl.trainers import Trainer
-        >>> from torchrl_sail import SAILObjective, StateDistGradLoss, make_tabular_actor, make_tabular_grad_net
+        >>> from torchrl_sail import SAILLoss, StateDistGradLoss, make_tabular_actor, make_tabular_grad_net
         >>> from torchrl_sail.integrations import SAILOptimizationStepper
         >>> from torchrl_sail.tabular import TabularEnv, random_mdp
         >>> from torchrl_sail.trainer import SAILStep
-        >>> from torchrl_sail.updaters import SequentialTabularTD
+        >>> from torchrl_sail.updaters import SequentialTabularTD, StateDistMean
         >>> mdp, _ = random_mdp(5, 2, seed=0)
         >>> actor, f = make_tabular_actor(5, 2), make_tabular_grad_net(5, 10)
-        >>> objective = SAILObjective(actor, f)
+        >>> objective = SAILLoss(actor, f, state_dist_mean=StateDistMean(f))
         >>> pi_opt = torch.optim.RMSprop(objective.parameters(), lr=0.01)
         >>> demos = TensorDict({"observation": torch.tensor([0, 1]), "action": torch.tensor([1, 0])}, [2])
         >>> step = SAILStep(SequentialTabularTD(StateDistGradLoss(f, actor), lr=0.1), objective, pi_opt, demos,

@@ -1,4 +1,4 @@
-"""The SAIL policy objective (paper eq. 7, Algorithm 1 line 7) as a LossModule."""
+"""The SAIL policy loss (paper eq. 7, Algorithm 1 line 7) as a TorchRL LossModule."""
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -7,16 +7,17 @@ import torch
 from tensordict import TensorDict, TensorDictBase, TensorDictParams
 from tensordict.nn import TensorDictModule, dispatch
 from tensordict.utils import NestedKey
+from torch import nn
 from torchrl.objectives.common import LossModule
 from torchrl.objectives.utils import _reduce
 
 from .._validation import require_key
-from ..updaters.state_dist_mean import MU_MODES, StateDistMean
+from ..modules.grad_nets import find_tabular_grad_net
 
-__all__ = ["SAILObjective"]
+__all__ = ["SAILLoss"]
 
 
-class SAILObjective(LossModule):
+class SAILLoss(LossModule):
     """Demonstration likelihood + state term + Gaussian prior for the policy.
 
     Minimising the sum of the returned ``loss_*`` terms follows the SAIL
@@ -24,47 +25,53 @@ class SAILObjective(LossModule):
 
         grad = mean_D[ g(s, a) ] + state_coef * (mean_D[ f_w(s) ] - mu) - prior_weight * theta
 
-    * ``loss_likelihood = -mean_D log pi(a|s)``.
+    * ``loss_likelihood = -mean_D log pi(a|s)``: the number TorchRL's
+      :class:`~torchrl.objectives.BCLoss` gives a stochastic actor (its ``loss_bc``).
     * ``loss_state = -state_coef * < sg(mean_D f_w(s) - mu), theta >``: its
       gradient with respect to ``theta`` is exactly ``-state_coef (mean_D f - mu)``
       (``theta`` in ``parameters_to_vector(actor.parameters())`` order).
     * ``loss_prior = 0.5 * prior_weight * ||theta||^2`` (``-log`` of an
       isotropic Gaussian prior with variance ``1 / prior_weight``).
 
-    ``mu`` estimates ``E_{d^pi}[f_w]``. It is READ here from a
-    :class:`~torchrl_sail.updaters.StateDistMean` (``state_dist_mean``; one
-    is made from ``mu_mode`` / ``mu_decay`` when none is given) and never
-    written by ``forward``: refresh it with ``state_dist_mean.update(states)``
-    (or the shortcut :meth:`update_mu`) on each new batch of sampled states.
-    ``f_w`` and ``mu`` are held outside this module's parameters, so an
-    optimiser over ``objective.parameters()`` updates only the policy. The
-    forward pass is pure and does not synchronise with the host.
+    ``mu`` estimates ``E_{d^pi}[f_w]``. It is the loss's buffer ``mu`` (zeros
+    until written), or, with ``state_dist_mean`` given, that module's ``mu``
+    (a :class:`~torchrl_sail.updaters.StateDistMean` registered as a submodule:
+    its ``update(states)`` writes the buffer this loss reads), or, after
+    ``set_keys(state_dist_mean=key)``, an entry of the input (``[*B, |theta|]``,
+    averaged over the batch). ``forward`` never writes it.
+
+    ``f_w`` is registered as a functional module (``grad_net_params``) and read
+    without gradient: ``parameters()`` is exactly the policy's, so an optimiser
+    over them trains only the policy, while ``.to()``, ``.double()``,
+    ``state_dict()`` and ``deepcopy`` carry ``f_w`` and ``mu`` along. The forward
+    pass is pure and does not synchronise with the host.
 
     Args:
         actor_network (TensorDictModule): the probabilistic policy ``pi_theta``.
         grad_net (TensorDictModule): ``f_w``, writing ``state_dist_grad``.
 
     Keyword Args:
-        state_dist_mean (StateDistMean, optional): where ``mu`` is read.
+        state_dist_mean (nn.Module, optional): where ``mu`` is read (its ``mu``).
         state_coef (float): weight of the state term (1.0 in the paper).
         prior_weight (float): precision of the Gaussian prior (0 disables it).
-        mu_mode (str): ``"batch"`` or ``"ema"``, for the estimator made when none is given.
-        mu_decay (float): EMA decay, likewise.
-        reduction (str): ``"mean"`` (the paper's average over pairs) or ``"sum"``.
+        reduction (str, optional): ``"mean"`` (default, also for None: the paper's
+            average over pairs), ``"sum"`` or ``"none"`` (``loss_likelihood`` and
+            ``loss_state`` per pair with the batch shape; ``loss_prior``, which is not a
+            sum over pairs, broadcast to it; under ``"sum"`` it counts once).
 
     Examples:
         >>> import torch
         >>> from tensordict import TensorDict
         >>> from torchrl_sail.modules import make_tabular_actor, make_tabular_grad_net
-        >>> from torchrl_sail.objectives import SAILObjective
+        >>> from torchrl_sail.objectives import SAILLoss
         >>> from torchrl_sail.updaters import StateDistMean
         >>> actor = make_tabular_actor(4, 2)
         >>> f = make_tabular_grad_net(4, 8)
         >>> mu = StateDistMean(f)
-        >>> objective = SAILObjective(actor, f, state_dist_mean=mu, prior_weight=1e-3)
+        >>> loss = SAILLoss(actor, f, state_dist_mean=mu, prior_weight=1e-3)
         >>> _ = mu.update(TensorDict({"observation": torch.tensor([0, 2, 3])}, [3]))  # sampled states
         >>> demos = TensorDict({"observation": torch.tensor([0, 1]), "action": torch.tensor([1, 1])}, [2])
-        >>> losses = objective(demos)
+        >>> losses = loss(demos)
         >>> sorted(losses.keys())
         ['loss_likelihood', 'loss_prior', 'loss_state']
         >>> sum(v for k, v in losses.items() if k.startswith("loss")).backward()
@@ -72,15 +79,18 @@ class SAILObjective(LossModule):
 
     @dataclass
     class _AcceptedKeys:
-        """Tensordict keys the objective reads.
+        """Tensordict keys the loss reads.
 
         Attributes:
             action (NestedKey): demonstrated action. Default ``"action"``.
             state_dist_grad (NestedKey): output key of ``grad_net``. Default ``"state_dist_grad"``.
+            state_dist_mean (NestedKey, optional): ``mu`` as an input entry. Default ``None``
+                (the loss's ``mu``).
         """
 
         action: NestedKey = "action"
         state_dist_grad: NestedKey = "state_dist_grad"
+        state_dist_mean: NestedKey | None = None
 
     tensor_keys: _AcceptedKeys
     default_keys = _AcceptedKeys
@@ -89,61 +99,111 @@ class SAILObjective(LossModule):
     actor_network: TensorDictModule
     actor_network_params: TensorDictParams
     target_actor_network_params: TensorDictParams
+    grad_net: TensorDictModule
+    grad_net_params: TensorDictParams
+    target_grad_net_params: TensorDictParams
 
     def __init__(
         self,
         actor_network: TensorDictModule,
         grad_net: TensorDictModule,
         *,
-        state_dist_mean: StateDistMean | None = None,
+        state_dist_mean: nn.Module | None = None,
         state_coef: float = 1.0,
         prior_weight: float = 0.0,
-        mu_mode: str = "batch",
-        mu_decay: float = 0.99,
-        reduction: str = "mean",
+        reduction: str | None = None,
     ) -> None:
+        if reduction is None:
+            reduction = "mean"
         super().__init__()
-        if reduction not in ("mean", "sum"):
-            raise ValueError(f"reduction must be 'mean' or 'sum', got {reduction!r}")
+        self._in_keys = None
+        if reduction not in ("mean", "sum", "none"):
+            raise ValueError(f"reduction must be 'mean', 'sum' or 'none', got {reduction!r}")
         # parameter order of parameters_to_vector(actor.parameters())
         self._param_names = [n for n, p in actor_network.named_parameters() if p.requires_grad]
         self.num_params = sum(p.numel() for p in actor_network.parameters() if p.requires_grad)
         self.convert_to_functional(actor_network, "actor_network")
+        # a tabular f is averaged by its own method (a repeated state is read once): its path in grad_net
+        table = find_tabular_grad_net(grad_net)
+        self._table_path = None if table is None else next(n for n, m in grad_net.named_modules() if m is table)
+        # registered (moved, copied and saved with the loss) but not trained: see named_parameters
+        self.convert_to_functional(grad_net, "grad_net")
         if state_dist_mean is None:
-            if mu_mode not in MU_MODES:
-                raise ValueError(f"mu_mode must be one of {MU_MODES}, got {mu_mode!r}")
-            if not 0.0 <= mu_decay < 1.0:
-                raise ValueError(f"mu_decay must lie in [0, 1), got {mu_decay}")
-            state_dist_mean = StateDistMean(grad_net, mode=mu_mode, decay=mu_decay, num_params=self.num_params)
-        if state_dist_mean.num_params != self.num_params:
-            raise ValueError(f"state_dist_mean has {state_dist_mean.num_params} entries, the policy |theta| = {self.num_params}")
-        # read-only here, not submodules: f_w is trained by the TD updater, mu by its own update
-        self.__dict__["grad_net"] = grad_net
-        self.__dict__["state_dist_mean"] = state_dist_mean
+            ref = next(iter(actor_network.parameters()), None)
+            self.register_buffer("mu", torch.zeros(self.num_params, dtype=None if ref is None else ref.dtype,
+                                                   device=None if ref is None else ref.device))
+        else:
+            if getattr(state_dist_mean, "num_params", self.num_params) != self.num_params:
+                raise ValueError(f"state_dist_mean has {state_dist_mean.num_params} entries, "
+                                 f"the policy |theta| = {self.num_params}")
+            self.state_dist_mean = state_dist_mean
         self.state_coef = float(state_coef)
         self.prior_weight = float(prior_weight)
         self.reduction = reduction
 
+    def __getattr__(self, item):
+        if item == "mu":
+            modules = self.__dict__["_modules"]
+            if "state_dist_mean" in modules:
+                return modules["state_dist_mean"].mu
+        return super().__getattr__(item)
+
+    def named_parameters(self, prefix: str = "", recurse: bool = True, remove_duplicate: bool = True):
+        """The policy's parameters only: ``f_w`` (``grad_net_params``) and ``mu`` are read, never trained here."""
+        skip = tuple(f"{prefix}.{n}" if prefix else n for n in ("grad_net_params", "state_dist_mean"))
+        for name, p in super().named_parameters(prefix=prefix, recurse=recurse):
+            if not name.startswith(skip):
+                yield name, p
+
     def _forward_value_estimator_keys(self, **kwargs) -> None:
-        pass
+        self._in_keys = None
+
+    def _set_in_keys(self) -> None:
+        keys = [*self.actor_network.in_keys, self.tensor_keys.action, *self.grad_net.in_keys]
+        if self.tensor_keys.state_dist_mean is not None:
+            keys.append(self.tensor_keys.state_dist_mean)
+        self._in_keys = list(dict.fromkeys(keys))
 
     @property
     def in_keys(self):
-        return [*self.actor_network.in_keys, self.tensor_keys.action]
+        """What ``forward`` reads: the actor's inputs, the action, ``f``'s inputs (and ``mu``'s key when set)."""
+        if self._in_keys is None:
+            self._set_in_keys()
+        return self._in_keys
 
-    @property
-    def mu(self) -> torch.Tensor:
-        """The current ``mu`` (the buffer of ``state_dist_mean``)."""
-        return self.state_dist_mean.mu
+    @in_keys.setter
+    def in_keys(self, values) -> None:
+        self._in_keys = values
 
-    # ------------------------------------------------------------ shortcuts
-    def mean_state_dist_grad(self, tensordict: TensorDictBase, weights: torch.Tensor | None = None) -> torch.Tensor:
-        """(Weighted) mean of ``f_w`` over the states of ``tensordict`` (``[|theta|]``)."""
-        return self.state_dist_mean.mean(tensordict, weights)
+    # ------------------------------------------------------------ f_w and mu
+    @torch.no_grad()
+    def _f_rows(self, demos: TensorDictBase) -> torch.Tensor:
+        """``f_w`` at each demonstrated state, ``[N, |theta|]``."""
+        net = self.grad_net
+        f = net(demos.select(*net.in_keys).copy()).get(self.tensor_keys.state_dist_grad)
+        if f.shape[-1] != self.num_params:
+            raise ValueError(f"{type(self).__name__}: grad_net output has {f.shape[-1]} entries, "
+                             f"expected |theta| = {self.num_params}")
+        return f
 
-    def update_mu(self, sampled: TensorDictBase, weights: torch.Tensor | None = None) -> torch.Tensor:
-        """Shortcut for ``state_dist_mean.update(sampled, weights)`` (not called by ``forward``)."""
-        return self.state_dist_mean.update(sampled, weights)
+    @torch.no_grad()
+    def _f_mean(self, demos: TensorDictBase) -> torch.Tensor:
+        """``mean_D f_w(s)``, ``[|theta|]``."""
+        if self._table_path is not None:
+            key = self.grad_net.in_keys[0]
+            return self.grad_net.get_submodule(self._table_path).weighted_mean(demos.get(key))
+        return self._f_rows(demos).mean(0)
+
+    def _mu(self, demos: TensorDictBase) -> torch.Tensor:
+        """``mu``: ``[|theta|]`` (the loss's), or ``[N, |theta|]`` (the input's entry)."""
+        key = self.tensor_keys.state_dist_mean
+        if key is None:
+            return self.mu
+        mu = require_key(demos, key, type(self).__name__)
+        if mu.shape != (*demos.batch_size, self.num_params):
+            raise ValueError(f"{type(self).__name__}: {key!r} has shape {list(mu.shape)}, expected "
+                             f"{[*demos.batch_size, self.num_params]}")
+        return mu.detach()
 
     # -------------------------------------------------------------- forward
     def _theta(self) -> list[torch.Tensor]:
@@ -154,28 +214,39 @@ class SAILObjective(LossModule):
         owner = type(self).__name__
         if tensordict.batch_size.numel() == 0:
             raise ValueError(f"{owner}: the demonstration batch is empty")
-        if not self.state_dist_mean.is_set:
-            raise RuntimeError(f"{owner}: mu is not set: call state_dist_mean.update(sampled_states) first")
+        batch = tensordict.batch_size
         demos = tensordict.reshape(-1)
         action = require_key(demos, self.tensor_keys.action, owner)
-        for k in self.actor_network.in_keys:
+        for k in (*self.actor_network.in_keys, *self.grad_net.in_keys):
             require_key(demos, k, owner)
+        mu = self._mu(demos)
         with self.actor_network_params.to_module(self.actor_network, preserve_module_state=False):
             dist = self.actor_network.get_dist(demos.copy())
             log_prob = dist.log_prob(action)
         if log_prob.shape != demos.batch_size:
             log_prob = log_prob.reshape(*demos.batch_size, -1).sum(-1)
-        loss_likelihood = _reduce(-log_prob, self.reduction)
-        f_demo = self.state_dist_mean.mean(demos)
-        if self.reduction == "sum":
-            f_demo = f_demo * demos.batch_size.numel()
-            direction = f_demo - demos.batch_size.numel() * self.mu
-        else:
-            direction = f_demo - self.mu
         theta = self._theta()
-        chunks = direction.split([p.numel() for p in theta])
-        loss_state = -self.state_coef * sum((c.view_as(p) * p).sum() for c, p in zip(chunks, theta))
+        n = demos.batch_size.numel()
+        with self.grad_net_params.to_module(self.grad_net, preserve_module_state=False):
+            if self.reduction == "none":
+                direction = self._f_rows(demos) - mu  # [N, |theta|]
+            else:
+                f_demo = self._f_mean(demos)
+                mu = mu if mu.ndim == 1 else mu.mean(0)
+                if self.reduction == "sum":
+                    direction = f_demo * n - n * mu
+                else:
+                    direction = f_demo - mu
         loss_prior = 0.5 * self.prior_weight * sum(p.pow(2).sum() for p in theta)
+        if self.reduction == "none":
+            flat_theta = torch.cat([p.reshape(-1) for p in theta])
+            loss_state = (-self.state_coef * (direction @ flat_theta)).reshape(batch)
+            loss_likelihood = (-log_prob).reshape(batch)
+            loss_prior = loss_prior.expand(batch)
+        else:
+            loss_likelihood = _reduce(-log_prob, self.reduction)
+            chunks = direction.split([p.numel() for p in theta])
+            loss_state = -self.state_coef * sum((c.view_as(p) * p).sum() for c, p in zip(chunks, theta))
         return TensorDict(
             {"loss_likelihood": loss_likelihood, "loss_state": loss_state, "loss_prior": loss_prior},
             batch_size=[],

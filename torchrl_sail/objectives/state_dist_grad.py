@@ -6,15 +6,13 @@ from dataclasses import dataclass
 import torch
 from tensordict import TensorDict, TensorDictBase, TensorDictParams
 from tensordict.nn import TensorDictModule, dispatch
-from tensordict.utils import NestedKey, unravel_key
+from tensordict.utils import NestedKey
 from torch import nn
 from torchrl.objectives.common import LossModule
 from torchrl.objectives.utils import _reduce
 
 from .._validation import next_key, require_key
-from ..modules.mlp_layout import mlp_layout
 from ..scores import ScoreFunction, make_score_function
-from .mlp_semi_gradient import MLPSemiGradient
 
 __all__ = ["StateDistGradLoss"]
 
@@ -40,8 +38,15 @@ class StateDistGradLoss(LossModule):
 
     The loss is pure: it reads its input and returns a TensorDict, with no
     host synchronisation and no state written. Optimisers and in-place update
-    rules live in :mod:`torchrl_sail.updaters`; they also check, once per
-    iteration, that ``f_w`` stays finite.
+    rules live in :mod:`torchrl_sail.updaters` (with a fused semi-gradient node
+    for plain MLPs there); they also check, once per iteration, that ``f_w``
+    stays finite.
+
+    Both networks are registered as TorchRL functional modules: ``grad_net_params``
+    (trained: ``parameters()`` is exactly ``f_w``'s) and ``policy_params`` (read,
+    never trained: the scores are computed without gradient, and ``parameters()``
+    leaves them out), so ``.to()``, ``.double()``, ``state_dict()``, ``deepcopy``,
+    ``torch.compile`` and ``torch.func.functional_call`` see both.
 
     Episode boundaries: each transition pairs its own state with its own
     ``("next", ...)`` state, so the loss never bootstraps across an episode
@@ -61,17 +66,11 @@ class StateDistGradLoss(LossModule):
         gamma (float): discount of eq. 6; 1.0 is eq. 5. Default 1.0.
         score_fn (ScoreFunction, optional): overrides the score function.
         num_params (int, optional): ``|theta|`` when no policy is given.
-        reduction (str): ``"mean"`` | ``"sum"`` | ``"none"`` over transitions.
-        implementation (str): how ``f(s)``, ``f(s')`` and the gradient are computed.
-            ``"autograd"``: ``grad_net`` is called on both states and autograd records the
-            graph. ``"fused"``: for a plain MLP ``f`` (what
-            :func:`~torchrl_sail.modules.make_mlp_grad_net` builds), one stacked forward and a
-            written-out semi-gradient backward
-            (:class:`~torchrl_sail.objectives.mlp_semi_gradient.MLPSemiGradient`): the same
-            values and gradients, fewer operations; an error naming the reason for another
-            network. ``"auto"`` (default): fused where it applies, else autograd; autograd
-            also when an input state requires grad. The fused node is differentiable once
-            (no double backward through it): for higher-order gradients use ``"autograd"``.
+        reduction (str, optional): ``"mean"`` (default, also for None), ``"sum"`` or
+            ``"none"`` (the per-transition losses, batch-shaped; masked transitions are 0).
+            With weights, ``"mean"`` is the weighted sum divided by the number of (unmasked)
+            transitions, not by the sum of the weights: unnormalised, so a minibatch step and
+            the per-transition rule agree.
 
     Examples:
         >>> import torch
@@ -98,7 +97,8 @@ class StateDistGradLoss(LossModule):
 
         Attributes:
             state_dist_grad (NestedKey): output key of ``grad_net``. Default ``"state_dist_grad"``.
-            score (NestedKey): precomputed ``grad log pi(a|s)``; computed when absent. Default ``"score"``.
+            score (NestedKey): precomputed ``grad log pi(a|s)``, read when present (it replaces
+                the policy's scores). Default ``"score"``.
             weight (NestedKey, optional): per-transition weight. Default ``None`` (all ones).
             mask (NestedKey, optional): boolean mask of real transitions. Default ``None`` (all).
             action (NestedKey): the action scored. Default ``"action"``.
@@ -117,6 +117,9 @@ class StateDistGradLoss(LossModule):
     grad_net: TensorDictModule
     grad_net_params: TensorDictParams
     target_grad_net_params: TensorDictParams
+    policy: TensorDictModule
+    policy_params: TensorDictParams
+    target_policy_params: TensorDictParams
 
     def __init__(
         self,
@@ -126,19 +129,23 @@ class StateDistGradLoss(LossModule):
         gamma: float = 1.0,
         score_fn: ScoreFunction | None = None,
         num_params: int | None = None,
-        reduction: str = "mean",
-        implementation: str = "auto",
+        reduction: str | None = None,
     ) -> None:
+        if reduction is None:
+            reduction = "mean"
         super().__init__()
+        self._in_keys = None
         if not 0.0 <= gamma <= 1.0:
             raise ValueError(f"gamma must lie in [0, 1], got {gamma}")
         if reduction not in ("mean", "sum", "none"):
             raise ValueError(f"reduction must be 'mean', 'sum' or 'none', got {reduction!r}")
         self.convert_to_functional(grad_net, "grad_net")
-        if score_fn is None and policy is not None:
-            score_fn = make_score_function(policy)
-        # the policy is held outside the module tree: this loss never trains it
-        self.__dict__["score_fn"] = score_fn
+        if policy is not None:
+            # registered (moved, copied and saved with the loss) but not trained: see named_parameters
+            self.convert_to_functional(policy, "policy")
+            if score_fn is None:
+                score_fn = make_score_function(policy, action_key=self.tensor_keys.action)
+        self.score_fn = score_fn
         if num_params is None:
             if score_fn is None:
                 raise ValueError("StateDistGradLoss needs a policy, a score_fn or num_params")
@@ -152,45 +159,57 @@ class StateDistGradLoss(LossModule):
             )
         self.gamma = float(gamma)
         self.reduction = reduction
-        if implementation not in ("auto", "fused", "autograd"):
-            raise ValueError(f"implementation must be 'auto', 'fused' or 'autograd', got {implementation!r}")
-        self.implementation = implementation
-        self.semi_gradient: MLPSemiGradient | None = None
-        if implementation != "autograd":
-            layout, why = mlp_layout(grad_net)
-            if layout is not None and list(grad_net.out_keys) != [unravel_key(self.tensor_keys.state_dist_grad)]:
-                layout, why = None, f"grad_net writes {grad_net.out_keys}, not {self.tensor_keys.state_dist_grad!r}"
-            if layout is not None:
-                out = self.grad_net_params.get(layout.layers[-1][0]).shape[0]
-                if out != self.num_params:
-                    raise ValueError(f"grad_net outputs {out} entries per state but the policy has "
-                                     f"|theta| = {self.num_params} parameters: they must be equal")
-                self.semi_gradient = MLPSemiGradient(layout, list(self.grad_net_params.keys(True, True)))
-            elif implementation == "fused":
-                raise TypeError(f"StateDistGradLoss(implementation='fused') needs a plain MLP grad_net: {why}")
+
+    def named_parameters(self, prefix: str = "", recurse: bool = True, remove_duplicate: bool = True):
+        """``f_w``'s parameters only: the policy's are read (``policy_params``), never trained here."""
+        skip = f"{prefix}.policy_params" if prefix else "policy_params"
+        for name, p in super().named_parameters(prefix=prefix, recurse=recurse):
+            if not name.startswith(skip):
+                yield name, p
 
     def _forward_value_estimator_keys(self, **kwargs) -> None:
-        pass
+        self._in_keys = None
+        if self.score_fn is not None and hasattr(self.score_fn, "action_key"):
+            self.score_fn.action_key = self.tensor_keys.action
 
-    @property
-    def in_keys(self):
-        keys = list(self.grad_net.in_keys) + [next_key(k) for k in self.grad_net.in_keys]
-        keys.append(self.tensor_keys.action)
+    def _set_in_keys(self) -> None:
+        keys = [*self.grad_net.in_keys, *(next_key(k) for k in self.grad_net.in_keys)]
+        if self.score_fn is None:
+            keys.append(self.tensor_keys.score)
+        else:
+            keys.extend(getattr(self.score_fn, "in_keys", [self.tensor_keys.action]))
         for extra in (self.tensor_keys.weight, self.tensor_keys.mask):
             if extra is not None:
                 keys.append(extra)
-        return keys
+        self._in_keys = list(dict.fromkeys(keys))
+
+    @property
+    def in_keys(self):
+        """What ``forward`` reads: ``f``'s inputs at ``s`` and ``("next", s')``, the scores' inputs
+        (or ``score`` without a policy), and the weight and mask keys when set."""
+        if self._in_keys is None:
+            self._set_in_keys()
+        return self._in_keys
+
+    @in_keys.setter
+    def in_keys(self, values) -> None:
+        self._in_keys = values
 
     # ----------------------------------------------------------------- inputs
     def scores(self, tensordict: TensorDictBase) -> torch.Tensor:
-        """``g(s, a)`` of each transition, ``[*B, |theta|]`` (read or computed)."""
+        """``g(s, a)`` of each transition, ``[*B, |theta|]`` (read or computed, without gradient)."""
         owner = type(self).__name__
         g = tensordict.get(self.tensor_keys.score, default=None)
         if g is None:
             if self.score_fn is None:
                 require_key(tensordict, self.tensor_keys.score, owner, "no policy was given to compute scores")
-            require_key(tensordict, self.tensor_keys.action, owner)
-            g = self.score_fn(tensordict)
+            for key in getattr(self.score_fn, "in_keys", [self.tensor_keys.action]):
+                require_key(tensordict, key, owner)
+            if "policy_params" in self._modules:
+                with self.policy_params.to_module(self.policy, preserve_module_state=False):
+                    g = self.score_fn(tensordict)
+            else:
+                g = self.score_fn(tensordict)
         if g.shape[-1] != self.num_params:
             raise ValueError(f"{owner}: score has {g.shape[-1]} entries, expected |theta| = {self.num_params}")
         return g
@@ -207,14 +226,11 @@ class StateDistGradLoss(LossModule):
                 raise ValueError(f"{owner}: {key!r} has shape {list(v.shape)}, expected {list(tensordict.batch_size)}")
         return v
 
-    def _f(self, td: TensorDictBase) -> torch.Tensor:
+    def _f(self, td: TensorDictBase, batch_size: torch.Size) -> torch.Tensor:
         net = self.grad_net
-        if type(net) is TensorDictModule and list(net.out_keys) == [unravel_key(self.tensor_keys.state_dist_grad)]:
-            # a plain TensorDictModule: call its module on the tensors (what it does itself, without
-            # building and merging output TensorDicts: that costs more than a walker-sized f's GEMMs)
-            out = net.module(*(td.get(k) for k in net.in_keys))
-        else:
-            out = net(td.select(*net.in_keys).copy()).get(self.tensor_keys.state_dist_grad)
+        src = td.select(*net.in_keys).copy()
+        src.batch_size = batch_size  # a ("next", ...) TensorDict may carry more dims than the transitions
+        out = net(src).get(self.tensor_keys.state_dist_grad)
         if out.shape[-1] != self.num_params:
             raise ValueError(
                 f"{type(self).__name__}: grad_net output has {out.shape[-1]} entries, "
@@ -222,21 +238,9 @@ class StateDistGradLoss(LossModule):
             )
         return out
 
-    def _fused_squared_error(self, tensordict: TensorDictBase, nxt: TensorDictBase,
-                             g: torch.Tensor) -> torch.Tensor | None:
-        """``||err||^2`` per transition by the fused MLP node, or None where autograd must run."""
-        if self.semi_gradient is None:
-            return None
-        key = self.grad_net.in_keys[0]
-        x, x_next = tensordict.get(key), nxt.get(key)
-        if x.requires_grad or x_next.requires_grad:  # the fused node has no gradient for the states
-            return None
-        return self.semi_gradient(self.grad_net_params, x, x_next, g, gamma=self.gamma)
-
-    # ---------------------------------------------------------------- forward
-    @dispatch
-    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
-        """``loss_state_dist_grad`` (and the detached metric ``td_error``, the mean TD-error norm)."""
+    def inputs(self, tensordict: TensorDictBase) -> tuple:
+        """``(next, g, w, mask)`` of a batch: the ``("next", ...)`` TensorDict, the scores, the weights and
+        the mask (None when not set), after checking that ``f``'s inputs are there."""
         owner = type(self).__name__
         nxt = require_key(tensordict, "next", owner, "a transition needs its ('next', ...) state")
         for k in self.grad_net.in_keys:
@@ -245,19 +249,30 @@ class StateDistGradLoss(LossModule):
         g = self.scores(tensordict)
         w = self._per_transition(tensordict, self.tensor_keys.weight)
         mask = self._per_transition(tensordict, self.tensor_keys.mask)
-        sq = self._fused_squared_error(tensordict, nxt, g)
-        if sq is None:
-            with self.grad_net_params.to_module(self.grad_net, preserve_module_state=False):
-                with torch.no_grad():
-                    f_s = self._f(tensordict)
-                f_next = self._f(nxt)
-            with torch.no_grad():
-                target = f_s + g if self.gamma == 1.0 else self.gamma * f_s + g
-            sq = (target - f_next).pow(2).sum(-1)  # ||err||^2 per transition
+        return nxt, g, w, None if mask is None else mask.bool()
+
+    def output(self, sq: torch.Tensor, w: torch.Tensor | None, mask: torch.Tensor | None) -> TensorDictBase:
+        """The loss's output from the squared TD-error norms ``sq`` ``[*B]``, the weights and the mask."""
         loss = 0.5 * sq if w is None else 0.5 * sq * w
-        if mask is not None:
-            mask = mask.bool()
-        loss = _reduce(loss, self.reduction, mask=mask)
+        if self.reduction == "none":
+            if mask is not None:
+                loss = torch.where(mask, loss, torch.zeros_like(loss))
+        else:
+            loss = _reduce(loss, self.reduction, mask=mask)
         err = sq.detach().sqrt()
         td_error = err[mask].mean() if mask is not None else err.mean()
         return TensorDict({"loss_state_dist_grad": loss, "td_error": td_error}, batch_size=[])
+
+    # ---------------------------------------------------------------- forward
+    @dispatch
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        """``loss_state_dist_grad`` (and the detached metric ``td_error``, the mean TD-error norm)."""
+        nxt, g, w, mask = self.inputs(tensordict)
+        with self.grad_net_params.to_module(self.grad_net, preserve_module_state=False):
+            with torch.no_grad():
+                f_s = self._f(tensordict, tensordict.batch_size)
+            f_next = self._f(nxt, tensordict.batch_size)
+        with torch.no_grad():
+            target = f_s + g if self.gamma == 1.0 else self.gamma * f_s + g
+        sq = (target - f_next).pow(2).sum(-1)  # ||err||^2 per transition
+        return self.output(sq, w, mask)

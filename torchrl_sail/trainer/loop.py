@@ -86,13 +86,13 @@ class SAILTrainer:
         >>> import torch
         >>> from tensordict import TensorDict
         >>> from torchrl_sail.modules import make_tabular_actor, make_tabular_grad_net
-        >>> from torchrl_sail.objectives import SAILObjective, StateDistGradLoss
+        >>> from torchrl_sail.objectives import SAILLoss, StateDistGradLoss
         >>> from torchrl_sail.tabular import TabularEnv, random_mdp
         >>> from torchrl_sail.trainer import OnPolicySource, ResumableCollector, SAILStep, SAILTrainer
-        >>> from torchrl_sail.updaters import SequentialTabularTD
+        >>> from torchrl_sail.updaters import SequentialTabularTD, StateDistMean
         >>> mdp, _ = random_mdp(5, 2, seed=0)
         >>> actor, f = make_tabular_actor(5, 2), make_tabular_grad_net(5, 10)
-        >>> objective = SAILObjective(actor, f)
+        >>> objective = SAILLoss(actor, f, state_dist_mean=StateDistMean(f))
         >>> demos = TensorDict({"observation": torch.tensor([0, 1]), "action": torch.tensor([1, 0])}, [2])
         >>> step = SAILStep(SequentialTabularTD(StateDistGradLoss(f, actor), lr=0.1), objective,
         ...                 torch.optim.RMSprop(objective.parameters(), lr=0.01), demos, grad_net=f)

@@ -26,16 +26,38 @@ from __future__ import annotations
 
 import torch
 from tensordict import TensorDictBase
+from tensordict.nn import TensorDictModule
 from torch import nn
 
-from .step import SAILStep, _states_and_weights
+from .step import SAILStep, _states_and_weights, load_policy_state, policy_state
 
-__all__ = ["AveragedStateDistMean", "SplitHalfSAILStep"]
+__all__ = ["AveragedGradNet", "AveragedStateDistMean", "SplitHalfSAILStep"]
+
+
+class _Average(nn.Module):
+    def __init__(self, nets) -> None:
+        super().__init__()
+        self.nets = nn.ModuleList(nets)
+
+    def forward(self, *inputs: torch.Tensor) -> torch.Tensor:
+        return torch.stack([net(*inputs) for net in self.nets]).mean(0)
+
+
+def AveragedGradNet(grad_nets) -> TensorDictModule:
+    """One ``f`` that is the average of several plain ``TensorDictModule`` ``f_w`` with the same keys
+    (their parameters are shared, not copied): what :class:`~torchrl_sail.objectives.SAILLoss` reads
+    for the state term of :class:`SplitHalfSAILStep`."""
+    grad_nets = list(grad_nets)
+    keys = {(tuple(f.in_keys), tuple(f.out_keys)) for f in grad_nets}
+    if len(grad_nets) < 2 or len(keys) != 1:
+        raise ValueError("AveragedGradNet needs at least two grad nets reading and writing the same keys")
+    in_keys, out_keys = keys.pop()
+    return TensorDictModule(_Average([f.module for f in grad_nets]), in_keys=list(in_keys), out_keys=list(out_keys))
 
 
 class AveragedStateDistMean(nn.Module):
     """Several :class:`~torchrl_sail.updaters.StateDistMean` read as one: :meth:`mean` and ``mu``
-    are their averages, which is what :class:`~torchrl_sail.objectives.SAILObjective` reads.
+    are their averages, which is what :class:`~torchrl_sail.objectives.SAILLoss` reads.
     Each is updated on its own data (:meth:`SplitHalfSAILStep.refresh_mu_from`)."""
 
     def __init__(self, means) -> None:
@@ -69,8 +91,9 @@ class SplitHalfSAILStep(SAILStep):
 
     Args:
         td_updaters: two TD updaters, one per ``f_w``; a part of group ``k`` trains updater ``k``.
-        objective: the :class:`~torchrl_sail.objectives.SAILObjective`, built with
-            ``state_dist_mean=AveragedStateDistMean([mu_0, mu_1])`` (mu_k reads f_k).
+        objective: the :class:`~torchrl_sail.objectives.SAILLoss`, built on
+            ``AveragedGradNet([f_0, f_1])`` with ``state_dist_mean=AveragedStateDistMean([mu_0, mu_1])``
+            (mu_k reads f_k).
         policy_optimizer: optimiser over ``objective.parameters()``: the whole step
             (``shrink=False``), or the likelihood and prior terms' step (``shrink=True``).
         demonstrations: flat TensorDict ``[N]`` of demonstrated pairs.
@@ -161,7 +184,7 @@ class SplitHalfSAILStep(SAILStep):
 
     def state_dict(self) -> dict:
         return {
-            "objective": self.objective.state_dict(),
+            "objective": policy_state(self.objective),
             "grad_nets": [f.state_dict() for f in self.grad_nets],
             "mus": [m.state_dict() for m in self.means],
             "td_updaters": [u.state_dict() for u in self.td_updaters],
@@ -172,7 +195,7 @@ class SplitHalfSAILStep(SAILStep):
         }
 
     def load_state_dict(self, state: dict) -> None:
-        self.objective.load_state_dict(state["objective"])
+        load_policy_state(self.objective, state["objective"])
         for f, st in zip(self.grad_nets, state["grad_nets"]):
             f.load_state_dict(st)
         for m, st in zip(self.means, state["mus"]):

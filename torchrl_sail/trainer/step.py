@@ -4,7 +4,7 @@ from __future__ import annotations
 import torch
 from tensordict import TensorDictBase
 
-from ..objectives import SAILObjective
+from ..objectives import SAILLoss
 
 __all__ = ["SAILStep"]
 
@@ -16,13 +16,13 @@ class SAILStep:
       then :meth:`end_td` once (divergence check, learning-rate schedule);
     * :meth:`refresh_mu` on the iteration's sampled states (line 6);
     * :meth:`policy_step` on the demonstrations (line 7): one optimiser step on
-      the sum of the :class:`~torchrl_sail.objectives.SAILObjective` losses.
+      the sum of the :class:`~torchrl_sail.objectives.SAILLoss` losses.
 
     Args:
         td_updater: a :class:`~torchrl_sail.updaters.SequentialTabularTD` or
             :class:`~torchrl_sail.updaters.MinibatchTD`.
-        objective: the policy's :class:`~torchrl_sail.objectives.SAILObjective`;
-            ``mu`` is its ``state_dist_mean``.
+        objective: the policy's :class:`~torchrl_sail.objectives.SAILLoss`, built with
+            ``state_dist_mean=StateDistMean(f)``: the step refreshes that ``mu``, which the loss reads.
         policy_optimizer: optimiser over ``objective.parameters()``.
         demonstrations: flat TensorDict ``[N]`` of demonstrated pairs.
 
@@ -37,7 +37,7 @@ class SAILStep:
             ``policy_drift``, the distance before projection). None: unbounded (the paper).
     """
 
-    def __init__(self, td_updater, objective: SAILObjective, policy_optimizer: torch.optim.Optimizer,
+    def __init__(self, td_updater, objective: SAILLoss, policy_optimizer: torch.optim.Optimizer,
                  demonstrations: TensorDictBase, *, grad_net=None, demo_batch_size: int | None = None,
                  generator: torch.Generator | None = None, trust_region=None) -> None:
         if demonstrations.batch_size.numel() == 0:
@@ -51,7 +51,10 @@ class SAILStep:
             raise ValueError(f"demo_batch_size must be >= 1 or None, got {demo_batch_size}")
         self.td_updater = td_updater
         self.objective = objective
-        self.state_dist_mean = objective.state_dist_mean
+        self.state_dist_mean = getattr(objective, "state_dist_mean", None)
+        if self.state_dist_mean is None:
+            raise ValueError("SAILStep: build the SAILLoss with state_dist_mean=StateDistMean(f) "
+                             "(the step refreshes that mu)")
         self.policy_optimizer = policy_optimizer
         self.demonstrations = demonstrations.reshape(-1)
         self.grad_net = grad_net
@@ -107,7 +110,7 @@ class SAILStep:
     # --------------------------------------------------------------- state
     def state_dict(self) -> dict:
         return {
-            "objective": self.objective.state_dict(),
+            "objective": policy_state(self.objective),
             "grad_net": None if self.grad_net is None else self.grad_net.state_dict(),
             "mu": self.state_dist_mean.state_dict(),
             "td_updater": self.td_updater.state_dict(),
@@ -117,7 +120,7 @@ class SAILStep:
         }
 
     def load_state_dict(self, state: dict) -> None:
-        self.objective.load_state_dict(state["objective"])
+        load_policy_state(self.objective, state["objective"])
         if self.grad_net is not None and state["grad_net"] is not None:
             self.grad_net.load_state_dict(state["grad_net"])
         self.state_dist_mean.load_state_dict(state["mu"])
@@ -130,6 +133,20 @@ class SAILStep:
                              f"trust region and this step has {'one' if saved is None else 'none'}")
         if saved is not None:
             self.trust_region.load_state_dict(saved)
+
+
+def policy_state(objective) -> dict:
+    """The policy's entries of the loss's ``state_dict`` (``f_w`` and ``mu`` are saved on their own)."""
+    return {k: v for k, v in objective.state_dict().items() if k.startswith("actor_network_params.")}
+
+
+def load_policy_state(objective, saved: dict) -> None:
+    """Load :func:`policy_state`'s entries (every one of the policy's must be there, nothing else)."""
+    missing, unexpected = objective.load_state_dict(saved, strict=False)
+    missing = [k for k in missing if k.startswith("actor_network_params.")]
+    if missing or unexpected:
+        raise RuntimeError(f"the saved policy state does not fit this loss: missing {missing}, "
+                           f"unexpected {unexpected}")
 
 
 def _states_and_weights(parts) -> tuple:

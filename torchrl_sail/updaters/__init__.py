@@ -8,8 +8,9 @@ state, learning-rate schedules, the running mean ``mu``. Each has
 from .divergence import TDDivergenceError
 from .flat_mlp_td import FlatMLPTD, flat_mlp_support, make_minibatch_td
 from .minibatch_td import MinibatchTD
+from .mlp_semi_gradient import FusedTDLoss
 from .state_dist_mean import StateDistMean
 from .tabular_td import SequentialTabularTD
 from .trust_region import ParameterTrustRegion
 
-__all__ = ["FlatMLPTD", "flat_mlp_support", "make_minibatch_td", "MinibatchTD", "ParameterTrustRegion", "SequentialTabularTD", "StateDistMean", "TDDivergenceError"]
+__all__ = ["FlatMLPTD", "FusedTDLoss", "flat_mlp_support", "make_minibatch_td", "MinibatchTD", "ParameterTrustRegion", "SequentialTabularTD", "StateDistMean", "TDDivergenceError"]

@@ -32,7 +32,7 @@ from torch import nn
 
 from .._validation import next_key, require_key
 from ..modules.mlp_layout import mlp_layout
-from ..objectives.mlp_semi_gradient import activate_, activation_backward, mlp_forward, semi_gradient_backward
+from .mlp_semi_gradient import activate_, activation_backward, mlp_forward, semi_gradient_backward
 from ..optim.flat_rmsprop import rmsprop_update_
 from .captured_step import CapturedStep
 from .divergence import check_iteration

@@ -5,6 +5,7 @@ import torch
 from tensordict import TensorDictBase
 
 from .divergence import check_iteration
+from .mlp_semi_gradient import FusedTDLoss
 
 __all__ = ["MinibatchTD"]
 
@@ -21,6 +22,12 @@ class MinibatchTD:
     naming a non-finite input) when the loss stopped being finite, and returns
     the iteration's mean TD-error norm. ``lr_decay`` multiplies the
     optimiser's learning rates after every iteration.
+
+    ``implementation``: ``"auto"`` (default) runs a plain MLP ``f`` through
+    :class:`~torchrl_sail.updaters.mlp_semi_gradient.FusedTDLoss` (one stacked forward and a
+    written-out semi-gradient backward: the same values and gradients, fewer operations) and
+    any other ``f`` through the loss itself; ``"fused"`` asks for the fused node (an error naming
+    the reason where it does not apply); ``"autograd"`` always calls the loss.
 
     Examples:
         >>> import torch
@@ -40,7 +47,15 @@ class MinibatchTD:
     """
 
     def __init__(self, td_loss, optimizer: torch.optim.Optimizer, *, minibatch: int | None = None,
-                 lr_decay: float = 1.0) -> None:
+                 lr_decay: float = 1.0, implementation: str = "auto") -> None:
+        if implementation not in ("auto", "fused", "autograd"):
+            raise ValueError(f"implementation must be 'auto', 'fused' or 'autograd', got {implementation!r}")
+        self.fused = None
+        if implementation == "fused" or (implementation == "auto" and FusedTDLoss.why_not(td_loss) is None):
+            try:
+                self.fused = FusedTDLoss(td_loss)
+            except TypeError as err:
+                raise TypeError(f"MinibatchTD(implementation='fused'): {err}") from None
         if minibatch is not None and minibatch < 1:
             raise ValueError(f"minibatch must be >= 1 or None, got {minibatch}")
         if lr_decay <= 0:
@@ -57,7 +72,7 @@ class MinibatchTD:
             return {"td_steps": 0}
         steps = 0
         for mb in flat.split(self.minibatch or n):
-            out = self.td_loss(mb)
+            out = self.td_loss(mb) if self.fused is None else self.fused(mb)
             self.optimizer.zero_grad(set_to_none=True)
             out["loss_state_dist_grad"].backward()
             self.optimizer.step()

@@ -2,7 +2,9 @@
 
 For ``f`` = Linear / activation / ... / Linear (what :func:`~torchrl_sail.modules.make_mlp_grad_net`
 builds), the TD error of :class:`~torchrl_sail.objectives.StateDistGradLoss`,
-``|| f(s') - sg(gamma f(s) + g) ||^2`` per transition, is one autograd node here:
+``|| f(s') - sg(gamma f(s) + g) ||^2`` per transition, is one autograd node here
+(:class:`FusedTDLoss` runs the loss with it; :class:`~torchrl_sail.updaters.MinibatchTD` uses it
+where it applies, the loss's own ``forward`` is plain autograd):
 
 * the forwards of ``s`` and ``s'`` are one stacked pass (one GEMM per layer, not two);
 * the backward is written out and runs on the ``s'`` half only (the semi-gradient rule):
@@ -18,12 +20,14 @@ from __future__ import annotations
 
 import torch
 from tensordict import TensorDictBase
+from tensordict.utils import unravel_key
 from torch import nn
 from torch.autograd.function import once_differentiable
 
-from ..modules.mlp_layout import MLPLayout
+from ..modules.mlp_layout import MLPLayout, mlp_layout
 
-__all__ = ["MLPSemiGradient", "activate_", "activation_backward", "mlp_forward", "semi_gradient_backward"]
+__all__ = ["FusedTDLoss", "MLPSemiGradient", "activate_", "activation_backward", "mlp_forward",
+           "semi_gradient_backward"]
 
 
 def activate_(h: torch.Tensor, act: type | None) -> torch.Tensor:
@@ -111,7 +115,7 @@ class MLPSemiGradient:
         >>> from tensordict import TensorDict
         >>> from torchrl_sail.modules import make_mlp_grad_net
         >>> from torchrl_sail.modules.mlp_layout import mlp_layout
-        >>> from torchrl_sail.objectives.mlp_semi_gradient import MLPSemiGradient
+        >>> from torchrl_sail.updaters.mlp_semi_gradient import MLPSemiGradient
         >>> f = make_mlp_grad_net(3, 5, (8,), zero_last=False)
         >>> params = TensorDict.from_module(f)
         >>> sq = MLPSemiGradient(mlp_layout(f)[0], list(params.keys(True, True)))
@@ -148,3 +152,62 @@ class MLPSemiGradient:
             x.reshape(-1, x.shape[-1]), x_next.reshape(-1, x_next.shape[-1]), g.reshape(-1, g.shape[-1]),
             float(gamma), self.activations, *(leaves[i] for i in self.weights))
         return sq.reshape(batch)
+
+
+class FusedTDLoss:
+    """:class:`~torchrl_sail.objectives.StateDistGradLoss`'s forward with ``f(s)``, ``f(s')`` and the
+    semi-gradient as one :class:`MLPSemiGradient` node: the same output (values and gradients to
+    float rounding), fewer operations, for a plain MLP ``f``.
+
+    The node is differentiable once (no double backward through it). Where it does not apply (an input
+    state requires grad, or ``grad_net`` no longer writes the loss's ``state_dist_grad`` key) the call
+    is the loss's own forward.
+
+    Args:
+        td_loss: the :class:`~torchrl_sail.objectives.StateDistGradLoss`.
+
+    Raises:
+        TypeError: ``td_loss``'s ``grad_net`` is not a plain MLP (the message says why).
+
+    Examples:
+        >>> import torch
+        >>> from tensordict import TensorDict
+        >>> from torchrl_sail.modules import make_gaussian_actor, make_mlp_grad_net
+        >>> from torchrl_sail.objectives import StateDistGradLoss
+        >>> from torchrl_sail.updaters.mlp_semi_gradient import FusedTDLoss
+        >>> actor = make_gaussian_actor(3, 2, hidden=(8,))
+        >>> loss = StateDistGradLoss(make_mlp_grad_net(3, 50, (16,), zero_last=False), actor)
+        >>> batch = TensorDict({"observation": torch.randn(5, 3), "action": torch.randn(5, 2),
+        ...                     "next": {"observation": torch.randn(5, 3)}}, [5])
+        >>> fused, plain = FusedTDLoss(loss)(batch), loss(batch)
+        >>> torch.allclose(fused["loss_state_dist_grad"], plain["loss_state_dist_grad"], rtol=1e-5)
+        True
+    """
+
+    def __init__(self, td_loss) -> None:
+        layout, why = mlp_layout(td_loss.grad_net)
+        if layout is None:
+            raise TypeError(f"FusedTDLoss needs a plain MLP grad_net: {why}")
+        out = td_loss.grad_net_params.get(layout.layers[-1][0]).shape[0]
+        if out != td_loss.num_params:
+            raise ValueError(f"grad_net outputs {out} entries per state but the policy has "
+                             f"|theta| = {td_loss.num_params} parameters: they must be equal")
+        self.td_loss = td_loss
+        self.semi_gradient = MLPSemiGradient(layout, list(td_loss.grad_net_params.keys(True, True)))
+
+    @staticmethod
+    def why_not(td_loss) -> str | None:
+        """None when :class:`FusedTDLoss` applies to ``td_loss``, else the reason."""
+        return mlp_layout(td_loss.grad_net)[1]
+
+    def __call__(self, tensordict: TensorDictBase) -> TensorDictBase:
+        loss = self.td_loss
+        if list(loss.grad_net.out_keys) != [unravel_key(loss.tensor_keys.state_dist_grad)]:
+            return loss(tensordict)
+        nxt, g, w, mask = loss.inputs(tensordict)
+        key = loss.grad_net.in_keys[0]
+        x, x_next = tensordict.get(key), nxt.get(key)
+        if x.requires_grad or x_next.requires_grad:  # the fused node has no gradient for the states
+            return loss(tensordict)
+        sq = self.semi_gradient(loss.grad_net_params, x, x_next, g, gamma=loss.gamma)
+        return loss.output(sq, w, mask)
