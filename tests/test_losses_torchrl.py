@@ -121,6 +121,12 @@ def test_sail_set_keys_every_key_renamed_reads_the_new_names():
     moved["my_mu"] = mu.expand(4, -1)
     torch.testing.assert_close(entry(moved)["loss_state"], expected["loss_state"])
     assert "my_mu" in entry.in_keys and "action" not in entry.in_keys
+    # a StateDistMean given to the loss reads f under the loss's key
+    mean = StateDistMean(f2, out_key="state_dist_grad")
+    shared = SAILLoss(actor, f2, state_dist_mean=mean)
+    shared.set_keys(state_dist_grad="my_grad")
+    assert mean.out_key == "my_grad"
+    torch.testing.assert_close(mean.update(data), f.module(data["observation"]).mean(0).detach())
 
 
 # =================================================================== defect 2: in_keys exact

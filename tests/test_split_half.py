@@ -10,7 +10,7 @@ from tensordict import TensorDict
 
 from torchrl_sail.modules import make_tabular_actor, make_tabular_grad_net
 from torchrl_sail.objectives import SAILLoss, StateDistGradLoss
-from torchrl_sail.trainer import AveragedStateDistMean, GroupedSource, SAILStep, SplitHalfSAILStep, Transitions
+from torchrl_sail.trainer import AveragedGradNet, AveragedStateDistMean, GroupedSource, SAILStep, SplitHalfSAILStep, Transitions
 from torchrl_sail.updaters import SequentialTabularTD, StateDistMean
 
 S, A = 4, 2
@@ -30,7 +30,7 @@ def _split_step(rows_a, rows_b, shrink=True, lr=0.01):
     (fa, tda, mua), (fb, tdb, mub) = _half(actor), _half(actor)
     fa.module.table.data.copy_(rows_a)
     fb.module.table.data.copy_(rows_b)
-    objective = SAILLoss(actor, fa, state_dist_mean=AveragedStateDistMean([mua, mub]))
+    objective = SAILLoss(actor, AveragedGradNet([fa, fb]), state_dist_mean=AveragedStateDistMean([mua, mub]))
     opt = torch.optim.RMSprop(objective.parameters(), lr=lr)
     state_opt = torch.optim.RMSprop(objective.parameters(), lr=lr) if shrink else None
     step = SplitHalfSAILStep([tda, tdb], objective, opt, _demos(), grad_nets=[fa, fb], state_optimizer=state_opt,
@@ -117,6 +117,16 @@ def test_shrink_steps_the_likelihood_fully_and_the_state_term_by_kappa():
                           grad_nets=step.grad_nets, shrink=True)
 
 
+def test_split_half_state_term_is_the_average_of_the_halves_bit_for_bit():
+    """SAILLoss on AveragedGradNet reads mean_D f as the average of each half's own mean (as before)."""
+    gen = torch.Generator().manual_seed(4)
+    step, actor, _ = _split_step(torch.randn(S, S * A, generator=gen), torch.randn(S, S * A, generator=gen))
+    demos = _demos()
+    direction = torch.stack([m.mean(demos) for m in step.means]).mean(0) - step.state_dist_mean.mu
+    theta = next(actor.parameters())
+    assert torch.equal(step.objective(demos)["loss_state"], -1.0 * (direction.view_as(theta) * theta).sum())
+
+
 def test_split_half_step_routes_parts_and_restores_its_state():
     rows = torch.zeros(S, S * A)
     step, actor, _ = _split_step(rows, rows)
@@ -134,9 +144,12 @@ def test_split_half_step_routes_parts_and_restores_its_state():
     other.load_state_dict(state)
     assert torch.equal(other.grad_nets[1].module.table, fb) and other.base_lrs == step.base_lrs
     assert other_state_opt.state_dict()["param_groups"] == step.state_optimizer.state_dict()["param_groups"]
-    with pytest.raises(ValueError, match="AveragedStateDistMean"):
-        f, td, mu = _half(actor)
+    f, td, mu = _half(actor)
+    with pytest.raises(ValueError, match="AveragedGradNet"):
         SplitHalfSAILStep([td, td], SAILLoss(actor, f, state_dist_mean=mu),
+                          torch.optim.RMSprop(actor.parameters()), _demos(), grad_nets=[f, f])
+    with pytest.raises(ValueError, match="AveragedStateDistMean"):
+        SplitHalfSAILStep([td, td], SAILLoss(actor, AveragedGradNet([f, f]), state_dist_mean=mu),
                           torch.optim.RMSprop(actor.parameters()), _demos(), grad_nets=[f, f])
     with pytest.raises(TypeError, match="each StateDistMean"):
         step.state_dist_mean.update(t)

@@ -40,6 +40,8 @@ class SAILLoss(LossModule):
     ``set_keys(state_dist_mean=key)``, an entry of the input (``[*B, |theta|]``,
     averaged over the batch). ``forward`` never writes it.
 
+    ``mean_D f_w(s)`` is the mean of ``f_w``'s rows, or, for a tabular ``f`` (and any
+    ``grad_net`` module with a ``weighted_mean(observation)`` method), that method's.
     ``f_w`` is registered as a functional module (``grad_net_params``) and read
     without gradient: ``parameters()`` is exactly the policy's, so an optimiser
     over them trains only the policy, while ``.to()``, ``.double()``,
@@ -123,8 +125,11 @@ class SAILLoss(LossModule):
         self._param_names = [n for n, p in actor_network.named_parameters() if p.requires_grad]
         self.num_params = sum(p.numel() for p in actor_network.parameters() if p.requires_grad)
         self.convert_to_functional(actor_network, "actor_network")
-        # a tabular f is averaged by its own method (a repeated state is read once): its path in grad_net
+        # a tabular f is averaged by its own method (a repeated state is read once), and so is a plain
+        # TensorDictModule whose module has one (``weighted_mean(observation)``): its path in grad_net
         table = find_tabular_grad_net(grad_net)
+        if table is None and type(grad_net) is TensorDictModule and len(grad_net.in_keys) == 1:
+            table = grad_net.module if callable(getattr(grad_net.module, "weighted_mean", None)) else None
         self._table_path = None if table is None else next(n for n, m in grad_net.named_modules() if m is table)
         # registered (moved, copied and saved with the loss) but not trained: see named_parameters
         self.convert_to_functional(grad_net, "grad_net")
@@ -143,7 +148,7 @@ class SAILLoss(LossModule):
 
     def __getattr__(self, item):
         if item == "mu":
-            modules = self.__dict__["_modules"]
+            modules = self.__dict__.get("_modules", {})
             if "state_dist_mean" in modules:
                 return modules["state_dist_mean"].mu
         return super().__getattr__(item)
@@ -157,6 +162,10 @@ class SAILLoss(LossModule):
 
     def _forward_value_estimator_keys(self, **kwargs) -> None:
         self._in_keys = None
+        if "state_dist_mean" in self._modules:  # the estimator of mu reads f's output under the same key
+            for m in self.state_dist_mean.modules():
+                if hasattr(m, "out_key"):
+                    m.out_key = self.tensor_keys.state_dist_grad
 
     def _set_in_keys(self) -> None:
         keys = [*self.actor_network.in_keys, self.tensor_keys.action, *self.grad_net.in_keys]

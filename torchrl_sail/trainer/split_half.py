@@ -42,6 +42,14 @@ class _Average(nn.Module):
     def forward(self, *inputs: torch.Tensor) -> torch.Tensor:
         return torch.stack([net(*inputs) for net in self.nets]).mean(0)
 
+    @torch.no_grad()
+    def weighted_mean(self, observation: torch.Tensor) -> torch.Tensor:
+        """The average of the nets' means over ``observation`` (each by its own ``weighted_mean`` where it
+        has one): what :class:`~torchrl_sail.objectives.SAILLoss` reads as ``mean_D f_w``."""
+        means = [net.weighted_mean(observation) if callable(getattr(net, "weighted_mean", None))
+                 else net(observation).mean(0) for net in self.nets]
+        return torch.stack(means).mean(0)
+
 
 def AveragedGradNet(grad_nets) -> TensorDictModule:
     """One ``f`` that is the average of several plain ``TensorDictModule`` ``f_w`` with the same keys
@@ -120,7 +128,13 @@ class SplitHalfSAILStep(SAILStep):
         if len(td_updaters) != 2 or len(grad_nets) != 2:
             raise ValueError(f"SplitHalfSAILStep needs two TD updaters and two grad nets, got "
                              f"{len(td_updaters)} and {len(grad_nets)}")
-        means = getattr(objective.state_dist_mean, "means", None)
+        averaged = getattr(getattr(objective, "grad_net", None), "module", None)
+        if not (isinstance(averaged, _Average) and len(averaged.nets) == len(grad_nets)
+                and all(a is f.module for a, f in zip(averaged.nets, grad_nets))):
+            raise ValueError("SplitHalfSAILStep: build the objective on AveragedGradNet(grad_nets), the f_w "
+                             "whose state term it averages")
+        means = getattr(objective, "state_dist_mean", None)
+        means = getattr(means, "means", None)
         if means is None or len(means) != 2:
             raise ValueError("SplitHalfSAILStep: build the objective with "
                              "state_dist_mean=AveragedStateDistMean([mu_0, mu_1])")

@@ -34,6 +34,7 @@ class StateDistMean(nn.Module):
     Keyword Args:
         mode (str): ``"batch"`` or ``"ema"``. decay (float): the EMA decay.
         num_params (int, optional): ``|theta|``; read from ``grad_net`` when it says.
+        out_key (NestedKey, optional): where ``grad_net`` writes ``f_w``; default its only out key.
 
     Examples:
         >>> import torch
@@ -48,7 +49,7 @@ class StateDistMean(nn.Module):
     """
 
     def __init__(self, grad_net: TensorDictModule, *, mode: str = "batch", decay: float = 0.99,
-                 num_params: int | None = None, out_key="state_dist_grad") -> None:
+                 num_params: int | None = None, out_key=None) -> None:
         super().__init__()
         if mode not in MU_MODES:
             raise ValueError(f"mode must be one of {MU_MODES}, got {mode!r}")
@@ -60,6 +61,9 @@ class StateDistMean(nn.Module):
                 raise ValueError("StateDistMean: pass num_params (the grad_net does not say its output size)")
         self.__dict__["grad_net"] = grad_net  # read-only here, not a submodule
         self.__dict__["_tabular"] = find_tabular_grad_net(grad_net)
+        if out_key is None:  # f's own output key (a SAILLoss given this estimator sets it to its key)
+            outs = list(getattr(grad_net, "out_keys", ["state_dist_grad"]))
+            out_key = outs[0] if len(outs) == 1 else "state_dist_grad"
         self.mode, self.decay, self.out_key = mode, float(decay), out_key
         self.num_params = int(num_params)
         device = next((p.device for p in grad_net.parameters()), None)
