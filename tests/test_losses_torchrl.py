@@ -209,13 +209,15 @@ def test_state_dict_and_deepcopy_hold_every_network(which):
         assert any(k.startswith("policy_params") for k in loss.state_dict())
         assert any(k.startswith("grad_net_params") for k in loss.state_dict())
     else:
-        loss = SAILLoss(actor, f)
+        loss = SAILLoss(actor, f, state_dist_mean=StateDistMean(f))
         set_mu(loss, torch.randn(num_params(actor)))
         data = demos()
         keys = list(loss.state_dict())
-        assert any(k.startswith("grad_net_params") for k in keys) and "mu" in keys
+        assert any(k.startswith("grad_net_params") for k in keys) and "state_dist_mean.mu" in keys
     before = {k: v.clone() for k, v in loss(data).items()}
     twin = copy.deepcopy(loss)
+    if which == "sail":
+        assert twin.state_dist_mean.grad_net is twin.grad_net
     for k, v in twin(data).items():
         assert torch.equal(v, before[k]), k
     with torch.no_grad():  # the copy is independent: changing it leaves the original alone
@@ -224,6 +226,12 @@ def test_state_dict_and_deepcopy_hold_every_network(which):
                 t.add_(1.0)
     for k, v in loss(data).items():
         assert torch.equal(v, before[k]), k
+    # the copy's networks (read by its score function and its StateDistMean) are the copy's parameters
+    for name in ("grad_net", "policy", "actor_network"):
+        if f"{name}_params" in twin._modules:
+            held = {id(p) for p in getattr(twin, f"{name}_params").values(True, True)}
+            net = getattr(twin, name)
+            assert {id(t) for t in [*net.parameters(), *net.buffers()]} == held, name
 
 
 def test_td_gradient_reaches_only_f():

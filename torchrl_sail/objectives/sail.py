@@ -1,6 +1,7 @@
 """The SAIL policy loss (paper eq. 7, Algorithm 1 line 7) as a TorchRL LossModule."""
 from __future__ import annotations
 
+import copy
 from dataclasses import dataclass
 
 import torch
@@ -159,6 +160,15 @@ class SAILLoss(LossModule):
         for name, p in super().named_parameters(prefix=prefix, recurse=recurse):
             if not name.startswith(skip):
                 yield name, p
+
+    def __deepcopy__(self, memo):
+        """A copy whose networks hold the copy's parameters (what its score function and ``mu`` read too)."""
+        copied = copy._reconstruct(self, memo, *self.__reduce_ex__(4))
+        for name in ("actor_network", "grad_net"):
+            params = copied._modules.get(f"{name}_params")
+            if params is not None:
+                params.to_module(copied.__dict__[name], preserve_module_state=False)
+        return copied
 
     def _forward_value_estimator_keys(self, **kwargs) -> None:
         self._in_keys = None

@@ -1,6 +1,7 @@
 """The TD objective for ``f_w(s) ~ grad_theta log d^pi(s)`` (paper eq. 5 and 6)."""
 from __future__ import annotations
 
+import copy
 from dataclasses import dataclass
 
 import torch
@@ -166,6 +167,15 @@ class StateDistGradLoss(LossModule):
         for name, p in super().named_parameters(prefix=prefix, recurse=recurse):
             if not name.startswith(skip):
                 yield name, p
+
+    def __deepcopy__(self, memo):
+        """A copy whose networks hold the copy's parameters (what its score function and ``mu`` read too)."""
+        copied = copy._reconstruct(self, memo, *self.__reduce_ex__(4))
+        for name in ("grad_net", "policy"):
+            params = copied._modules.get(f"{name}_params")
+            if params is not None:
+                params.to_module(copied.__dict__[name], preserve_module_state=False)
+        return copied
 
     def _forward_value_estimator_keys(self, **kwargs) -> None:
         self._in_keys = None
