@@ -7,7 +7,7 @@ from dataclasses import dataclass
 import torch
 from tensordict import TensorDict, TensorDictBase, TensorDictParams
 from tensordict.nn import TensorDictModule, dispatch
-from tensordict.utils import NestedKey
+from tensordict.utils import NestedKey, unravel_key
 from torch import nn
 from torchrl.objectives.common import LossModule
 from torchrl.objectives.utils import _reduce
@@ -208,7 +208,8 @@ class SAILLoss(LossModule):
     @torch.no_grad()
     def _f_mean(self, demos: TensorDictBase) -> torch.Tensor:
         """``mean_D f_w(s)``, ``[|theta|]``."""
-        if self._table_path is not None:
+        writes = [unravel_key(k) for k in self.grad_net.out_keys]
+        if self._table_path is not None and unravel_key(self.tensor_keys.state_dist_grad) in writes:
             key = self.grad_net.in_keys[0]
             return self.grad_net.get_submodule(self._table_path).weighted_mean(demos.get(key))
         return self._f_rows(demos).mean(0)
