@@ -14,11 +14,10 @@ import pytest
 import torch
 from tensordict import TensorDict
 from tensordict.nn import TensorDictModule
-from torch import nn
-from torchrl.envs.utils import ExplorationType, set_exploration_type
 from torchrl.objectives import BCLoss
 
-from torchrl_sail.modules import find_tabular_policy, make_gaussian_actor, make_mlp_grad_net, make_tabular_actor, make_tabular_grad_net
+from torchrl_sail.modules import (find_tabular_policy, make_gaussian_actor, make_mlp_grad_net, make_tabular_actor,
+                                  make_tabular_grad_net)
 from torchrl_sail.objectives import SAILLoss, StateDistGradLoss
 from torchrl_sail.updaters import StateDistMean
 
