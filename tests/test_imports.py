@@ -46,3 +46,12 @@ def test_importing_objectives_loads_none_of_them():
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True,
                          cwd=PACKAGE.parent)
     assert out.stdout.strip() == "[]", out.stdout
+
+
+def test_loss_names_follow_torchrl():
+    """TorchRL names its losses ``XLoss``: ``SAILLoss``, with no old name left behind."""
+    import torchrl_sail.objectives as objectives
+
+    assert objectives.__all__ == ["SAILLoss", "StateDistGradLoss"]
+    assert torchrl_sail.SAILLoss is objectives.SAILLoss
+    assert not hasattr(objectives, "SAILObjective") and "SAILObjective" not in torchrl_sail.__all__

@@ -10,7 +10,8 @@ from tensordict import TensorDict
 
 from torchrl_sail.modules import make_tabular_actor, make_tabular_grad_net
 from torchrl_sail.objectives import SAILLoss, StateDistGradLoss
-from torchrl_sail.trainer import AveragedGradNet, AveragedStateDistMean, GroupedSource, SAILStep, SplitHalfSAILStep, Transitions
+from torchrl_sail.trainer import AveragedStateDistMean, GroupedSource, SAILStep, SplitHalfSAILStep, Transitions
+from torchrl_sail.trainer.split_half import AveragedGradNet
 from torchrl_sail.updaters import SequentialTabularTD, StateDistMean
 
 S, A = 4, 2

@@ -16,7 +16,7 @@ from .loop import SAILTrainer, TrainerState
 from .rounds import RoundTrainer
 from .sources import (FIRST_STATE_RULES, EpisodeReplaySource, GroupedSource, OnPolicySource, SegmentReplaySource,
                       Transitions)
-from .split_half import AveragedGradNet, AveragedStateDistMean, SplitHalfSAILStep
+from .split_half import AveragedStateDistMean, SplitHalfSAILStep
 from .step import SAILStep
 
 __all__ = [
@@ -25,7 +25,6 @@ __all__ = [
     "EpisodeReplaySource",
     "EvaluationHook",
     "GroupedSource",
-    "AveragedGradNet",
     "AveragedStateDistMean",
     "SplitHalfSAILStep",
     "FIRST_STATE_RULES",
