@@ -9,8 +9,9 @@ import torch
 from tensordict import TensorDict
 
 from torchrl_sail.modules import make_tabular_actor, make_tabular_grad_net
-from torchrl_sail.objectives import SAILObjective, StateDistGradLoss
+from torchrl_sail.objectives import SAILLoss, StateDistGradLoss
 from torchrl_sail.trainer import AveragedStateDistMean, GroupedSource, SAILStep, SplitHalfSAILStep, Transitions
+from torchrl_sail.trainer.split_half import AveragedGradNet
 from torchrl_sail.updaters import SequentialTabularTD, StateDistMean
 
 S, A = 4, 2
@@ -30,7 +31,7 @@ def _split_step(rows_a, rows_b, shrink=True, lr=0.01):
     (fa, tda, mua), (fb, tdb, mub) = _half(actor), _half(actor)
     fa.module.table.data.copy_(rows_a)
     fb.module.table.data.copy_(rows_b)
-    objective = SAILObjective(actor, fa, state_dist_mean=AveragedStateDistMean([mua, mub]))
+    objective = SAILLoss(actor, AveragedGradNet([fa, fb]), state_dist_mean=AveragedStateDistMean([mua, mub]))
     opt = torch.optim.RMSprop(objective.parameters(), lr=lr)
     state_opt = torch.optim.RMSprop(objective.parameters(), lr=lr) if shrink else None
     step = SplitHalfSAILStep([tda, tdb], objective, opt, _demos(), grad_nets=[fa, fb], state_optimizer=state_opt,
@@ -73,7 +74,7 @@ def test_average_mode_with_agreeing_halves_is_plain_sail():
     f2.module.table.data.copy_(rows)
     mu2 = StateDistMean(f2)
     mu2.update(TensorDict({"observation": torch.tensor([3, 3])}, [2]))
-    obj2 = SAILObjective(actor2, f2, state_dist_mean=mu2)
+    obj2 = SAILLoss(actor2, f2, state_dist_mean=mu2)
     plain = SAILStep(SequentialTabularTD(StateDistGradLoss(f2, actor2), lr=0.1), obj2,
                      torch.optim.RMSprop(obj2.parameters(), lr=0.01), _demos(), grad_net=f2)
     plain.policy_step()
@@ -117,6 +118,16 @@ def test_shrink_steps_the_likelihood_fully_and_the_state_term_by_kappa():
                           grad_nets=step.grad_nets, shrink=True)
 
 
+def test_split_half_state_term_is_the_average_of_the_halves_bit_for_bit():
+    """SAILLoss on AveragedGradNet reads mean_D f as the average of each half's own mean (as before)."""
+    gen = torch.Generator().manual_seed(4)
+    step, actor, _ = _split_step(torch.randn(S, S * A, generator=gen), torch.randn(S, S * A, generator=gen))
+    demos = _demos()
+    direction = torch.stack([m.mean(demos) for m in step.means]).mean(0) - step.state_dist_mean.mu
+    theta = next(actor.parameters())
+    assert torch.equal(step.objective(demos)["loss_state"], -1.0 * (direction.view_as(theta) * theta).sum())
+
+
 def test_split_half_step_routes_parts_and_restores_its_state():
     rows = torch.zeros(S, S * A)
     step, actor, _ = _split_step(rows, rows)
@@ -134,9 +145,12 @@ def test_split_half_step_routes_parts_and_restores_its_state():
     other.load_state_dict(state)
     assert torch.equal(other.grad_nets[1].module.table, fb) and other.base_lrs == step.base_lrs
     assert other_state_opt.state_dict()["param_groups"] == step.state_optimizer.state_dict()["param_groups"]
+    f, td, mu = _half(actor)
+    with pytest.raises(ValueError, match="AveragedGradNet"):
+        SplitHalfSAILStep([td, td], SAILLoss(actor, f, state_dist_mean=mu),
+                          torch.optim.RMSprop(actor.parameters()), _demos(), grad_nets=[f, f])
     with pytest.raises(ValueError, match="AveragedStateDistMean"):
-        f, td, mu = _half(actor)
-        SplitHalfSAILStep([td, td], SAILObjective(actor, f, state_dist_mean=mu),
+        SplitHalfSAILStep([td, td], SAILLoss(actor, AveragedGradNet([f, f]), state_dist_mean=mu),
                           torch.optim.RMSprop(actor.parameters()), _demos(), grad_nets=[f, f])
     with pytest.raises(TypeError, match="each StateDistMean"):
         step.state_dist_mean.update(t)
