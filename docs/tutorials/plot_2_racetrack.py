@@ -5,7 +5,7 @@ SAIL on the racetrack through the Python API
 The paper's racetrack (7426 states, 5 actions), 100 oracle demonstrations, and Algorithm 1
 wired from the package's pieces: a collector source, a :class:`~torchrl_sail.trainer.SAILStep`
 (per-transition tabular TD on :class:`~torchrl_sail.objectives.StateDistGradLoss`, ``mu``,
-RMSprop on :class:`~torchrl_sail.objectives.SAILObjective`) and an evaluation hook that
+RMSprop on :class:`~torchrl_sail.objectives.SAILLoss`) and an evaluation hook that
 computes the policy's exact expected return. A few iterations only (the full run,
 ``sail domain=racetrack algo=sail``, takes 5000; see the Fig. 1 study page).
 """
@@ -16,8 +16,6 @@ import warnings
 # Library notices that say nothing about this script: torch's beta note on the sparse CSR
 # matrices the exact return is computed with, and TorchRL's note on transforms it will add to
 # collectors in a later version.
-warnings.filterwarnings("ignore", message="Sparse CSR tensor support is in beta")
-warnings.filterwarnings("ignore", message="Sparse invariant checks are implicitly disabled")
 warnings.filterwarnings("ignore", message=".*missing transforms required by the policy")
 
 import matplotlib.pyplot as plt
@@ -27,10 +25,10 @@ from torchrl_sail.baselines import tabular_supervised_logits, tabular_supervised
 from torchrl_sail.domains.racetrack import oracle_demonstrations
 from torchrl_sail.envs import make_racetrack, optimal_policy
 from torchrl_sail.modules import make_tabular_actor, make_tabular_grad_net
-from torchrl_sail.objectives import SAILObjective, StateDistGradLoss
+from torchrl_sail.objectives import SAILLoss, StateDistGradLoss
 from torchrl_sail.tabular import finite_horizon_return
 from torchrl_sail.trainer import EvaluationHook, OnPolicySource, ResumableCollector, SAILStep, SAILTrainer
-from torchrl_sail.updaters import SequentialTabularTD
+from torchrl_sail.updaters import SequentialTabularTD, StateDistMean
 
 torch.set_num_threads(1)
 torch.manual_seed(0)
@@ -51,7 +49,7 @@ print(f"{demos.shape[0]} demonstrated steps; exact return: optimal {optimal:.3f}
 # one row per state and one column per policy logit.
 actor = make_tabular_actor(S, A, tabular_supervised_logits(demos, S, A, logit_scale=10.0))
 f = make_tabular_grad_net(S, S * A)
-objective = SAILObjective(actor, f)
+objective = SAILLoss(actor, f, state_dist_mean=StateDistMean(f))
 td = SequentialTabularTD(StateDistGradLoss(f, actor, gamma=1.0), lr=0.1)
 step = SAILStep(td, objective, torch.optim.RMSprop(objective.parameters(), lr=0.01), demos, grad_net=f)
 collector = ResumableCollector(track.make_env(num_envs=20, seed=0), actor, frames_per_batch=100, total_frames=-1)

@@ -25,8 +25,9 @@ from torchrl_sail.baselines import behaviour_cloning
 from torchrl_sail.data import RestartLinker
 from torchrl_sail.envs import make_gym_env
 from torchrl_sail.modules import make_gaussian_actor, make_mlp_grad_net
-from torchrl_sail.objectives import SAILObjective, StateDistGradLoss
+from torchrl_sail.objectives import SAILLoss, StateDistGradLoss
 from torchrl_sail.scores import num_parameters
+from torchrl_sail.updaters import StateDistMean
 
 torch.set_num_threads(1)
 torch.manual_seed(0)
@@ -66,7 +67,8 @@ actor = make_gaussian_actor(3, 1, hidden=(32,), std=0.3)
 behaviour_cloning(actor, demos, epochs=50)
 f = make_mlp_grad_net(3, num_parameters(actor), hidden=(32, 32))
 td_loss = StateDistGradLoss(f, actor, gamma=1.0)  # TD objective of f_w (eq. 5)
-objective = SAILObjective(actor, f)  # likelihood + state term + prior (Alg. 1 line 7)
+mu = StateDistMean(f)  # mu = E_{d^pi}[f_w] (Alg. 1 line 6)
+objective = SAILLoss(actor, f, state_dist_mean=mu)  # likelihood + state term + prior (Alg. 1 line 7)
 f_opt = torch.optim.RMSprop(td_loss.parameters(), lr=1e-4)
 pi_opt = torch.optim.RMSprop(objective.parameters(), lr=1e-5)
 
@@ -81,7 +83,7 @@ for batch in collector:
         f_opt.zero_grad()
         loss.backward()
         f_opt.step()
-    objective.update_mu(batch.reshape(-1))
+    mu.update(batch.reshape(-1))
     losses = objective(demos)
     total = sum(v for k, v in losses.items() if k.startswith("loss_"))
     pi_opt.zero_grad()
