@@ -39,6 +39,7 @@ def sail_run(tmp_path_factory):
     return out, proc
 
 
+@pytest.mark.slow
 def test_sail_run_writes_results_figure_logs_and_demos(sail_run):
     out, proc = sail_run
     res = json.loads((out / "results.json").read_text())
@@ -105,6 +106,7 @@ def test_resume_from_a_missing_checkpoint_is_a_named_error(tmp_path):
 
 
 # ------------------------------------------------------------ one-line errors
+@pytest.mark.slow
 def test_a_bad_option_is_one_line_before_any_work(tmp_path):
     proc = run_sail(*TINY, "trainer.iterations=-1", f"hydra.run.dir={tmp_path}", check=False)
     assert proc.returncode == 2
@@ -113,12 +115,14 @@ def test_a_bad_option_is_one_line_before_any_work(tmp_path):
     assert not (tmp_path / "results.json").exists()
 
 
+@pytest.mark.slow
 def test_full_error_shows_the_traceback(tmp_path):
     proc = run_sail("seed=abc", f"hydra.run.dir={tmp_path}", check=False,
                     env={**os.environ, "HYDRA_FULL_ERROR": "1"})
     assert proc.returncode != 0 and "Traceback" in proc.stderr and "seed" in proc.stderr
 
 
+@pytest.mark.slow
 def test_bad_demonstrations_are_one_line(tmp_path):
     bad = tmp_path / "demos.pt"
     torch.save({"observation": torch.tensor([1, 2]), "action": torch.tensor([7, 0])}, bad)
@@ -154,6 +158,7 @@ LIVE_DOMAINS = "gym, racetrack, racetrack_quick, walker"
 
 @pytest.mark.parametrize("override, live", [("algo=nosuch", LIVE_ALGOS), ("algo=supervised", LIVE_ALGOS),
                                             ("domain=nosuch", LIVE_DOMAINS), ("domain=bipedal", LIVE_DOMAINS)])
+@pytest.mark.slow
 def test_an_unknown_group_option_lists_exactly_the_live_ones(override, live, tmp_path):
     """``sail algo=nosuch``: one line, the live options and nothing else (no removed name, no internal group)."""
     proc = run_sail(override, f"hydra.run.dir={tmp_path}", check=False)
@@ -183,6 +188,7 @@ def test_config_error_is_a_value_error():
     assert issubclass(ConfigError, ValueError)
 
 
+@pytest.mark.slow
 def test_resumed_run_reaches_the_same_result(tmp_path):
     """A run stopped at iteration 4 (its checkpoint) and resumed to 6 equals an uninterrupted run of 6."""
     common = [*TINY, "trainer.eval_interval=2", "trainer.checkpoint_interval=2", "domain.num_envs=3",
@@ -207,6 +213,7 @@ def test_the_deprecated_modules_are_gone():
     assert not os.path.exists(os.path.join(os.path.dirname(torchrl_sail.__file__), "experiments"))
 
 
+@pytest.mark.slow
 def test_sail_reuse_behavior_epsilon_is_read_and_checked(tmp_path):
     """algo.behavior_epsilon changes what is collected (so the result), a seed still fixes it, and the
     neural domains refuse it before any training."""
@@ -225,6 +232,7 @@ def test_sail_reuse_behavior_epsilon_is_read_and_checked(tmp_path):
         app(tmp_path / "big", *common, "algo.behavior_epsilon=1.5")
 
 
+@pytest.mark.slow
 def test_help_explains_the_app_without_internal_groups_or_the_config_dump():
     proc = run_sail("--help")
     text = proc.stdout

@@ -113,6 +113,7 @@ def test_a_run_without_history_or_snapshots_is_refused_by_the_command(tmp_path, 
     assert not (tmp_path / "sail_best_policy.pt").exists()
 
 
+@pytest.mark.slow
 def test_walker_mode_eval_runs_a_best_snapshot_under_its_own_name(tmp_path):
     """domain.checkpoints.sail_best: the chosen file is evaluated as ``sail_best``, on the same traversals as
     ``sail`` (here the same shipped file, so the same figures); an empty path is named."""

@@ -256,6 +256,7 @@ def test_fall_detector_real_fall():
     assert walker_fell(td).sum() == 1
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(not os.path.exists(ORACLE), reason="oracle not trained yet")
 def test_oracle_reaches_end_without_noise():
     from torchrl.envs.utils import ExplorationType, set_exploration_type

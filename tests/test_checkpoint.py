@@ -15,6 +15,7 @@ QUICK = TINY + ["domain.num_envs=4", "algo.episodes_per_iteration=4", "trainer.e
                 "trainer.progress=false", "demos.episodes=10", "seed=4", "trainer.checkpoint_interval=2"]
 
 
+@pytest.mark.slow
 def test_killed_run_resumes_to_the_same_result(tmp_path):
     """SIGKILL mid-run (no cleanup at all), then resume=true: the same result as an uninterrupted run."""
     # a checkpoint every 2 iterations: the kill often lands inside a save, whose temporary file resuming removes

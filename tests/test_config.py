@@ -218,6 +218,7 @@ def _quick_failure_rate(policy, episodes, **kwargs):
             "timeouts": 0, "return_mean": 0.0, "length_mean": 1.0, **kwargs}
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("pair", sorted(PAIRS), ids=lambda p: f"{p[0]}-{p[1]}")
 def test_every_composed_option_is_read(pair, tmp_path, pendulum_demos, monkeypatch):
     """Each domain x algorithm: a small run of it (and of mode=eval where the domain has it) reads every key.

@@ -195,6 +195,7 @@ def test_divergence_raises_at_the_end_of_the_iteration(actor):
         td.end_iteration()
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(shutil.which("g++") is None and shutil.which("cc") is None, reason="no C++ compiler")
 def test_compiled_step_agrees_with_the_eager_one(actor):
     batch = transitions(40)

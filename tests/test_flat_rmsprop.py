@@ -160,6 +160,7 @@ def test_errors_name_the_problem():
         FlatRMSprop(_net().parameters()).load_state_dict(mom.state_dict())
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(not has_compiler, reason="no C++ compiler")
 def test_compiled_update_agrees_with_the_eager_one():
     """torch.compile of the whole update (TorchRL's sota-script style) gives the eager weights."""

@@ -76,6 +76,7 @@ def test_relabel_keeps_the_env_reward_and_writes_current_log_probs_and_advantage
     assert ("next", "env_reward") not in batch.keys(True) and "advantage" not in batch.keys()  # input untouched
 
 
+@pytest.mark.slow
 def test_gail_rounds_pull_the_policy_toward_the_demonstrated_actions():
     mdp, _ = random_mdp(S, A, seed=3)
     actor = make_tabular_actor(S, A)
@@ -153,6 +154,7 @@ GAIL_TINY = TINY + ["algo=gail", "demos.episodes=5", "eval.episodes=20", "traine
                     "domain.num_envs=4", "domain.steps_per_batch=25", "algo.disc_batch=50", "algo.ppo_minibatch=50"]
 
 
+@pytest.mark.slow
 def test_app_gail_on_the_racetrack_improves_on_its_start_and_resumes_exactly(tmp_path):
     full = app(tmp_path / "full", *GAIL_TINY, "trainer.iterations=8", "trainer.eval_interval=4",
                "trainer.checkpoint_interval=4")

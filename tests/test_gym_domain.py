@@ -35,6 +35,7 @@ def gym_app(tmp_path, *overrides):
     return run_app(cfg, str(tmp_path))
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("env_id", ["Pendulum-v1", "LunarLander-v3"])
 def test_gym_domain_trains_and_evaluates(env_id, demos, tmp_path):
     res = gym_app(tmp_path, f"domain.env_id={env_id}", f"demos.path={demos[env_id]}", "trainer.iterations=4",
@@ -56,6 +57,7 @@ def test_gym_domain_trains_and_evaluates(env_id, demos, tmp_path):
         assert lo <= pol["return_mean"] <= hi
 
 
+@pytest.mark.slow
 def test_mode_eval_evaluates_the_saved_policies(demos, tmp_path, capsys):
     run = tmp_path / "train"
     res = gym_app(run, f"demos.path={demos['Pendulum-v1']}", "trainer.iterations=1", "trainer.eval_interval=0",

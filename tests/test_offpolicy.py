@@ -198,6 +198,7 @@ def _relative_errors(mdp, logits, behavior, seed) -> dict:
     return errs
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("seed", [0])  # ~40 s a seed on a slow 2-core machine; seed 1 passed too when last run
 def test_weighted_off_policy_estimate_beats_unweighted(seed):
     mdp, logits = random_mdp(8, 3, seed=seed)
@@ -208,6 +209,7 @@ def test_weighted_off_policy_estimate_beats_unweighted(seed):
     assert math.isfinite(errs["none"])
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("seed", [0, 1])
 def test_epsilon_uniform_behaviour_is_corrected_by_the_weights(seed):
     """Data of (1 - 0.3) pi + 0.3 uniform around a peaked pi (the racetrack's algo.behavior_epsilon):

@@ -173,6 +173,7 @@ def test_weights_are_one_for_the_behaviour_policy_itself_and_the_ratio_after_it_
     assert len(source.replay) == 8  # two batches of 4 rows
 
 
+@pytest.mark.slow
 def test_weighted_replay_recovers_the_target_policys_exact_gradient_better_than_unweighted():
     """On a random MDP whose exact grad log d^pi is known, a tabular f trained by TD from SegmentReplaySource on
     a DIFFERENT behaviour policy's stream, weighted by OffPolicyWeights, lands near the target policy's exact

@@ -200,6 +200,7 @@ def _app(tmp_path, *overrides):
     return json.loads((tmp_path / "results.json").read_text())
 
 
+@pytest.mark.slow
 def test_split_half_through_the_app_resumes_exactly_and_is_diagnosed(tmp_path):
     common = [*TINY, "algo=sail_uniform", "algo.sample_episodes=6", "algo.replay_episodes=2",
               "algo.split_half=shrink", "trainer.eval_interval=2", "trainer.diagnose_interval=2"]

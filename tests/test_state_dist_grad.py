@@ -540,6 +540,7 @@ def relative_error(est, ref):
     return float((est.double() - ref).norm() / ref.norm())
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("S,A,seed", CASES)
 @pytest.mark.parametrize("gamma", [1.0, 0.9])
 def test_td_estimate_converges_to_exact(S, A, seed, gamma):

@@ -26,6 +26,7 @@ def sweep(launcher, tmp_path):
     return results
 
 
+@pytest.mark.slow
 def test_joblib_sweep_and_aggregate(tmp_path, capsys):
     from torchrl_sail.reporting.aggregate import main
 
@@ -39,6 +40,7 @@ def test_joblib_sweep_and_aggregate(tmp_path, capsys):
     assert mean == pytest.approx(4.8018, abs=1e-3) and ci == pytest.approx(0.0, abs=1e-9)
 
 
+@pytest.mark.slow
 def test_slurm_config_through_submitit_local_executor(tmp_path):
     sweep("slurm_local", tmp_path)
     assert list(tmp_path.rglob("*_submitted.pkl")) or list(tmp_path.rglob(".submitit"))

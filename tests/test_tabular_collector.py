@@ -59,6 +59,7 @@ def _transition_freq(batch) -> torch.Tensor:
     return counts / counts.sum()
 
 
+@pytest.mark.slow
 def test_same_distribution_as_torchrl_collector():
     """Transition frequencies, episode endings and rewards agree within sampling noise (40k frames each)."""
     mdp, actor = small_mdp(), actor_with(LOGITS)
@@ -170,6 +171,7 @@ def test_without_a_step_limit_episodes_end_only_in_terminal_states_and_postproc_
 PEAKED = torch.tensor([[8.0, -8.0], [-6.0, 6.0], [5.0, -5.0], [-7.0, 7.0], [0.0, 0.0]])
 
 
+@pytest.mark.slow
 def test_epsilon_uniform_behaviour_is_sampled_and_recorded_by_both_collectors():
     """An actor from make_epsilon_uniform_actor: both collectors draw from, and record, the mixture."""
     from torchrl_sail.modules import make_epsilon_uniform_actor

@@ -132,6 +132,7 @@ TINY = [*TRACK, "trainer.iterations=6", "domain.num_envs=4", "algo.episodes_per_
         "trainer.eval_interval=3", "trainer.checkpoint_interval=3"]
 
 
+@pytest.mark.slow
 def test_the_app_bounds_the_policy_by_algo_trust_radius(tmp_path):
     run_app(compose_config([*TINY, "algo.trust_radius=0.05"]), str(tmp_path / "bounded"))
     step = torch.load(tmp_path / "bounded" / "checkpoint.pt", weights_only=False)["step"]

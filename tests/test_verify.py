@@ -95,6 +95,7 @@ def cli_runs(tmp_path_factory):
     return {"results": results, "good": good, "out": out}
 
 
+@pytest.mark.slow
 def test_cli_success(cli_runs):
     rc, stdout, stderr, _ = cli_runs["results"]["good"]
     assert rc == 0, stderr

@@ -156,6 +156,7 @@ def _falling_policy(td):
     return td
 
 
+@pytest.mark.slow
 def test_failure_rate_counts_a_fixed_number_of_episodes_per_env():
     res = evaluate_failure_rate(_falling_policy, 6, seed=0, num_envs=4, steps_per_batch=20)
     assert res["episodes"] == 6 and res["falls"] == 6 and res["failure_rate"] == 1.0 and res["success_rate"] == 0.0
@@ -167,6 +168,7 @@ def test_failure_rate_counts_a_fixed_number_of_episodes_per_env():
         evaluate_failure_rate(_falling_policy, 0)
 
 
+@pytest.mark.slow
 def test_failure_rate_is_not_biased_toward_short_episodes():
     """Env 0 falls at once, env 1 (the oracle, noise-free) walks to the end: each counts its quota."""
     from torchrl_sail.envs.bipedal import load_walker_oracle
@@ -237,6 +239,7 @@ def _run_app(tmp_path, *overrides):
     return run_app(cfg, str(tmp_path))
 
 
+@pytest.mark.slow
 def test_app_eval_mode_writes_failure_rates_of_the_shipped_checkpoints(tmp_path):
     _run_app(tmp_path, "algo=sail", "mode=eval", "eval.episodes=1", "domain.eval_num_envs=1",
              "domain.eval_workers=1")
