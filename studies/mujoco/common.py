@@ -32,6 +32,15 @@ PRESETS = {
 }
 
 
+def quiet_mujoco_log() -> None:
+    """Send MuJoCo's warnings to stderr instead of a ``MUJOCO_LOG.TXT`` in the working directory."""
+    import sys
+
+    import mujoco
+
+    mujoco.set_mju_user_warning(lambda msg: print(f"MuJoCo warning: {msg}", file=sys.stderr))
+
+
 def mlp(n_in: int, n_out: int, hidden: int, activation: str) -> nn.Sequential:
     act = ACTIVATIONS[activation]
     return nn.Sequential(nn.Linear(n_in, hidden), act(), nn.Linear(hidden, hidden), act(), nn.Linear(hidden, n_out))

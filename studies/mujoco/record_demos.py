@@ -33,7 +33,7 @@ import numpy as np
 import torch
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from common import load_expert  # noqa: E402
+from common import load_expert, quiet_mujoco_log  # noqa: E402
 
 
 def run_episodes(env_id: str, expert, seeds, max_steps: int | None = None, record: bool = False):
@@ -125,6 +125,7 @@ def main(argv=None):
     p.add_argument("--minari-id", default=None, help="also write the largest set as this local Minari dataset")
     args = p.parse_args(argv)
     torch.set_num_threads(1)
+    quiet_mujoco_log()
     expert_path = args.expert or os.path.join("runs", "mujoco", args.env, "expert.pt")
     expert, payload = load_expert(expert_path)
     if payload["env_id"] != args.env:

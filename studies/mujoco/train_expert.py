@@ -31,7 +31,7 @@ import warnings
 import torch
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from common import PRESETS, ActorNet, RunningMeanStd, RunningObsNorm, atomic_save, expert_payload, mlp  # noqa: E402
+from common import PRESETS, ActorNet, quiet_mujoco_log, RunningMeanStd, RunningObsNorm, atomic_save, expert_payload, mlp  # noqa: E402
 
 
 def parse_args(argv=None):
@@ -86,6 +86,7 @@ def make_env(env_id: str, n_envs: int, seed: int, obs_norm: RunningObsNorm):
 def main(argv=None):
     args = parse_args(argv)
     torch.set_num_threads(args.threads)
+    quiet_mujoco_log()
     warnings.filterwarnings("ignore", category=DeprecationWarning)
     warnings.filterwarnings("ignore", category=FutureWarning)
     from tensordict.nn import TensorDictModule
