@@ -34,29 +34,50 @@ sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from common import PRESETS, ActorNet, quiet_mujoco_log, RunningMeanStd, RunningObsNorm, atomic_save, expert_payload, mlp  # noqa: E402
 
 
+#: settings a resumed run takes from its checkpoint unless given again on the command line
+RESUMED = (*PRESETS["Hopper-v5"], "seed", "n_envs", "anneal_lr")
+DEFAULTS = {"seed": 0, "n_envs": 8, "anneal_lr": False}
+
+
 def parse_args(argv=None):
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
                                 formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     p.add_argument("--env", default="Hopper-v5", choices=sorted(PRESETS), help="gymnasium environment id")
     p.add_argument("--frames", type=int, default=2_000_000, help="total environment steps to train for")
-    p.add_argument("--seed", type=int, default=0, help="seed of torch and of the environment")
+    p.add_argument("--seed", type=int, default=None, help="seed of torch and of the environment (default: 0)")
     p.add_argument("--out", default=None, help="output directory (default: runs/mujoco/<env>)")
-    p.add_argument("--resume", action="store_true", help="continue from <out>/checkpoint.pt")
+    p.add_argument("--resume", action="store_true",
+                   help="continue from <out>/checkpoint.pt, with its settings unless given again")
     p.add_argument("--checkpoint-every", type=float, default=300.0, help="seconds between checkpoints")
     p.add_argument("--log-every", type=int, default=4096, help="frames between log lines")
-    p.add_argument("--n-envs", type=int, default=8,
-                   help="copies of the env stepped in this process; --n-steps is the batch over all of them")
+    p.add_argument("--n-envs", type=int, default=None,
+                   help="copies of the env stepped in this process; --n-steps is the batch over all of them "
+                        "(default: 8)")
     p.add_argument("--threads", type=int, default=1, help="torch.set_num_threads")
     for name, value in PRESETS["Hopper-v5"].items():
+        if name == "anneal_lr":
+            continue
         p.add_argument("--" + name.replace("_", "-"), type=type(value), default=None,
                        help=f"PPO setting (default: the env's preset, {value!r} for Hopper-v5)")
-    p.add_argument("--anneal-lr", action="store_true", help="decay the learning rate linearly to 0 over --frames")
+    p.add_argument("--anneal-lr", dest="anneal_lr", action="store_const", const=True, default=None,
+                   help="decay the learning rate linearly to 0 over --frames (default: the env's preset)")
+    p.add_argument("--no-anneal-lr", dest="anneal_lr", action="store_const", const=False,
+                   help="keep the learning rate constant")
     args = p.parse_args(argv)
-    for name, value in PRESETS[args.env].items():
-        if getattr(args, name) is None:
-            setattr(args, name, value)
     if args.out is None:
         args.out = os.path.join("runs", "mujoco", args.env)
+    return args
+
+
+def resolve(args, saved: dict | None):
+    """Fill the unset settings: from the checkpoint's when resuming, else from the env's preset."""
+    for name in RESUMED:
+        if getattr(args, name) is None:
+            if saved is not None:
+                value = saved.get(name, DEFAULTS.get(name))
+            else:
+                value = PRESETS[args.env].get(name, DEFAULTS.get(name))
+            setattr(args, name, value)
     return args
 
 
@@ -101,9 +122,12 @@ def main(argv=None):
         if not os.path.exists(ckpt_path):
             sys.exit(f"--resume: no checkpoint at {ckpt_path}")
         state = torch.load(ckpt_path, map_location="cpu", weights_only=False)
+        resolve(args, state["args"])
         for key in ("env", "hidden", "activation", "n_envs"):  # the network's shape cannot change
             if state["args"][key] != getattr(args, key):
                 sys.exit(f"--resume: the checkpoint has {key}={state['args'][key]!r}, not {getattr(args, key)!r}")
+    else:
+        resolve(args, None)
     torch.manual_seed(args.seed)
 
     import gymnasium as gym
