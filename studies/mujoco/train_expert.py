@@ -156,7 +156,7 @@ def main(argv=None):
         optim.load_state_dict(state["optim"])
         obs_norm.rms.load_state_dict(state["obs_rms"])
         ret_rms.load_state_dict(state["ret_rms"])
-        ret_acc, curve, elapsed = state["ret_acc"].clone(), list(state["curve"]), float(state["elapsed"])
+        curve, elapsed = list(state["curve"]), float(state["elapsed"])  # ret_acc stays 0: the envs restart
         torch.set_rng_state(state["torch_rng"])
         print(f"resumed at {frames} frames ({elapsed:.0f} s trained)", flush=True)
     if frames >= args.frames:
