@@ -4,7 +4,8 @@ The expert file is copied to ``<out>/expert.pt``.
 
 1. Evaluation: ``--episodes`` episodes (seeds ``--eval-seed``, ``--eval-seed + 1``, ...) with
    the deterministic (mean) action; the mean and standard deviation of the return go to
-   ``<out>/eval.json``.
+   ``<out>/eval.json``, with those of uniformly random actions on the same seeds (the 0 of a
+   normalised return).
 2. Demonstrations: episodes from seeds ``--demo-seed``, ``--demo-seed + 1``, ... with the mean
    action; only episodes that run the full time limit (1000 steps; the expert did not fall)
    are kept, and the first 1, 4 and 25 (``--sizes``) are written as nested sets
@@ -147,11 +148,21 @@ def main(argv=None):
                   "return_min": float(returns.min()), "return_max": float(returns.max()),
                   "length_mean": float(lengths.mean()), "terminated": int(term.sum()),
                   "returns": [round(float(r), 2) for r in returns]}
+        low, high = payload["action_low"], payload["action_high"]
+        gen = torch.Generator().manual_seed(args.eval_seed)
+
+        def uniform(obs):  # the random policy of the normalised return (return - random) / (expert - random)
+            return low + (high - low) * torch.rand(obs.shape[0], low.shape[-1], generator=gen)
+
+        rand, rand_len, _, _ = run_episodes(args.env, uniform, range(args.eval_seed, args.eval_seed + args.episodes))
+        result.update(random_return_mean=float(rand.mean()), random_return_std=float(rand.std()),
+                      random_length_mean=float(rand_len.mean()))
         with open(os.path.join(args.out, "eval.json"), "w") as fh:
             json.dump(result, fh, indent=1)
         print(f"{args.env} expert ({payload['frames']} frames): return {returns.mean():.1f} +- {returns.std():.1f} "
               f"over {args.episodes} episodes (min {returns.min():.1f}, {int(term.sum())} terminated, "
-              f"mean length {lengths.mean():.0f}) [{time.time() - t0:.0f} s]", flush=True)
+              f"mean length {lengths.mean():.0f}); uniform random actions: {rand.mean():.1f} +- {rand.std():.1f} "
+              f"[{time.time() - t0:.0f} s]", flush=True)
 
     need = max(args.sizes)
     returns, lengths, term, traces = run_episodes(args.env, expert, range(args.demo_seed, args.demo_seed + args.max_tries),
