@@ -18,16 +18,16 @@ EXPERT_FORMAT = "torchrl-sail-mujoco-expert-1"
 ACTIVATIONS = {"tanh": nn.Tanh, "relu": nn.ReLU}
 
 #: PPO settings per environment (one batch of ``n_steps`` over all envs, observation and reward
-#: normalisation). Hopper-v5: the common MuJoCo PPO defaults (Schulman et al. 2017; CleanRL's
-#: ``ppo_continuous_action``). Walker2d-v5 and HalfCheetah-v5: after rl-baselines3-zoo's MuJoCo PPO
-#: entries. Every value can be overridden on the command line.
+#: normalisation). Hopper-v5 and Walker2d-v5: the common MuJoCo PPO defaults (Schulman et al. 2017;
+#: CleanRL's ``ppo_continuous_action``). HalfCheetah-v5: after rl-baselines3-zoo's HalfCheetah PPO
+#: entry. Every value can be overridden on the command line.
 PRESETS = {
     "Hopper-v5": dict(n_steps=2048, batch_size=64, n_epochs=10, gamma=0.99, gae_lambda=0.95, lr=3e-4,
                       ent_coef=0.0, vf_coef=0.5, clip=0.2, max_grad_norm=0.5, log_std_init=0.0,
                       hidden=64, activation="tanh", anneal_lr=True),
-    "Walker2d-v5": dict(n_steps=512, batch_size=32, n_epochs=20, gamma=0.99, gae_lambda=0.95, lr=5.05041e-5,
-                        ent_coef=0.000585045, vf_coef=0.871923, clip=0.1, max_grad_norm=1.0, log_std_init=0.0,
-                        hidden=64, activation="tanh", anneal_lr=False),
+    "Walker2d-v5": dict(n_steps=2048, batch_size=64, n_epochs=10, gamma=0.99, gae_lambda=0.95, lr=3e-4,
+                        ent_coef=0.0, vf_coef=0.5, clip=0.2, max_grad_norm=0.5, log_std_init=0.0,
+                        hidden=64, activation="tanh", anneal_lr=True),
     "HalfCheetah-v5": dict(n_steps=512, batch_size=64, n_epochs=20, gamma=0.98, gae_lambda=0.92, lr=2.0633e-5,
                            ent_coef=0.000401762, vf_coef=0.58096, clip=0.1, max_grad_norm=0.8, log_std_init=-2.0,
                            hidden=256, activation="relu", anneal_lr=False),
