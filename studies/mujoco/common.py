@@ -19,8 +19,8 @@ ACTIVATIONS = {"tanh": nn.Tanh, "relu": nn.ReLU}
 
 #: PPO settings per environment (one batch of ``n_steps`` over all envs, observation and reward
 #: normalisation). Hopper-v5 and Walker2d-v5: the common MuJoCo PPO defaults (Schulman et al. 2017;
-#: CleanRL's ``ppo_continuous_action``). HalfCheetah-v5: after rl-baselines3-zoo's HalfCheetah PPO
-#: entry. Every value can be overridden on the command line.
+#: CleanRL's ``ppo_continuous_action``). HalfCheetah-v5: settings in the style of rl-baselines3-zoo's
+#: HalfCheetah PPO entry, not checked by a run. Every value can be overridden on the command line.
 PRESETS = {
     "Hopper-v5": dict(n_steps=2048, batch_size=64, n_epochs=10, gamma=0.99, gae_lambda=0.95, lr=3e-4,
                       ent_coef=0.0, vf_coef=0.5, clip=0.2, max_grad_norm=0.5, log_std_init=0.0,
