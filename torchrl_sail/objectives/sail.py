@@ -1,7 +1,6 @@
 """The SAIL policy loss (paper eq. 7, Algorithm 1 line 7) as a TorchRL LossModule."""
 from __future__ import annotations
 
-import copy
 from dataclasses import dataclass
 
 import torch
@@ -13,6 +12,7 @@ from torchrl.objectives.common import LossModule
 from torchrl.objectives.utils import _reduce
 
 from .._validation import require_key
+from ._read_only import deepcopy_relinked, trainable_named_parameters
 from ..modules.grad_nets import find_tabular_grad_net
 
 __all__ = ["SAILLoss"]
@@ -156,19 +156,11 @@ class SAILLoss(LossModule):
 
     def named_parameters(self, prefix: str = "", recurse: bool = True, remove_duplicate: bool = True):
         """The policy's parameters only: ``f_w`` (``grad_net_params``) and ``mu`` are read, never trained here."""
-        skip = tuple(f"{prefix}.{n}" if prefix else n for n in ("grad_net_params", "state_dist_mean"))
-        for name, p in super().named_parameters(prefix=prefix, recurse=recurse):
-            if not name.startswith(skip):
-                yield name, p
+        return trainable_named_parameters(self, ("grad_net_params", "state_dist_mean"), prefix, recurse)
 
     def __deepcopy__(self, memo):
         """A copy whose networks hold the copy's parameters (what its score function and ``mu`` read too)."""
-        copied = copy._reconstruct(self, memo, *self.__reduce_ex__(4))
-        for name in ("actor_network", "grad_net"):
-            params = copied._modules.get(f"{name}_params")
-            if params is not None:
-                params.to_module(copied.__dict__[name], preserve_module_state=False)
-        return copied
+        return deepcopy_relinked(self, memo, ("actor_network", "grad_net"))
 
     def _forward_value_estimator_keys(self, **kwargs) -> None:
         self._in_keys = None

@@ -1,7 +1,6 @@
 """The TD objective for ``f_w(s) ~ grad_theta log d^pi(s)`` (paper eq. 5 and 6)."""
 from __future__ import annotations
 
-import copy
 from dataclasses import dataclass
 
 import torch
@@ -13,6 +12,7 @@ from torchrl.objectives.common import LossModule
 from torchrl.objectives.utils import _reduce
 
 from .._validation import next_key, require_key
+from ._read_only import deepcopy_relinked, trainable_named_parameters
 from ..scores import ScoreFunction, make_score_function
 
 __all__ = ["StateDistGradLoss"]
@@ -163,19 +163,11 @@ class StateDistGradLoss(LossModule):
 
     def named_parameters(self, prefix: str = "", recurse: bool = True, remove_duplicate: bool = True):
         """``f_w``'s parameters only: the policy's are read (``policy_params``), never trained here."""
-        skip = f"{prefix}.policy_params" if prefix else "policy_params"
-        for name, p in super().named_parameters(prefix=prefix, recurse=recurse):
-            if not name.startswith(skip):
-                yield name, p
+        return trainable_named_parameters(self, ("policy_params",), prefix, recurse)
 
     def __deepcopy__(self, memo):
-        """A copy whose networks hold the copy's parameters (what its score function and ``mu`` read too)."""
-        copied = copy._reconstruct(self, memo, *self.__reduce_ex__(4))
-        for name in ("grad_net", "policy"):
-            params = copied._modules.get(f"{name}_params")
-            if params is not None:
-                params.to_module(copied.__dict__[name], preserve_module_state=False)
-        return copied
+        """A copy whose networks hold the copy's parameters (what its score function reads too)."""
+        return deepcopy_relinked(self, memo, ("grad_net", "policy"))
 
     def _forward_value_estimator_keys(self, **kwargs) -> None:
         self._in_keys = None
