@@ -71,7 +71,8 @@ def test_mode_eval_evaluates_the_saved_policies(demos, tmp_path, capsys):
     assert out["policies"]["sail"]["return_mean"] == pytest.approx(res["policies"]["sail"]["return_mean"])
     assert out["policies"]["bc"]["return_mean"] == pytest.approx(res["policies"]["supervised"]["return_mean"])
     lo, hi = out["policies"]["sail"]["return_ci95"]
-    assert f"sail: return {out['policies']['sail']['return_mean']:.1f} (95% CI {lo:.1f} to {hi:.1f}, 3 episodes)" in printed
+    half = (hi - lo) / 2  # the closing table: one row per policy, mean +- the 95% half-width, episodes
+    assert f"{out['policies']['sail']['return_mean']:.3f} +- {half:.3f}" in printed and printed.count("\nsail ") == 1
     assert json.load(open(tmp_path / "eval" / "results.json"))["checkpoints"]["sail"] == str(run / "sail_policy.pt")
     with pytest.raises(ConfigError, match="mode=eval on domain=gym needs a policy file: domain.checkpoints.sail="):
         gym_app(tmp_path / "none", "mode=eval")

@@ -204,9 +204,14 @@ def _wilson(k: int, n: int, z: float = 1.96) -> tuple[float, float]:
 
 
 def _mean_interval(pol: dict) -> str:
-    """``mean +- half-width`` of the normal 95% interval of a Monte-Carlo mean return."""
-    n = int(pol.get("episodes", 0))
-    half = 1.96 * pol.get("return_std", 0.0) / math.sqrt(n) if n > 1 else float("nan")
+    """``mean +- half-width`` of the 95% interval of a Monte-Carlo mean return: the domain's own
+    ``return_ci95`` where it has one (gym: Student's t), else the normal interval."""
+    if "return_ci95" in pol:
+        lo, hi = pol["return_ci95"]
+        half = (hi - lo) / 2
+    else:
+        n = int(pol.get("episodes", 0))
+        half = 1.96 * pol.get("return_std", 0.0) / math.sqrt(n) if n > 1 else float("nan")
     return f"{pol['return_mean']:.3f} +- {half:.3f}"
 
 
@@ -242,7 +247,7 @@ def summary_table(results: dict) -> str:
                 rows.append((name, _mean_interval(pol), str(pol.get("episodes", ""))))
         env = f" of {results['env_id']}" if "env_id" in results else ""
         legend = (f"mean return: the undiscounted return of the deterministic policy over the evaluation episodes{env} "
-                  "(higher is better), +- the half-width of its normal 95% interval.")
+                  "(higher is better), +- the half-width of its 95% interval (Student's t over the episodes).")
     widths = [max(len(r[i]) for r in [head, *rows]) for i in range(len(head))]
     lines = ["  ".join(c.ljust(w) for c, w in zip(r, widths)).rstrip() for r in [head, *rows]]
     return "\n".join([*lines, legend])

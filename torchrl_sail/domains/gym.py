@@ -322,7 +322,8 @@ class GymDomain(Domain):
             res = dict(self.evaluate(policy), eval_seed=self.eval_seed())
             results["policies"][name] = res
             lo, hi = res["return_ci95"]
-            print(f"{name}: return {res['return_mean']:.1f} (95% CI {lo:.1f} to {hi:.1f}, {res['episodes']} episodes)")
+            log.info("%s: return %.1f (95%% CI %.1f to %.1f, %d episodes)", name, res["return_mean"], lo, hi,
+                     res["episodes"])  # the run's closing table prints every policy's row
         return results
 
     def plot(self, results: dict, path: str) -> None:
