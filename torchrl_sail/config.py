@@ -120,7 +120,7 @@ def _sub(cls):
 @dataclass
 class DemosOptions(Options):
     path: Optional[str] = _opt(None, doc="a demonstration dataset (racetrack: instead of generating; walker: "
-                                         "instead of the shipped one; gym: required)")
+                                         "instead of the shipped one; gym: required to train)")
     episodes: int = _opt(100, ge=1, doc="racetrack: oracle episodes to generate when path is null")
     seed: int = _opt(0, ge=0, doc="racetrack: seed of the generated oracle episodes")
 

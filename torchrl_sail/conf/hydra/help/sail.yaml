@@ -36,7 +36,7 @@ template: |
   Key options (key=value):
     seed=0                 training seed; demonstrations and evaluation follow from it
     mode=train             train | eval (saved policies, no training; racetrack, walker: the shipped ones)
-    demos.path=DIR         a demonstration dataset (gym: required; else generated or shipped)
+    demos.path=DIR         a demonstration dataset (gym training: required; else generated or shipped)
     eval.episodes=1000     evaluation episodes per policy (racetrack_quick: 500)
     trainer.iterations=N   the training budget of the SAIL variants, GAIL and SQIL
     algo.td_lr, algo.policy_lr   the state term's and the policy's learning rates (SAIL)
