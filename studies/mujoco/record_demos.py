@@ -19,7 +19,7 @@ The expert file is copied to ``<out>/expert.pt``.
 Example::
 
     python studies/mujoco/record_demos.py --env Hopper-v5 \\
-        --expert runs/mujoco/Hopper-v5/expert.pt --out studies/mujoco/hopper
+        --expert runs/mujoco/Hopper-v5/expert.pt --out torchrl_sail/assets/mujoco/hopper
 """
 from __future__ import annotations
 
