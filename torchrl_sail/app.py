@@ -80,6 +80,15 @@ METRICS = {
     },
 }
 
+METRICS["mujoco"] = {
+    **METRICS["gym"],
+    "return_ci95": "95% interval of the mean return (Student's t over the episodes)",
+    "normalised_return": "(return_mean - random) / (expert - random), with the expert's and the uniform-random "
+                         "returns of results['normalisation'] (0: random, 1: the expert): the headline metric",
+    "normalised_return_ci95": "return_ci95 normalised the same way",
+    "eval_seed": "seed of the first evaluation episode (episode k: eval_seed + k)",
+}
+
 
 def _run_dir() -> str:
     try:
@@ -240,6 +249,23 @@ def summary_table(results: dict) -> str:
                          f"{pol['falls']} / {pol['episodes']}", f"{pol['success_rate']:.3f}"))
         legend = ("failure rate: the fraction of noisy traversals in which the walker falls (lower is better; "
                   "95% Wilson interval); a policy that stands still neither falls nor reaches the end.")
+    elif domain == "mujoco":
+        head = ("policy", "normalised return (95%)", "mean return (95%)", "episodes")
+        for name, pol in policies.items():
+            if "return_mean" in pol:
+                if "normalised_return" in pol:
+                    lo, hi = pol.get("normalised_return_ci95", [float("nan")] * 2)
+                    norm = f"{pol['normalised_return']:.3f} +- {(hi - lo) / 2:.3f}"
+                else:
+                    norm = "(no reference)"
+                rows.append((name, norm, _mean_interval(pol), str(pol.get("episodes", ""))))
+        ref = results.get("normalisation")
+        env = f" of {results['env_id']}" if "env_id" in results else ""
+        scale = (f"expert {ref['expert_return']:.1f}, random {ref['random_return']:.1f} ({ref['source']})" if ref else
+                 "no expert and random returns for this env: set domain.expert_return and domain.random_return")
+        legend = (f"normalised return: (return - random) / (expert - random), 0 random, 1 the expert; {scale}. "
+                  f"mean return: the undiscounted return of the deterministic policy over the evaluation episodes{env}; "
+                  "+- the half-width of the 95% interval (Student's t over the episodes).")
     else:
         head = ("policy", "mean return (95%)", "episodes")
         for name, pol in policies.items():

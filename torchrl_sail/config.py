@@ -302,6 +302,21 @@ class GymOptions(Options):
     qvalue_hidden: Optional[List[int]] = _opt(None, each_ge=1, doc="SQIL: the Q networks' hidden sizes")
 
 
+@dataclass
+class MujocoOptions(GymOptions):
+    """``domain=mujoco``: the gym domain on a MuJoCo locomotion env, with observation standardisation and
+    the normalised return."""
+
+    name: str = "mujoco"
+    env_id: str = "Hopper-v5"
+    obs_norm: bool = _opt(True, doc="standardise the policy's (and f_w's) input by the demonstrated states' "
+                                    "mean and std")
+    expert_return: Optional[float] = _opt(None, doc="the expert's return of the normalised return (null: the "
+                                                    "shipped expert's evaluation of env_id, where there is one)")
+    random_return: Optional[float] = _opt(None, doc="the uniform-random return of the normalised return (null: "
+                                                    "the shipped evaluation of env_id, where there is one)")
+
+
 # --------------------------------------------------------------- algorithms
 @dataclass
 class BCOptions(Options):
@@ -466,6 +481,7 @@ class DAggerOptions(Options):
 
 
 DOMAIN_OPTIONS: dict[str, type] = {"racetrack": RacetrackOptions, "walker": WalkerOptions, "gym": GymOptions}
+DOMAIN_OPTIONS["mujoco"] = MujocoOptions
 ALGO_OPTIONS: dict[str, type] = {"bc": BCOptions, "sail": SailOptions, "sail_reuse": SailReuseOptions,
                                  "sail_uniform": SailUniformOptions, "relent_irl": RelEntIRLOptions,
                                  "gail": GAILOptions, "sqil": SQILOptions, "dagger": DAggerOptions}

@@ -15,6 +15,7 @@ defaults:
   - domain: racetrack_quick
   - algo: sail
   - optional algo_domain: ${algo}_${domain}
+  - demos: null                 # demos=NAME: a shipped demonstration set (conf/demos/, e.g. hopper_1)
   - override hydra/help: sail   # sail --help (conf/hydra/help/sail.yaml)
 
 seed: 0

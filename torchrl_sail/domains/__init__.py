@@ -2,7 +2,9 @@
 
 * :mod:`~torchrl_sail.domains.racetrack`: the tabular racetrack (paper 4.1, Figs. 1 and 2);
 * :mod:`~torchrl_sail.domains.walker`: the noisy BipedalWalker (paper 4.2, Fig. 3);
-* :mod:`~torchrl_sail.domains.gym`: any gymnasium env with a demonstration file.
+* :mod:`~torchrl_sail.domains.gym`: any gymnasium env with a demonstration file;
+* :mod:`~torchrl_sail.domains.mujoco`: MuJoCo locomotion (the gym domain with shipped data and the
+  normalised return).
 
 The modules are imported when first used (``make_domain``), so the walker's Box2D is not
 loaded for a racetrack run.
@@ -20,6 +22,7 @@ DOMAINS = {
     "racetrack": "torchrl_sail.domains.racetrack:RacetrackDomain",
     "walker": "torchrl_sail.domains.walker:WalkerDomain",
     "gym": "torchrl_sail.domains.gym:GymDomain",
+    "mujoco": "torchrl_sail.domains.mujoco:MujocoDomain",
 }
 
 

@@ -181,7 +181,7 @@ class GymDomain(Domain):
     def __init__(self, cfg, run_dir: str) -> None:
         super().__init__(cfg, run_dir)
         if cfg.mode == "train" and not cfg.demos.path:
-            raise ConfigError("domain=gym needs demos.path=DIR (record one with: python -m torchrl_sail.demos "
+            raise ConfigError(f"domain={self.name} needs demos.path=DIR (record one with: python -m torchrl_sail.demos "
                               "--env ENV_ID --expert EXPERT --out DIR)")
         import gymnasium
 
@@ -212,7 +212,10 @@ class GymDomain(Domain):
         demos = demos.select("observation", "action", ("next", "observation"), ("next", "terminated"), strict=False)
         if not demos.get("observation").is_floating_point():
             raise DemonstrationError("demonstrations key 'observation' must hold float observations for a gym env")
+        # the env's observations are float32 (make_gym_env casts float64 ones): so are the demonstrations'
         demos.set("observation", demos.get("observation").float())
+        if ("next", "observation") in demos.keys(True):
+            demos.set(("next", "observation"), demos.get(("next", "observation")).float())
         if demos.get("action").is_floating_point():
             demos.set("action", demos.get("action").float())
         return demos
@@ -312,7 +315,7 @@ class GymDomain(Domain):
         paths = {name: str(getattr(ck, name) or "") for name in self.policy_names}
         given = {name: path for name, path in paths.items() if path}
         if not given:
-            raise ConfigError("mode=eval on domain=gym needs a policy file: domain.checkpoints.sail=RUN_DIR/"
+            raise ConfigError(f"mode=eval on domain={self.name} needs a policy file: domain.checkpoints.sail=RUN_DIR/"
                               f"sail_policy.pt (any of: {', '.join(self.policy_names)})")
         n = int(self.cfg.eval.episodes)
         results = {"domain": self.name, "mode": "eval", "env_id": self.env_id, "checkpoints": given, "policies": {}}

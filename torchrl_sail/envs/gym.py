@@ -7,7 +7,9 @@ __all__ = ["make_gym_env"]
 def make_gym_env(env_id: str, num_envs: int = 1, seed: int | None = None, *, step_counter: bool = True):
     """``GymWrapper`` over a gymnasium ``SyncVectorEnv`` (autoreset off; TorchRL resets single envs).
 
-    Discrete action spaces use integer (categorical) actions, as SAIL's demos do.
+    Discrete action spaces use integer (categorical) actions, as SAIL's demos do. Float64
+    observations (MuJoCo's) are cast to torch's default float dtype (``DoubleToFloat``), the
+    dtype of the policies and of the demonstrations.
 
     Examples:
         >>> from torchrl_sail.envs import make_gym_env
@@ -16,7 +18,8 @@ def make_gym_env(env_id: str, num_envs: int = 1, seed: int | None = None, *, ste
         torch.Size([2, 3, 1])
     """
     import gymnasium
-    from torchrl.envs import GymWrapper, StepCounter, TransformedEnv
+    import torch
+    from torchrl.envs import DoubleToFloat, GymWrapper, StepCounter, TransformedEnv
 
     if int(num_envs) < 1:
         raise ValueError(f"num_envs must be >= 1, got {num_envs}")
@@ -30,6 +33,9 @@ def make_gym_env(env_id: str, num_envs: int = 1, seed: int | None = None, *, ste
     )
     env = GymWrapper(venv, categorical_action_encoding=True)
     env = TransformedEnv(env, StepCounter()) if step_counter else TransformedEnv(env)
+    doubles = [key for key, spec in env.observation_spec.items(True, True) if spec.dtype == torch.float64]
+    if doubles and torch.get_default_dtype() != torch.float64:
+        env.append_transform(DoubleToFloat(in_keys=doubles))
     if seed is not None:
         env.set_seed(int(seed))
     return env
