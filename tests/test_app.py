@@ -153,7 +153,7 @@ def test_preflight_errors_name_the_key(overrides, message, capsys):
 
 
 LIVE_ALGOS = "bc, dagger, gail, relent_irl, sail, sail_reuse, sail_uniform, sqil"
-LIVE_DOMAINS = "gym, racetrack, racetrack_quick, walker"
+LIVE_DOMAINS = "gym, mujoco, racetrack, racetrack_quick, walker"
 
 
 @pytest.mark.parametrize("override, live", [("algo=nosuch", LIVE_ALGOS), ("algo=supervised", LIVE_ALGOS),

@@ -107,7 +107,7 @@ def test_removed_names_are_not_in_the_schema_tables():
     from torchrl_sail.config import ALGO_OPTIONS, DOMAIN_OPTIONS
 
     assert "bipedal" not in DOMAIN_OPTIONS and "supervised" not in ALGO_OPTIONS
-    with pytest.raises(ConfigError, match=r"^domain='bipedal' is not one of: racetrack, walker, gym$"):
+    with pytest.raises(ConfigError, match=r"^domain='bipedal' is not one of: racetrack, walker, gym, mujoco$"):
         load_config({"domain": {"name": "bipedal"}, "algo": {"name": "sail"}})
     with pytest.raises(ConfigError, match=r"^algo='supervised' is not one of: bc, sail, sail_reuse, "):
         load_config({"domain": {"name": "racetrack"}, "algo": {"name": "supervised"}})
@@ -239,7 +239,8 @@ def test_an_option_no_code_reads_is_reported(tmp_path, pendulum_demos):
 def test_every_pair_is_covered():
     from torchrl_sail.config import DOMAIN_OPTIONS
 
-    assert set(PAIRS) == {(d, a) for d, cls in DOMAIN_OPTIONS.items() for a in cls.algorithms}
+    # the mujoco pairs need the mujoco extra: tests/test_mujoco_domain.py runs each of them (train, then mode=eval)
+    assert set(PAIRS) == {(d, a) for d, cls in DOMAIN_OPTIONS.items() for a in cls.algorithms if d != "mujoco"}
 
 
 def test_walker_policy_lr_override_reaches_the_optimiser(tmp_path, monkeypatch):

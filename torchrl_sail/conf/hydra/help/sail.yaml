@@ -21,6 +21,8 @@ template: |
     racetrack        the paper's racetrack (section 4.1): 7425 grid states, 5 actions, exact returns
     walker           the noisy BipedalWalker (section 4.2, Fig. 3); mode=eval runs the shipped policies
     gym              any gymnasium env with your demonstrations (domain.env_id=..., demos.path=DIR)
+    mujoco           MuJoCo locomotion (Hopper-v5 with shipped demonstrations: demos=hopper_1|hopper_4|hopper_25);
+                     reports the normalised return, (return - random) / (expert - random)
 
   Algorithms (algo=...):
     bc               the supervised baseline only: behaviour cloning (tabular: the demonstrated action)
