@@ -14,8 +14,8 @@ domain:
   policy_std: 0.3           # the Gaussian policy's fixed std (actions in [-1, 1])
   obs_norm: true            # standardise the policy's and f_w's input by the demonstrated states' mean and std
   bc_epochs: 300            # behaviour cloning: the BC baseline and the start of SAIL, GAIL and SQIL
-  bc_lr: 1.0e-3
-  expert_return: null       # normalised return: null reads the shipped expert's evaluation of env_id
-  random_return: null       #   (assets/mujoco/hopper/eval.json for Hopper-v5)
+  bc_lr: 1.0e-3             # behaviour cloning's learning rate
+  expert_return: null       # the normalised return's expert return (null: the shipped evaluation of env_id)
+  random_return: null       # the normalised return's random return (null: the shipped evaluation of env_id)
 eval:
   episodes: 20              # evaluation episodes per policy (at eval.seed; null: seed + 10000)
