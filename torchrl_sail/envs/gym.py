@@ -8,8 +8,8 @@ def make_gym_env(env_id: str, num_envs: int = 1, seed: int | None = None, *, ste
     """``GymWrapper`` over a gymnasium ``SyncVectorEnv`` (autoreset off; TorchRL resets single envs).
 
     Discrete action spaces use integer (categorical) actions, as SAIL's demos do. Float64
-    observations (MuJoCo's) are cast to torch's default float dtype (``DoubleToFloat``), the
-    dtype of the policies and of the demonstrations.
+    observations (MuJoCo's) are cast to float32 (``DoubleToFloat``), the dtype of the policies
+    and of the demonstrations, unless torch's default dtype is float64.
 
     Examples:
         >>> from torchrl_sail.envs import make_gym_env
