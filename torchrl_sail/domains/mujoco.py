@@ -38,8 +38,9 @@ REFERENCES = {"Hopper-v5": "hopper/eval.json"}
 def reference_returns(env_id: str, expert: float | None = None, random: float | None = None) -> dict | None:
     """The expert's and the uniform-random returns of ``env_id`` (the given ones first, then the shipped
     evaluation's); ``None`` when either is unknown."""
-    source = "domain.expert_return / domain.random_return"
+    source = "domain.expert_return and domain.random_return"
     if expert is None or random is None:
+        given = [f"domain.{k}" for k, v in (("expert_return", expert), ("random_return", random)) if v is not None]
         rel = REFERENCES.get(env_id)
         if rel is None:
             return None
@@ -49,7 +50,7 @@ def reference_returns(env_id: str, expert: float | None = None, random: float | 
             expert = float(ev["return_mean"])
         if random is None:
             random = float(ev["random_return_mean"])
-        source = f"torchrl_sail/assets/mujoco/{rel}"
+        source = ", ".join([f"torchrl_sail/assets/mujoco/{rel}", *given])
     if not float(expert) > float(random):
         raise ConfigError(f"the normalised return needs expert_return > random_return, got {expert} and {random}")
     return {"expert_return": float(expert), "random_return": float(random), "source": source}
