@@ -13,6 +13,7 @@ import torch
 
 from torchrl_sail.app import _preflight, compose_config, run_app
 from torchrl_sail.config import ConfigError
+from torchrl_sail.modules import TabularGradNet
 
 TINY = ["domain=racetrack", "domain.track.width=7", "domain.track.height=8", "domain.track.off_x_max=5",
         "domain.track.inner_x=[2,5]", "domain.track.max_steps=60"]
@@ -205,6 +206,27 @@ def test_resumed_run_reaches_the_same_result(tmp_path):
     assert 0 < resumed["resumed_seconds"] <= part["timings"]["wall"] <= part["wall_seconds"]
     assert resumed["resumed_seconds"] < resumed["timings"]["wall"] <= resumed["wall_seconds"]
     assert "resumed_seconds" not in full and full["timings"]["wall"] <= full["wall_seconds"]
+    # the final checkpoints hold the same f, bit for bit, saved once and sparse (no dense table anywhere)
+    tables = []
+    for run in ("full", "part"):
+        ck = torch.load(tmp_path / run / "checkpoint.pt", weights_only=True)
+        saved = _tensors(ck)
+        assert [k for k in saved if k.endswith("table_values")] == ["step/grad_net/module.table_values"]
+        assert not [k for k in saved if k.endswith(".table") or "grad_net_params" in k]
+        grad_net = {k.removeprefix("module."): v for k, v in ck["step"]["grad_net"].items()}
+        logits = next(v for k, v in ck["step"]["objective"].items() if k.endswith("logits"))  # [S, A]
+        f = TabularGradNet(logits.shape[0], logits.numel())
+        f.load_state_dict(grad_net)
+        tables.append(f.table.detach())
+    assert torch.equal(tables[0].view(torch.int32), tables[1].view(torch.int32)) and tables[0].abs().sum() > 0
+
+
+def _tensors(obj, prefix=""):
+    if isinstance(obj, dict):
+        return {k: v for key, item in obj.items() for k, v in _tensors(item, f"{prefix}{key}/").items()}
+    if isinstance(obj, (list, tuple)):
+        return {k: v for i, item in enumerate(obj) for k, v in _tensors(item, f"{prefix}{i}/").items()}
+    return {prefix.rstrip("/"): obj} if torch.is_tensor(obj) else {}
 
 
 def test_the_deprecated_modules_are_gone():
