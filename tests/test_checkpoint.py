@@ -7,6 +7,7 @@ import sys
 import time
 
 import pytest
+import torch
 
 from test_app import TINY, app
 from torchrl_sail.trainer import CheckpointError
@@ -85,3 +86,72 @@ def test_resume_removes_the_temporary_file_of_a_save_killed_midway(tmp_path):
     assert remove_stale_temporaries(str(target)) == [".tmp-abc123checkpoint.pt"]
     assert sorted(os.listdir(tmp_path)) == [".tmp-zzzresults.json", "checkpoint.pt"]
     assert remove_stale_temporaries(str(tmp_path / "missing" / "checkpoint.pt")) == []
+
+
+def _file_size_limit(limit):
+    def apply():
+        import resource
+
+        resource.setrlimit(resource.RLIMIT_FSIZE, (limit, limit))  # as `ulimit -f`: a stand-in for a full disk
+    return apply
+
+
+@pytest.mark.slow
+def test_a_failed_checkpoint_write_keeps_the_finished_runs_products(tmp_path):
+    """A file-size limit the checkpoint exceeds and the products do not: results.json, the policy file and
+    the figure are written and whole, the exit code is non-zero, and the last line names the checkpoint
+    file and the OS error."""
+    run_dir = tmp_path / "run"
+    limit = 100_000  # this run's checkpoint is about 140 kB; its figure about 60 kB, results.json 6 kB
+    cmd = [sys.executable, "-m", "torchrl_sail", *QUICK, "trainer.iterations=4", f"hydra.run.dir={run_dir}"]
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=600, preexec_fn=_file_size_limit(limit))
+    assert proc.returncode == 1, proc.stderr[-2000:]
+    last = proc.stderr.strip().splitlines()[-1]
+    assert last.startswith("error: cannot write ") and str(run_dir / "checkpoint.pt") in last
+    assert "File too large" in last and "intact: fig1.png, results.json, sail_policy.pt" in last
+    assert "Traceback" not in proc.stderr
+    results = json.loads((run_dir / "results.json").read_text())
+    assert results["policies"]["sail"]["return_exact"] > 0
+    policy = torch.load(run_dir / "sail_policy.pt", weights_only=True)
+    assert torch.allclose(policy["probs"].sum(-1), torch.ones(policy["probs"].shape[0]))
+    assert (run_dir / "fig1.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert not (run_dir / "checkpoint.pt").exists() or (run_dir / "checkpoint.pt").stat().st_size <= limit
+    assert not [p for p in os.listdir(run_dir) if p.startswith(".tmp")]
+
+
+class _FakeTrainer:
+    def __init__(self, iteration, iterations=10):
+        self.state = type("State", (), {"iteration": iteration})()
+        self.iterations = iterations
+
+    def state_dict(self):
+        return {"format": "x", "iteration": self.state.iteration, "t": torch.arange(3)}
+
+
+def test_a_failed_periodic_checkpoint_is_kept_and_training_goes_on(tmp_path):
+    from torchrl_sail.trainer import CheckpointHook
+    from torchrl_sail.utils.io import WriteError
+
+    (tmp_path / "file").write_text("a file, not a directory")
+    hook = CheckpointHook(str(tmp_path / "file" / "checkpoint.pt"), interval=2, defer_final=True)
+    hook.after_iteration(_FakeTrainer(2), {})  # no exception: the failure is kept
+    assert len(hook.failures) == 1 and str(hook.failures[0]).startswith(f"cannot write {hook.path}: [Errno")
+    hook.on_train_end(_FakeTrainer(10))
+    assert hook.final_pending
+    with pytest.raises(WriteError, match="cannot write .*checkpoint.pt"):
+        hook.write_final()
+
+
+def test_the_last_iteration_is_written_once_at_the_end(tmp_path, monkeypatch):
+    from torchrl_sail.trainer import CheckpointHook
+
+    hook = CheckpointHook(str(tmp_path / "checkpoint.pt"), interval=2, defer_final=True)
+    writes = []
+    monkeypatch.setattr(hook, "save", lambda trainer: writes.append(trainer.state.iteration))
+    for i in range(1, 11):
+        hook.after_iteration(_FakeTrainer(i), {})
+    assert writes == [2, 4, 6, 8]
+    hook.on_train_end(_FakeTrainer(10))
+    assert not (tmp_path / "checkpoint.pt").exists()  # deferred: the run writes its results first
+    hook.write_final()
+    assert torch.load(tmp_path / "checkpoint.pt", weights_only=True)["iteration"] == 10 and not hook.final_pending

@@ -46,6 +46,8 @@ class Algorithm:
         self.cfg, self.domain, self.logger = cfg, domain, logger
         self.opts = cfg.algo
         self.seed = int(cfg.seed)
+        #: the final checkpoints training took but did not write: the app writes them after the results
+        self.final_checkpoints: list = []
 
     def run(self) -> dict:
         """Demonstrations, references, the supervised baseline, then :meth:`train`."""
@@ -98,7 +100,9 @@ class Algorithm:
             trainer.hooks.append(LoggingHook(self.logger, interval=log_interval))
         interval = int(tr.checkpoint_interval)
         if interval > 0:
-            trainer.hooks.append(CheckpointHook(path, interval))
+            hook = CheckpointHook(path, interval, defer_final=True)
+            trainer.hooks.append(hook)
+            self.final_checkpoints.append(hook)
         if self.cfg.trainer.progress:
             trainer.hooks.append(ProgressHook(desc=name.upper(), interval=log_interval))
         try:

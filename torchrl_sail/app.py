@@ -20,13 +20,14 @@ import logging
 import math
 import os
 import sys
+import time
 
 import hydra
 import torch
 from omegaconf import DictConfig, OmegaConf
 
 from .config import AppConfig, ConfigError, load_config, unread_keys
-from .utils.io import atomic_json_dump
+from .utils.io import WriteError, atomic_json_dump
 
 log = logging.getLogger("torchrl_sail")
 
@@ -134,6 +135,20 @@ def run_experiment(cfg, run_dir: str, *, logger="config", plot: bool = False) ->
     With ``plot`` the domain's figure is drawn into ``run_dir``. Nothing else is written
     there but what the domain writes (demonstrations, policy files, checkpoints).
     """
+    results, algorithm = _run_experiment(cfg, run_dir, logger=logger, plot=plot)
+    _write_final_checkpoints(algorithm)
+    return results
+
+
+def _write_final_checkpoints(algorithm) -> None:
+    """The final checkpoints training took, written last; the first failure's
+    :class:`~torchrl_sail.utils.io.WriteError` is raised."""
+    for hook in algorithm.final_checkpoints:
+        hook.write_final()
+
+
+def _run_experiment(cfg, run_dir: str, *, logger="config", plot: bool = False) -> tuple[dict, object]:
+    """:func:`run_experiment` without the final checkpoint writes: ``(results, algorithm)``."""
     from .algorithms import make_algorithm
     from .domains import make_domain
 
@@ -153,7 +168,7 @@ def run_experiment(cfg, run_dir: str, *, logger="config", plot: bool = False) ->
             domain.plot(results, fig)
             results["figure"] = fig
     domain.finalize(results)
-    return results
+    return results, algorithm
 
 
 def _warn_unread_overrides(unread: list[str]) -> None:
@@ -174,10 +189,11 @@ def run_app(cfg, run_dir: str) -> dict:
 
     Raises :class:`~torchrl_sail.config.ConfigError` (and the domains' file errors) before
     any work when an option is wrong; ``SystemExit(1)`` after writing results when the TD
-    update diverged.
+    update diverged. The final checkpoint is written after ``results.json``, the policy files
+    and the figure; a failed write raises :class:`~torchrl_sail.utils.io.WriteError` naming its file.
     """
     typed = cfg if isinstance(cfg, AppConfig) else load_config(cfg)
-    results = run_experiment(typed, run_dir, plot=True)
+    results, algorithm = _run_experiment(typed, run_dir, plot=True)
     _warn_unread_overrides(unread_keys(typed))
     results["config"] = object.__getattribute__(typed, "_composed")
     if results.get("domain") in METRICS:
@@ -192,6 +208,8 @@ def run_app(cfg, run_dir: str) -> dict:
         print(f"error: training stopped: {results['error']}; last good checkpoint: {results['checkpoint']}",
               file=sys.stderr)
         raise SystemExit(1)
+    # the checkpoint last: results.json, the policy files and the figure are on disk whatever happens to it
+    _write_final_checkpoints(algorithm)
     return results
 
 
@@ -276,14 +294,34 @@ def _configure_process() -> None:
 @hydra.main(config_path="conf", config_name="config", version_base="1.3")
 def _hydra_main(cfg: DictConfig) -> None:
     _configure_process()
+    started = time.time()
+    run_dir = _run_dir()
     try:
-        run_app(cfg, _run_dir())
+        run_app(cfg, run_dir)
+    except WriteError as err:  # one line: the file, the OS error, the products this run wrote that are intact
+        if _full_error():
+            raise
+        intact = _products_written(run_dir, since=started, failed=err.filename)
+        _fail(f"{err}; intact: {', '.join(intact) if intact else 'none'}", 1)
     except _user_errors() as err:
         if _full_error():
             raise
         if isinstance(err, ConfigError):
             _fail(_one_line(err), 2)
         _fail(f"{_one_line(err)} ({type(err).__name__}; HYDRA_FULL_ERROR=1 shows the traceback)", 1)
+
+
+def _products_written(run_dir: str, *, since: float, failed: str | None = None) -> list[str]:
+    """The run's products in ``run_dir`` (``results.json``, the policy files, the figures) written since
+    ``since`` (each atomically: a name here is a whole file), the failed one left out."""
+    names = []
+    for name in sorted(os.listdir(run_dir)) if os.path.isdir(run_dir) else []:
+        path = os.path.join(run_dir, name)
+        if (name == "results.json" or name.endswith("_policy.pt") or name.endswith(".png")) and (
+                os.path.isfile(path) and os.path.getmtime(path) >= since - 1.0
+                and not (failed and os.path.abspath(failed) == os.path.abspath(path))):
+            names.append(name)
+    return names
 
 
 def _one_line(err: BaseException) -> str:

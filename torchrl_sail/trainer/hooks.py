@@ -9,6 +9,7 @@ adds its results under ``"eval/<name>"``, which :class:`LoggingHook` and
 """
 from __future__ import annotations
 
+import logging
 import math
 import os
 import time
@@ -16,8 +17,10 @@ from collections.abc import Callable
 
 import torch
 
-from ..utils.io import atomic_torch_save, remove_stale_temporaries
+from ..utils.io import WriteError, atomic_torch_save, remove_stale_temporaries
 from .loop import CHECKPOINT_FORMAT
+
+log = logging.getLogger("torchrl_sail")
 
 __all__ = ["EvaluationHook", "LoggingHook", "ProgressHook", "CheckpointHook", "CheckpointError"]
 
@@ -147,6 +150,13 @@ class CheckpointHook:
     with ``torch.load(weights_only=True)``: a checkpoint holds tensors and
     plain containers only, so loading one never runs code.
 
+    A periodic write that fails with an OS error (a full disk, a file-size limit) does not stop
+    training: the previous checkpoint stays, the failure is kept in :attr:`failures` (one
+    :class:`~torchrl_sail.utils.io.WriteError` each) and logged. The last iteration is written once,
+    at the end. With ``defer_final=True`` the end of training only takes the trainer's state;
+    :meth:`write_final` writes it, so that a run can write its results first and a failed checkpoint
+    never costs them (the final write's error is raised).
+
     Examples:
         >>> import os, tempfile
         >>> from torchrl_sail.trainer import CheckpointHook
@@ -157,17 +167,41 @@ class CheckpointHook:
         500
     """
 
-    def __init__(self, path: str, interval: int) -> None:
+    def __init__(self, path: str, interval: int, *, defer_final: bool = False) -> None:
         if interval < 1:
             raise ValueError(f"checkpoint interval must be >= 1, got {interval}")
         self.path, self.interval = os.fspath(path), int(interval)
+        self.defer_final = bool(defer_final)
+        self.failures: list[WriteError] = []
+        self._final_state: dict | None = None
 
     def after_iteration(self, trainer, metrics: dict) -> None:
-        if trainer.state.iteration % self.interval == 0:
-            self.save(trainer)
+        iteration = trainer.state.iteration
+        if iteration % self.interval == 0 and iteration != getattr(trainer, "iterations", None):
+            try:
+                self.save(trainer)
+            except WriteError as err:  # training goes on; the previous checkpoint is intact
+                self.failures.append(err)
+                log.warning("checkpoint of iteration %d not written (the previous one is intact): %s", iteration, err)
 
     def on_train_end(self, trainer) -> None:
-        self.save(trainer)
+        if self.defer_final:
+            self._final_state = trainer.state_dict()  # taken now, before the collector shuts down
+        else:
+            self.save(trainer)
+
+    @property
+    def final_pending(self) -> bool:
+        """Whether a deferred final state waits for :meth:`write_final`."""
+        return self._final_state is not None
+
+    def write_final(self) -> None:
+        """Write the state the end of training took (``defer_final=True``); raises its
+        :class:`~torchrl_sail.utils.io.WriteError`."""
+        if self._final_state is None:
+            return
+        state, self._final_state = self._final_state, None
+        atomic_torch_save(state, self.path)
 
     def save(self, trainer) -> None:
         atomic_torch_save(trainer.state_dict(), self.path)

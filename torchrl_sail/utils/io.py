@@ -8,18 +8,57 @@ from typing import Any
 
 import torch
 
-__all__ = ["atomic_write_bytes", "atomic_torch_save", "atomic_json_dump", "remove_stale_temporaries",
+__all__ = ["WriteError", "atomic_write_bytes", "atomic_torch_save", "atomic_json_dump", "remove_stale_temporaries",
            "load_format_file"]
 
 
 _TMP_PREFIX = ".tmp-"
 
 
+class WriteError(OSError):
+    """An atomic write failed; ``str()`` is one line naming the file and the OS error (the file as it was
+    before the write, or absent, is left in place).
+
+    A failed ``torch.save`` surfaces as a ``RuntimeError`` of its C++ writer whose cause, the
+    ``OSError`` (a full disk, a file-size limit), is found in the exception's chain.
+
+    Examples:
+        >>> import errno
+        >>> str(WriteError("run/checkpoint.pt", OSError(errno.EFBIG, "File too large")))
+        'cannot write run/checkpoint.pt: [Errno 27] File too large'
+    """
+
+    def __init__(self, path: str, cause: BaseException) -> None:
+        errno_ = getattr(cause, "errno", None)
+        text = str(cause).strip()
+        reason = getattr(cause, "strerror", None) or (text.splitlines()[0] if text else type(cause).__name__)
+        super().__init__(errno_, reason)
+        self.filename = path
+        self.reason = f"[Errno {errno_}] {reason}" if errno_ is not None else reason
+
+    def __str__(self) -> str:
+        return f"cannot write {self.filename}: {self.reason}"
+
+
+def _os_error_in(err: BaseException) -> OSError | None:
+    """The first ``OSError`` in ``err``'s chain (itself, its cause, its context), or None."""
+    seen = set()
+    while err is not None and id(err) not in seen:
+        if isinstance(err, OSError):
+            return err
+        seen.add(id(err))
+        err = err.__cause__ or err.__context__
+    return None
+
+
 def _atomic(path: str, write) -> None:
     path = os.fspath(path)
     directory = os.path.dirname(os.path.abspath(path))
-    os.makedirs(directory, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=directory, prefix=_TMP_PREFIX, suffix=os.path.basename(path))
+    try:
+        os.makedirs(directory, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(dir=directory, prefix=_TMP_PREFIX, suffix=os.path.basename(path))
+    except OSError as err:
+        raise WriteError(path, err) from err
     try:
         with os.fdopen(fd, "wb") as fh:
             write(fh)
@@ -29,14 +68,18 @@ def _atomic(path: str, write) -> None:
         os.umask(umask)
         os.chmod(tmp, 0o666 & ~umask)  # mkstemp makes 0600 files; results are for everyone to read
         os.replace(tmp, path)
-    except BaseException:
+    except BaseException as err:
         if os.path.exists(tmp):
             os.unlink(tmp)
+        cause = None if isinstance(err, WriteError) else _os_error_in(err)
+        if cause is not None:
+            raise WriteError(path, cause) from err
         raise
 
 
 def atomic_write_bytes(path: str, data: bytes) -> None:
-    """Write ``data`` to ``path`` through a temporary file and ``os.replace``."""
+    """Write ``data`` to ``path`` through a temporary file and ``os.replace``; an OS error is a
+    :class:`WriteError` naming ``path``."""
     _atomic(path, lambda fh: fh.write(data))
 
 
