@@ -337,3 +337,70 @@ def test_eval_seed_defaults_to_training_seed_plus_10000_and_can_be_fixed(tmp_pat
         typed("domain=racetrack", "eval.seed=-1")
     results = run_experiment(typed(*WALKER_SMALL, "algo=bc", "seed=2", "eval.seed=20000", *QUIET), str(tmp_path))
     assert results["policies"]["bc"]["eval_seed"] == 20000
+
+
+# ------------------------------------------------------------ finite floats
+def _float_fields():
+    import dataclasses
+    import typing
+
+    from torchrl_sail import config
+
+    out = []
+    for cls in sorted({c for c in vars(config).values() if isinstance(c, type) and issubclass(c, config.Options)
+                       and c is not config.Options}, key=lambda c: c.__name__):
+        hints = typing.get_type_hints(cls)
+        for f in dataclasses.fields(cls):
+            if hints[f.name] in (float, typing.Optional[float]):
+                out.append((cls, f.name))
+    return out
+
+
+FLOAT_FIELDS = _float_fields()
+
+
+def test_every_schema_has_float_options_to_check():
+    names = {f"{cls.__name__}.{name}" for cls, name in FLOAT_FIELDS}
+    assert {"SailOptions.td_lr", "SailOptions.policy_lr", "TrackOptions.finish_reward",
+            "OffPolicyWeightsOptions.trace_clip"} <= names
+
+
+@pytest.mark.parametrize("value", [float("inf"), float("-inf"), float("nan")])
+@pytest.mark.parametrize("cls, name", FLOAT_FIELDS, ids=[f"{c.__name__}.{n}" for c, n in FLOAT_FIELDS])
+def test_every_float_option_refuses_non_finite_values(cls, name, value):
+    from torchrl_sail.config import _check
+
+    opts = cls()
+    object.__setattr__(opts, name, value)
+    with pytest.raises(ConfigError, match=rf"^x\.{name}={value} must be a finite number$"):
+        _check(opts, "x.")
+
+
+@pytest.mark.parametrize("override, message", [
+    ("algo.policy_lr=inf", "algo.policy_lr=inf must be a finite number"),
+    ("algo.td_lr=nan", "algo.td_lr=nan must be a finite number"),
+    ("algo.policy_lr=nan", "algo.policy_lr=nan must be a finite number"),  # not "must be > 0.0"
+    ("algo.td_lr=-inf", "algo.td_lr=-inf must be a finite number"),
+    ("domain.track.finish_reward=inf", "domain.track.finish_reward=inf must be a finite number"),
+])
+def test_non_finite_overrides_are_refused_by_name(override, message):
+    with pytest.raises(ConfigError) as info:
+        typed("domain=racetrack", "algo=sail", override)
+    assert str(info.value) == message
+
+
+def test_a_large_finite_value_is_a_finite_number():
+    """1e30 is finite: the finiteness rule lets it through (what a too-large step size does is the algorithm's)."""
+    assert typed("domain=racetrack", "algo=sail", "algo.td_lr=1e30").algo.td_lr == 1e30
+
+
+def test_a_non_finite_option_stops_the_cli_before_any_work(tmp_path):
+    import subprocess
+    import sys
+
+    run_dir = tmp_path / "run"
+    proc = subprocess.run([sys.executable, "-m", "torchrl_sail", "domain=racetrack", "algo=sail", "algo.policy_lr=inf",
+                           f"hydra.run.dir={run_dir}"], capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 2
+    assert proc.stderr.strip().splitlines() == ["error: algo.policy_lr=inf must be a finite number"]
+    assert not run_dir.exists() or not (run_dir / "demos").exists()

@@ -31,6 +31,7 @@ Examples:
 from __future__ import annotations
 
 import dataclasses
+import math
 from dataclasses import dataclass, field
 from typing import Any, ClassVar, List, Optional
 
@@ -494,6 +495,13 @@ def _fmt(value) -> str:
 def _check_value(path: str, value, meta: dict):
     if value is None:
         return value
+    # inf and nan are floats every range check below would pass (inf) or mis-report (nan: "must be > 0")
+    if isinstance(value, float) and not math.isfinite(value):
+        raise ConfigError(f"{path}={value} must be a finite number")
+    if isinstance(value, (list, tuple)):
+        for v in value:
+            if isinstance(v, float) and not math.isfinite(v):
+                raise ConfigError(f"{path}={list(value)}: every entry must be a finite number, got {v}")
     choices = meta.get("choices")
     if choices is not None and value not in choices:
         raise ConfigError(f"{path}={value!r} is not one of: {', '.join(choices)}")
