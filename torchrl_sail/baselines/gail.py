@@ -89,6 +89,7 @@ class GAILUpdater:
         >>> from torchrl_sail.baselines import GAILUpdater
         >>> from torchrl_sail.modules import make_tabular_actor, make_tabular_discriminator, make_tabular_value
         >>> from torchrl_sail.tabular import TabularEnv, random_mdp
+        >>> _ = torch.manual_seed(0)  # the rollout's actions and PPO's minibatches draw from torch's generator
         >>> mdp, _ = random_mdp(6, 3, seed=0)
         >>> actor = make_tabular_actor(6, 3)
         >>> demos = TensorDict({"observation": torch.arange(6), "action": torch.zeros(6, dtype=torch.long)}, [6])
@@ -99,8 +100,11 @@ class GAILUpdater:
         >>> metrics = gail(batch)
         >>> sorted(k for k in metrics if k.startswith("loss_"))
         ['loss_critic', 'loss_discriminator', 'loss_entropy', 'loss_objective']
-        >>> bool(actor.module[0].module.probs()[:, 0].mean() > 1 / 3)  # pulled toward the demonstrated action
+        >>> bool((actor.module[0].module.probs() - 1 / 3).abs().max() > 0)  # one round moved the uniform start
         True
+
+    (One round from a uniform start moves the policy in a direction that depends on the draws;
+    ``tests/test_gail.py`` checks that rounds pull it toward the demonstrated actions.)
     """
 
     def __init__(self, actor, critic, discriminator, demonstrations: TensorDictBase, *, reward: str = "logit",
