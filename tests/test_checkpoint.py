@@ -44,7 +44,7 @@ def test_killed_run_resumes_to_the_same_result(tmp_path):
 def test_resume_errors_are_clear(tmp_path):
     (tmp_path / "garbage").mkdir()
     (tmp_path / "garbage" / "checkpoint.pt").write_bytes(b"\x00garbage")
-    with pytest.raises(CheckpointError, match="cannot read checkpoint"):
+    with pytest.raises(CheckpointError, match="is not a tensor file this package wrote"):
         app(tmp_path / "garbage", *QUICK, "trainer.iterations=2", "resume=true")
     app(tmp_path / "a", *QUICK, "trainer.iterations=2")
     (tmp_path / "b").mkdir()

@@ -48,7 +48,7 @@ def test_bad_policy_files_are_named(tmp_path):
     with pytest.raises(RacetrackPolicyError, match="is not a racetrack policy file"):
         load_racetrack_policy(str(tmp_path / "other.pt"), rt)
     (tmp_path / "junk.pt").write_bytes(b"not a torch file")
-    with pytest.raises(RacetrackPolicyError, match="cannot read racetrack policy"):
+    with pytest.raises(RacetrackPolicyError, match="junk.pt is not a tensor file this package wrote"):
         load_racetrack_policy(str(tmp_path / "junk.pt"), rt)
     small.track.max_steps = 80
     rt2, _ = build_racetrack(small)

@@ -359,7 +359,7 @@ def test_checkpoint_with_a_pickled_callable_is_refused(tmp_path):
     with open(path, "wb") as fh:
         pickle.dump({"format": "torchrl_sail.SAILTrainer/2", "x": Evil()}, fh)
     trainer, _, _ = make_trainer(0, iterations=1)
-    with pytest.raises(CheckpointError, match="cannot read checkpoint"):
+    with pytest.raises(CheckpointError, match="evil.pt is not a tensor file this package wrote"):
         CheckpointHook(str(path), 1).load(trainer)
     assert not marker.exists()
     trainer.source.shutdown()

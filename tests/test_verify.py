@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import json
 import os
+import random
 import subprocess
 import sys
 
@@ -61,13 +62,21 @@ def bad_files(tmp):
     garbage = os.path.join(tmp, "garbage.pt")
     with open(garbage, "w") as fh:
         fh.write("not a torch file\n")
-    cases["garbage"] = (garbage, "cannot read")
+    cases["garbage"] = (garbage, "is not a tensor file this package wrote")
+    random_bytes = os.path.join(tmp, "random.pt")
+    with open(random_bytes, "wb") as fh:
+        fh.write(random.Random(0).randbytes(1000))
+    cases["random_bytes"] = (random_bytes, "is not a tensor file this package wrote (or it holds objects other "
+                                           "than tensors); it was not loaded")
+    pickled = os.path.join(tmp, "pickled.pt")
+    torch.save({"transition": os.system}, pickled)
+    cases["pickled_callable"] = (pickled, "is not a tensor file this package wrote")
     cases["no_such_path"] = (os.path.join(tmp, "does", "not", "exist.pt"), "no such file")
     return cases
 
 
 # the cases the command is run for as a subprocess; every case also runs in-process through main()
-SUBPROCESS_CASES = ["missing_logits", "logits_shape", "rows", "two_classes", "no_such_path", "garbage"]
+SUBPROCESS_CASES = ["missing_logits", "logits_shape", "rows", "two_classes", "no_such_path", "garbage", "random_bytes"]
 
 
 @pytest.fixture(scope="module")
@@ -118,7 +127,7 @@ def check_error_output(rc, stdout, stderr, match):
     assert len(lines) == 1, stderr
     assert lines[0].startswith("error: ")
     assert match in lines[0], lines[0]
-    assert "Traceback" not in stderr
+    assert "Traceback" not in stderr and "weights_only" not in stderr  # never the advice to unpickle it
     assert stdout.strip() == ""
 
 
@@ -129,7 +138,7 @@ def test_cli_bad_input_subprocess(cli_runs, name):
 
 BAD = [
     "missing_logits", "missing_transition", "logits_shape", "transition_shape", "rows", "nan_logits",
-    "two_classes", "transient", "not_a_dict", "garbage", "no_such_path",
+    "two_classes", "transient", "not_a_dict", "garbage", "random_bytes", "pickled_callable", "no_such_path",
 ]
 
 

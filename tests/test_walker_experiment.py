@@ -143,7 +143,7 @@ def test_walker_policy_file_round_trip_and_errors(tmp_path):
     with pytest.raises(WalkerCheckpointError, match="no walker policy"):
         load_walker_policy(str(tmp_path / "missing.pt"))
     (tmp_path / "bad.pt").write_bytes(b"not a checkpoint")
-    with pytest.raises(WalkerCheckpointError, match="cannot read"):
+    with pytest.raises(WalkerCheckpointError, match="bad.pt is not a tensor file this package wrote"):
         load_walker_policy(str(tmp_path / "bad.pt"))
     torch.save({"format": "something else"}, tmp_path / "other.pt")
     with pytest.raises(WalkerCheckpointError, match="not a walker policy"):

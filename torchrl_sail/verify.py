@@ -34,6 +34,7 @@ import torch
 from .modules import make_tabular_actor, make_tabular_grad_net
 from .objectives import StateDistGradLoss
 from .tabular import ChainError, MDPValidationError, TabularMDP, grad_log_stationary, td_fixed_point
+from .utils.io import unreadable_line
 
 __all__ = ["VerifyInputError", "load_mdp_file", "estimate_state_dist_grad", "verify", "main"]
 
@@ -49,9 +50,7 @@ def load_mdp_file(path: str) -> tuple[TabularMDP, torch.Tensor, dict]:
     try:
         raw = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as err:  # noqa: BLE001 - any unreadable file is a user error here
-        # torch.load's messages span many lines: keep the first, the CLI prints one line
-        detail = next((line.strip() for line in str(err).splitlines() if line.strip()), type(err).__name__)
-        raise VerifyInputError(f"cannot read {path} with torch.load: {detail}") from None
+        raise VerifyInputError(unreadable_line(path, err)) from None
     if not isinstance(raw, dict):
         raise VerifyInputError(f"{path} must hold a dict, found {type(raw).__name__}")
     for key in ("transition", "initial", "logits"):

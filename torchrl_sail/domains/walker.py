@@ -19,6 +19,7 @@ from __future__ import annotations
 import functools
 import logging
 import os
+import pickle
 import time
 
 import torch
@@ -38,7 +39,7 @@ from ..envs.bipedal import (
     walker_outcome,
 )
 from ..modules import GaussianMLP, HeldGaussianExploration, make_gaussian_actor
-from ..utils.io import atomic_torch_save, load_format_file
+from ..utils.io import atomic_torch_save, load_format_file, unreadable_line
 from .base import Domain, preserve_num_threads
 
 log = logging.getLogger(__name__)
@@ -460,7 +461,10 @@ class WalkerDomain(Domain):
             if name == "oracle":
                 if not os.path.exists(paths[name]):
                     raise WalkerCheckpointError(f"no walker oracle at {paths[name]} (scripts/train_walker_oracle.py)")
-                policy = load_walker_oracle(paths[name])
+                try:
+                    policy = load_walker_oracle(paths[name])
+                except pickle.UnpicklingError as err:  # pickled code or not a torch file: never unpickled
+                    raise WalkerCheckpointError(unreadable_line(paths[name], err)) from None
             else:
                 policy, _ = load_walker_policy(paths[name])
             log.info("evaluating %s (%s) on %d noisy traversals", name, paths[name], int(self.cfg.eval.episodes))

@@ -12,12 +12,13 @@ from __future__ import annotations
 import logging
 import math
 import os
+import pickle
 import time
 from collections.abc import Callable
 
 import torch
 
-from ..utils.io import WriteError, atomic_torch_save, remove_stale_temporaries
+from ..utils.io import WriteError, atomic_torch_save, remove_stale_temporaries, unreadable_line
 from .loop import CHECKPOINT_FORMAT
 
 log = logging.getLogger("torchrl_sail")
@@ -213,7 +214,9 @@ class CheckpointHook:
         remove_stale_temporaries(self.path)  # a run killed mid-save leaves its temporary file; the checkpoint is whole
         try:
             state = torch.load(self.path, map_location="cpu", weights_only=True)
-        except Exception as err:  # noqa: BLE001 - a corrupt or unsafe file of any kind
+        except pickle.UnpicklingError as err:  # pickled code or not a torch file: never unpickled
+            raise CheckpointError(unreadable_line(self.path, err)) from None
+        except Exception as err:  # noqa: BLE001 - a corrupt file of any kind
             first = next((line.strip() for line in str(err).splitlines() if line.strip()), type(err).__name__)
             raise CheckpointError(f"cannot read checkpoint {self.path}: {first}") from None
         expected = getattr(trainer, "checkpoint_format", CHECKPOINT_FORMAT)

@@ -3,13 +3,14 @@ from __future__ import annotations
 
 import json
 import os
+import pickle
 import tempfile
 from typing import Any
 
 import torch
 
 __all__ = ["WriteError", "atomic_write_bytes", "atomic_torch_save", "atomic_json_dump", "remove_stale_temporaries",
-           "load_format_file"]
+           "load_format_file", "NOT_A_TENSOR_FILE", "unreadable_line"]
 
 
 _TMP_PREFIX = ".tmp-"
@@ -110,6 +111,18 @@ def remove_stale_temporaries(path: str) -> list[str]:
     return stale
 
 
+NOT_A_TENSOR_FILE = "is not a tensor file this package wrote (or it holds objects other than tensors); it was not loaded"
+
+
+def unreadable_line(path, err: BaseException) -> str:
+    """One line for a file ``torch.load(weights_only=True)`` refused: a file the weights-only unpickler
+    rejects (pickled code, random bytes) is named as not a tensor file, without torch's advice to unpickle it."""
+    if isinstance(err, pickle.UnpicklingError):
+        return f"{path} {NOT_A_TENSOR_FILE}"
+    first = next((line.strip() for line in str(err).splitlines() if line.strip()), type(err).__name__)
+    return f"cannot read {path}: {first}"
+
+
 def load_format_file(path: str, fmt: str, error: type[Exception], what: str) -> dict:
     """The dict a file written with ``{"format": fmt, ...}`` holds, read with ``weights_only=True``; ``error``
     (e.g. a domain's checkpoint error) naming ``what`` when the file is missing, unreadable or another format."""
@@ -117,6 +130,8 @@ def load_format_file(path: str, fmt: str, error: type[Exception], what: str) -> 
         raise error(f"no {what} at {path}")
     try:
         ck = torch.load(path, map_location="cpu", weights_only=True)
+    except pickle.UnpicklingError as err:
+        raise error(unreadable_line(path, err)) from None
     except Exception as err:  # noqa: BLE001 - a corrupt file of any kind
         raise error(f"cannot read {what} {path}: {str(err).splitlines()[0]}") from None
     if not isinstance(ck, dict) or ck.get("format") != fmt:
