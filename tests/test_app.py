@@ -305,3 +305,129 @@ def test_summary_table_of_the_neural_domains():
         "supervised": {"return_mean": -150.0, "return_std": 10.0, "episodes": 100}}}).splitlines()
     assert gym[1].split() == ["supervised", "-150.000", "+-", "1.960", "100"]
     assert "Pendulum-v1" in gym[2]
+
+
+# ------------------------------------------------ files the config names: checked before any work
+def refusal(proc) -> str:
+    """The one stderr line of a refusal (exit code 2)."""
+    assert proc.returncode == 2, (proc.returncode, proc.stderr[-2000:])
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1, proc.stderr[-2000:]
+    return lines[0]
+
+
+def preflight_refusal(args, capsys) -> str:
+    with pytest.raises(SystemExit) as err:
+        _preflight(list(args))
+    assert err.value.code == 2
+    lines = capsys.readouterr().err.strip().splitlines()
+    assert len(lines) == 1, lines
+    return lines[0]
+
+
+def no_work(run_dir) -> bool:
+    return not (run_dir / "demos").exists() and not (run_dir / "results.json").exists()
+
+
+def test_eval_with_a_missing_checkpoint_is_refused_before_any_work(tmp_path):
+    run_dir = tmp_path / "run"
+    proc = run_sail("mode=eval", "domain=racetrack", "domain.checkpoints.sail=/missing.pt",
+                    f"hydra.run.dir={run_dir}", check=False)
+    assert refusal(proc) == "error: domain.checkpoints.sail=/missing.pt: no such file"
+    assert no_work(run_dir)
+
+
+@pytest.mark.parametrize("domain", ["racetrack", "walker", "gym", "mujoco"])
+def test_every_domain_checks_its_eval_checkpoints_first(domain, tmp_path, capsys):
+    args = [f"domain={domain}", "mode=eval", "domain.checkpoints.sail=/missing.pt", f"hydra.run.dir={tmp_path}"]
+    assert preflight_refusal(args, capsys) == "error: domain.checkpoints.sail=/missing.pt: no such file"
+    ckpt_dir = tmp_path / "a_directory.pt"
+    ckpt_dir.mkdir()
+    args[2] = f"domain.checkpoints.sail={ckpt_dir}"
+    assert preflight_refusal(args, capsys) == f"error: domain.checkpoints.sail={ckpt_dir}: not a file"
+
+
+def test_a_missing_demos_path_names_the_key(tmp_path):
+    run_dir = tmp_path / "run"
+    proc = run_sail(*TINY, "demos.path=/missing", f"hydra.run.dir={run_dir}", check=False)
+    assert refusal(proc) == "error: demos.path=/missing: no such file or directory"
+    assert no_work(run_dir)
+
+
+def test_resume_without_a_checkpoint_is_refused_before_the_demonstrations(tmp_path):
+    run_dir = tmp_path / "empty"
+    run_dir.mkdir()
+    proc = run_sail(*QUICK, "resume=true", f"hydra.run.dir={run_dir}", check=False)
+    assert refusal(proc) == (f"error: resume=true: no checkpoint to resume from at {run_dir / 'checkpoint.pt'} "
+                             f"(hydra.run.dir={run_dir})")
+    assert no_work(run_dir) and os.listdir(run_dir) == []
+
+
+def test_resume_into_a_new_timestamped_run_dir_is_refused(capsys):
+    line = preflight_refusal([*QUICK, "resume=true"], capsys)
+    assert line.startswith("error: resume=true continues from <run dir>/checkpoint.pt, and hydra.run.dir=outputs/")
+    assert line.endswith("give hydra.run.dir=RUN_DIR of the run to resume")
+
+
+def test_an_unwritable_run_dir_is_one_line_before_any_work(tmp_path):
+    blocker = tmp_path / "a_file"
+    blocker.write_text("")
+    proc = run_sail(*QUICK, f"hydra.run.dir={blocker / 'run'}", check=False)
+    assert refusal(proc) == f"error: hydra.run.dir={blocker / 'run'}: {blocker} is not a directory"
+    assert blocker.read_text() == ""
+
+
+@pytest.mark.skipif(not hasattr(os, "geteuid") or os.geteuid() == 0, reason="root writes a read-only directory")
+def test_a_read_only_run_dir_is_refused(tmp_path, capsys):
+    ro = tmp_path / "ro"
+    ro.mkdir()
+    ro.chmod(0o500)
+    try:
+        line = preflight_refusal([*QUICK, f"hydra.run.dir={ro / 'run'}"], capsys)
+    finally:
+        ro.chmod(0o700)
+    assert line.startswith(f"error: hydra.run.dir={ro / 'run'}: {ro}, where it would be created, cannot be written")
+
+
+@pytest.mark.skipif(not os.path.isdir("/proc/self"), reason="needs Linux's /proc")
+def test_a_run_dir_on_a_file_system_that_takes_no_directories_is_refused(capsys):
+    line = preflight_refusal([*QUICK, "hydra.run.dir=/proc/sail-run"], capsys)
+    assert line.startswith("error: hydra.run.dir=/proc/sail-run: /proc, where it would be created, cannot be written")
+
+
+NOT_A_TENSOR_FILE = "is not a tensor file this package wrote (or it holds objects other than tensors); it was not loaded"
+
+
+def test_eval_refuses_a_pickled_callable_without_unpickling_it(tmp_path):
+    bad = tmp_path / "sail_policy.pt"
+    torch.save({"format": "x", "run": os.system}, bad)
+    run_dir = tmp_path / "run"
+    proc = run_sail("mode=eval", "domain=racetrack", f"domain.checkpoints.sail={bad}", f"hydra.run.dir={run_dir}",
+                    check=False)
+    assert refusal(proc) == f"error: domain.checkpoints.sail={bad}: {bad} {NOT_A_TENSOR_FILE}"
+    assert "weights_only" not in proc.stderr and no_work(run_dir)
+
+
+@pytest.mark.parametrize("domain, name", [("racetrack", "gail"), ("walker", "oracle"), ("gym", "sail")])
+def test_eval_refuses_random_bytes_as_not_a_tensor_file(domain, name, tmp_path, capsys):
+    import random
+
+    bad = tmp_path / "policy.pt"
+    bad.write_bytes(random.Random(0).randbytes(1000))
+    args = [f"domain={domain}", "mode=eval", f"domain.checkpoints.{name}={bad}", f"hydra.run.dir={tmp_path}"]
+    assert preflight_refusal(args, capsys) == f"error: domain.checkpoints.{name}={bad}: {bad} {NOT_A_TENSOR_FILE}"
+
+
+def test_the_loaders_name_a_file_that_is_not_a_tensor_file(tmp_path):
+    """Past the preflight too (a file replaced in between, the library API), no loader repeats torch's advice."""
+    from torchrl_sail.domains.racetrack import RacetrackPolicyError, load_racetrack_policy
+    from torchrl_sail.trainer import CheckpointError, CheckpointHook
+
+    bad = tmp_path / "checkpoint.pt"
+    torch.save({"run": os.system}, bad)
+    with pytest.raises(RacetrackPolicyError) as err:
+        load_racetrack_policy(str(bad), None)
+    assert str(err.value) == f"{bad} {NOT_A_TENSOR_FILE}"
+    with pytest.raises(CheckpointError) as err:
+        CheckpointHook(str(bad), 1).load(None)
+    assert str(err.value) == f"{bad} {NOT_A_TENSOR_FILE}"

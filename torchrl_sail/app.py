@@ -26,7 +26,7 @@ import hydra
 import torch
 from omegaconf import DictConfig, OmegaConf
 
-from .config import AppConfig, ConfigError, load_config, unread_keys
+from .config import AppConfig, ConfigError, check_files, load_config, unread_keys
 from .utils.io import WriteError, atomic_json_dump
 
 log = logging.getLogger("torchrl_sail")
@@ -309,10 +309,12 @@ def _fail(message: str, code: int = 2):
 
 def _user_errors() -> tuple:
     from .data import DemonstrationError
+    from .domains.racetrack import RacetrackPolicyError
     from .domains.walker import WalkerCheckpointError
     from .trainer import CheckpointError
 
-    return (ConfigError, DemonstrationError, CheckpointError, WalkerCheckpointError, ValueError, FileNotFoundError)
+    return (ConfigError, DemonstrationError, CheckpointError, WalkerCheckpointError, RacetrackPolicyError, ValueError,
+            FileNotFoundError)
 
 
 def _configure_process() -> None:
@@ -416,6 +418,19 @@ def _sweeps(overrides: list[str]) -> list[list[str]]:
     return [first] + [first[:i] + [v] + first[i + 1:] for i, c in enumerate(choices) for v in c[1:]]
 
 
+def _hydra_dir(args: list[str], which: str) -> tuple[str, str]:
+    """``(key, value)`` of the run (``which="run"``) or sweep directory: the command line's, else the
+    default of conf/config.yaml, unresolved (``${...}`` left as written)."""
+    from omegaconf import OmegaConf
+
+    key = f"hydra.{which}.dir"
+    for a in reversed(args):
+        if a.lstrip("+").startswith(key + "="):
+            return key, a.split("=", 1)[1]
+    here = os.path.join(os.path.dirname(os.path.abspath(__file__)), "conf", "config.yaml")
+    return key, str(OmegaConf.to_container(OmegaConf.load(here), resolve=False)["hydra"][which]["dir"])
+
+
 def _preflight(args: list[str]) -> None:
     """Compose and validate before Hydra runs anything: a bad option is one line, exit 2."""
     from .domains import domain_class
@@ -428,6 +443,7 @@ def _preflight(args: list[str]) -> None:
         runs = _sweeps(overrides) if multirun else [overrides]
     except Exception:  # noqa: BLE001 - a sweep syntax only Hydra knows: Hydra checks it
         return
+    run_dir_key, run_dir = _hydra_dir(args, "sweep" if multirun else "run")
     for ovs in runs:
         try:
             cfg = compose_config(ovs)
@@ -438,6 +454,7 @@ def _preflight(args: list[str]) -> None:
         try:
             typed = load_config(cfg)
             domain_class(typed.domain.name)(typed, os.getcwd())  # the domains' own checks (no work)
+            check_files(typed, run_dir, run_dir_key=run_dir_key, resume_in_run_dir=not multirun)
         except ConfigError as err:
             if _full_error():
                 raise

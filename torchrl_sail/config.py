@@ -32,6 +32,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import os
 from dataclasses import dataclass, field
 from typing import Any, ClassVar, List, Optional
 
@@ -42,6 +43,7 @@ __all__ = [
     "DOMAIN_OPTIONS",
     "ALGO_OPTIONS",
     "load_config",
+    "check_files",
     "unread_keys",
     "reset_reads",
 ]
@@ -634,3 +636,113 @@ def load_config(cfg) -> AppConfig:
     object.__setattr__(typed, "_composed", container)
     reset_reads(typed)
     return typed
+
+
+# ------------------------------------------------------------ files the config names
+def _nearest_existing(path: str) -> str:
+    while path and not os.path.lexists(path):
+        parent = os.path.dirname(path)
+        if parent == path:
+            break
+        path = parent
+    return path or "."
+
+
+def _check_writable_dir(key: str, value: str) -> None:
+    """``value`` (a run directory, maybe not there yet) can be created and written: its nearest existing
+    ancestor is a writable directory. An unresolved interpolation is checked up to its first ``${``."""
+    literal = value.split("${", 1)[0]
+    path = os.path.abspath(literal if "${" not in value else (os.path.dirname(literal) or "."))
+    there = _nearest_existing(path)
+    if not os.path.isdir(there):
+        raise ConfigError(f"{key}={value}: {there} is not a directory")
+    what = "the directory" if there == path else f"{there}, where it would be created,"
+    if not os.access(there, os.W_OK | os.X_OK):
+        raise ConfigError(f"{key}={value}: {what} cannot be written (permission denied)")
+    import tempfile
+
+    try:  # what the permission bits do not tell: a read-only mount, a pseudo file system
+        os.rmdir(tempfile.mkdtemp(prefix=".write-test-", dir=there))
+    except OSError as err:
+        raise ConfigError(f"{key}={value}: {what} cannot be written ({err.strerror or err})") from None
+
+
+def _check_tensor_file(key: str, path: str) -> None:
+    """``path`` loads with ``torch.load(weights_only=True)``, which runs no pickled code (its format is the
+    loader's to check)."""
+    import pickle
+
+    import torch
+
+    try:
+        torch.load(path, map_location="cpu", weights_only=True)
+    except pickle.UnpicklingError:  # pickled code or not a torch file: never unpickled
+        raise ConfigError(f"{key}: {path} is not a tensor file this package wrote (or it holds objects other "
+                          f"than tensors); it was not loaded") from None
+    except Exception as err:  # noqa: BLE001 - a truncated or corrupt file of any kind
+        first = next((line.strip() for line in str(err).splitlines() if line.strip()), type(err).__name__)
+        raise ConfigError(f"{key}: cannot read {path}: {first}") from None
+
+
+def _eval_checkpoints(domain) -> list[tuple[str, str]]:
+    """``(name, path)`` of the policy files ``mode=eval`` reads on ``domain``."""
+    ck = _peek(domain, "checkpoints") if "checkpoints" in getattr(domain, "__dataclass_fields__", {}) else None
+    if ck is None:
+        return []
+    fields = [f.name for f in dataclasses.fields(ck)]
+    if "eval_policies" in domain.__dataclass_fields__:  # the listed policies that are files
+        names = [str(n) for n in _peek(domain, "eval_policies") if str(n) in fields]
+        out = [(n, str(_peek(ck, n) or "")) for n in names]
+        for n, path in out:
+            if not path:
+                raise ConfigError(f"domain.eval_policies has {n} but domain.checkpoints.{n} is empty: "
+                                  f"give the path of a {n}_policy.pt")
+        return out
+    out = [(n, str(_peek(ck, n) or "")) for n in fields if _peek(ck, n)]
+    if not out:
+        raise ConfigError(f"mode=eval on domain={domain.name} needs a policy file: domain.checkpoints.sail=RUN_DIR/"
+                          f"sail_policy.pt (any of: {', '.join(fields)})")
+    return out
+
+
+def check_files(cfg: AppConfig, run_dir: str | None = None, *, run_dir_key: str = "hydra.run.dir",
+                resume_in_run_dir: bool = True) -> None:
+    """The files and directories ``cfg`` names, checked before anything is built: ``mode=eval``'s
+    checkpoints, ``demos.path``, the run directory (``run_dir``, the value of ``run_dir_key``; ``None``:
+    not checked) and, with ``resume=true`` and ``resume_in_run_dir``, its ``checkpoint.pt``. Reads nothing
+    but the file system.
+
+    Raises :class:`ConfigError`, one line naming the key and the file.
+
+    Examples:
+        >>> cfg = load_config({"domain": {"name": "racetrack"}, "algo": {"name": "sail"},
+        ...                    "demos": {"path": "/no/such/demos.pt"}})
+        >>> try:
+        ...     check_files(cfg)
+        ... except ConfigError as err:
+        ...     print(err)
+        demos.path=/no/such/demos.pt: no such file or directory
+    """
+    if _peek(cfg, "mode") == "eval":
+        for name, path in _eval_checkpoints(_peek(cfg, "domain")):
+            key = f"domain.checkpoints.{name}={path}"
+            if not os.path.exists(path):
+                raise ConfigError(f"{key}: no such file")
+            if not os.path.isfile(path):
+                raise ConfigError(f"{key}: not a file")
+            _check_tensor_file(key, path)
+    demos = _peek(_peek(cfg, "demos"), "path")
+    if demos and not os.path.exists(str(demos)):
+        raise ConfigError(f"demos.path={demos}: no such file or directory")
+    if run_dir is None:
+        return
+    _check_writable_dir(run_dir_key, run_dir)
+    if (resume_in_run_dir and _peek(cfg, "resume") and _peek(cfg, "mode") == "train"
+            and _peek(_peek(cfg, "algo"), "name") != "bc"):
+        if "${now:" in run_dir:
+            raise ConfigError(f"resume=true continues from <run dir>/checkpoint.pt, and {run_dir_key}={run_dir} is a "
+                              f"new directory: give {run_dir_key}=RUN_DIR of the run to resume")
+        if "${" not in run_dir:
+            ckpt = os.path.join(run_dir, "checkpoint.pt")
+            if not os.path.isfile(ckpt):
+                raise ConfigError(f"resume=true: no checkpoint to resume from at {ckpt} ({run_dir_key}={run_dir})")
