@@ -52,7 +52,7 @@ def test_the_path_pattern_catches_build_machine_paths_only():
     assert ABSOLUTE.search(f'"{root}work/main/runs/x.pt"') and ABSOLUTE.search(f"dir={root}tmp/run")
     assert ABSOLUTE.search(f"{root}root/.cache") and ABSOLUTE.search(f"at {root}home/me/repo")
     assert not ABSOLUTE.search("runs/walker5/seed0") and not ABSOLUTE.search("https://x.org/home/a")
-    assert not ABSOLUTE.search("~/work/x") and not ABSOLUTE.search("a/tmp/b")
+    assert not ABSOLUTE.search(f"~{root}work/x") and not ABSOLUTE.search(f"a{root}tmp/b")
 
 
 def test_the_repository_tracks_at_most_600_files():
