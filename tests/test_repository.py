@@ -51,7 +51,7 @@ def test_the_path_pattern_catches_build_machine_paths_only():
     root = "/"  # the samples are built here, so that this file holds none of them
     assert ABSOLUTE.search(f'"{root}work/main/runs/x.pt"') and ABSOLUTE.search(f"dir={root}tmp/run")
     assert ABSOLUTE.search(f"{root}root/.cache") and ABSOLUTE.search(f"at {root}home/me/repo")
-    assert not ABSOLUTE.search("runs/walker5/seed0") and not ABSOLUTE.search("https://x.org/home/a")
+    assert not ABSOLUTE.search("runs/walker5/seed0") and not ABSOLUTE.search(f"https://x.org{root}home/a")
     assert not ABSOLUTE.search(f"~{root}work/x") and not ABSOLUTE.search(f"a{root}tmp/b")
 
 
