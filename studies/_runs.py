@@ -154,6 +154,19 @@ def keep_run(run: Path, record: Record, name: str, study: str, inprogress: Path 
     return str(partial)
 
 
+def keep_or_report(label: str, run: Path, record: Record, name: str, study: str, inprogress: Path = INPROGRESS) -> None:
+    """``keep`` of one run: into the record (or ``_inprogress/`` while unfinished) if it exists, else say so."""
+    if run.is_dir():
+        print(f"{label}: kept in {keep_run(run, record, name, study, inprogress)}")
+    else:
+        print(f"{label}: no run in {run}")
+
+
+def keep_run_tests(record: Record, runs_root: Path, name: str) -> list[str]:
+    """The run ``name``'s final and best-snapshot tests (``eval_<name>_eval*``, ``best_<name>_eval*``)."""
+    return keep_tests(record, runs_root, f"eval_{name}_eval*") + keep_tests(record, runs_root, f"best_{name}_eval*")
+
+
 def keep_tests(record: Record, runs_root: Path, pattern: str) -> list[str]:
     """Every test folder ``runs_root/<pattern>`` with a results.json into the record's tests.json."""
     names = []

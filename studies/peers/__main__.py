@@ -28,7 +28,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from .._runs import (REPO, Record, Runner, StudyError, add_common_options, eval_seeds, keep_run,
+from .._runs import (REPO, Record, Runner, StudyError, add_common_options, eval_seeds, keep_or_report,
                      load_json, main_guard, materialize, restore_run, tested, tested_bc, walker_eval, with_test)
 
 STUDY = "peers"
@@ -130,10 +130,7 @@ def main(argv: list[str] | None = None) -> int:
             resume_arg = [] if method == "bc_tuned" else [f"resume={str(resume).lower()}"]
             runner.sail(*common, *METHODS[method], f"seed={seed}", f"hydra.run.dir={run}", *resume_arg)
         elif args.verb == "keep":
-            if run.is_dir():
-                print(f"{label}: kept in {keep_run(run, record, name, STUDY, args.inprogress)}")
-            else:
-                print(f"{label}: no run in {run}")
+            keep_or_report(label, run, record, name, STUDY, args.inprogress)
             for d in sorted(args.runs.glob(f"eval_{method}_seed{seed}_eval*")):
                 if (d / "results.json").exists():
                     record.add_test(d.name.replace("eval_", "eval_walker_", 1), load_json(d / "results.json"))

@@ -22,8 +22,8 @@ import argparse
 import sys
 from pathlib import Path
 
-from .._runs import (REPO, Record, Runner, StudyError, add_common_options, eval_best, eval_seeds, keep_run,
-                     keep_tests, load_json, main_guard, materialize, restore_run, tested, walker_eval)
+from .._runs import (REPO, Record, Runner, StudyError, add_common_options, eval_best, eval_seeds, keep_or_report,
+                     keep_run_tests, load_json, main_guard, materialize, restore_run, tested, walker_eval)
 
 STUDY = "walker"
 TRAIN = ["domain=walker", "algo=sail", "eval.episodes=50", "domain.train_eval_episodes=50",
@@ -67,12 +67,8 @@ def main(argv: list[str] | None = None) -> int:
             print(f"seed {s}: {'resuming' if resume else 'starting'} in {run}")
             runner.sail(*TRAIN, f"seed={s}", f"hydra.run.dir={run}", f"resume={str(resume).lower()}")
         elif args.verb == "keep":
-            if not run.is_dir():
-                print(f"seed {s}: no run in {run}")
-            else:
-                print(f"seed {s}: kept in {keep_run(run, record, name, STUDY, args.inprogress)}")
-            keep_tests(record, args.runs, f"eval_seed{s}_eval*")
-            keep_tests(record, args.runs, f"best_seed{s}_eval*")
+            keep_or_report(f"seed {s}", run, record, name, STUDY, args.inprogress)
+            keep_run_tests(record, args.runs, name)
         elif args.verb == "eval":
             restore_run(run, record, name, STUDY, args.inprogress)
             src = run

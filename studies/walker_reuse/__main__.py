@@ -26,8 +26,8 @@ import sys
 from dataclasses import dataclass
 from pathlib import Path
 
-from .._runs import (REPO, Record, Runner, StudyError, add_common_options, eval_best, eval_seeds, keep_run,
-                     keep_tests, load_json, main_guard, materialize, restore_run, tested, tested_bc, walker_eval)
+from .._runs import (REPO, Record, Runner, StudyError, add_common_options, eval_best, eval_seeds, keep_or_report,
+                     keep_run_tests, load_json, main_guard, materialize, restore_run, tested, tested_bc, walker_eval)
 
 STUDY = "walker_reuse"
 COMMON = ["domain=walker", "algo=sail_reuse", "domain.train_eval_episodes=100", "eval.episodes=100"]
@@ -141,12 +141,8 @@ def main(argv: list[str] | None = None) -> int:
             print(f"{label}: {'resuming' if resume else 'starting'} in {run}")
             runner.sail(*spec.overrides(), f"hydra.run.dir={run}", f"resume={str(resume).lower()}")
         elif args.verb == "keep":
-            if run.is_dir():
-                print(f"{label}: kept in {keep_run(run, record, spec.name, STUDY, args.inprogress)}")
-            else:
-                print(f"{label}: no run in {run}")
-            keep_tests(record, args.runs, f"eval_{spec.name}_eval*")
-            keep_tests(record, args.runs, f"best_{spec.name}_eval*")
+            keep_or_report(label, run, record, spec.name, STUDY, args.inprogress)
+            keep_run_tests(record, args.runs, spec.name)
         elif args.verb == "eval":
             restore_run(run, record, spec.name, STUDY, args.inprogress)
             if not (run / "results.json").exists():
