@@ -48,18 +48,30 @@ class Algorithm:
         self.seed = int(cfg.seed)
         #: the final checkpoints training took but did not write: the app writes them after the results
         self.final_checkpoints: list = []
+        #: a :class:`~torchrl_sail.trainer.interrupt.StopRequest` the training loops read (None: no stop)
+        self.stop = None
 
     def run(self) -> dict:
         """Demonstrations, references, the supervised baseline, then :meth:`train`."""
+        from .trainer.interrupt import TrainingInterrupted
+
         t_start = time.perf_counter()
         d = self.domain
-        demos = d.demonstrations()
-        results = {**d.describe(demos), "algo": self.name, "policies": {}}
-        results["policies"].update(d.reference_policies())
-        supervised, extra = d.supervised(demos)
-        results.update(extra)
-        results["policies"][d.baseline_key] = d.evaluate(supervised)
-        self.train(demos, supervised, results)
+        results: dict = {"algo": self.name, "policies": {}}
+        try:
+            demos = d.demonstrations()
+            results = {**d.describe(demos), **results}
+            results["policies"].update(d.reference_policies())
+            supervised, extra = d.supervised(demos)
+            results.update(extra)
+            results["policies"][d.baseline_key] = d.evaluate(supervised)
+            self.train(demos, supervised, results)
+        except TrainingInterrupted as err:  # what the run has so far goes up with the stop
+            results["wall_seconds"] = time.perf_counter() - t_start + results.get("resumed_seconds", 0.0)
+            if err.results is None:
+                err.results = results
+            err.checkpoints = list(self.final_checkpoints)
+            raise
         # a resumed run adds the training seconds of the runs before its checkpoint
         results["wall_seconds"] = time.perf_counter() - t_start + results.get("resumed_seconds", 0.0)
         self._log_final(results)
@@ -87,6 +99,7 @@ class Algorithm:
         (the collector's), then evaluate ``actor`` as ``results["policies"][name]``. With ``resume`` it
         continues from ``<run dir>/checkpoint.pt``."""
         from .trainer import CheckpointHook, EvaluationHook, LoggingHook, ProgressHook
+        from .trainer.interrupt import TrainingInterrupted
         from .updaters import TDDivergenceError
 
         tr, d = self.cfg.trainer, self.domain
@@ -106,24 +119,31 @@ class Algorithm:
         if self.cfg.trainer.progress:
             trainer.hooks.append(ProgressHook(desc=name.upper(), interval=log_interval))
         try:
-            if self.cfg.resume:
-                CheckpointHook(path, max(1, interval)).load(trainer)
-                # training wall time of the runs before this one, up to the checkpoint
-                results["resumed_seconds"] = float(trainer.timings["wall"])
-                log.info("resumed from %s at iteration %d", path, trainer.state.iteration)
-            trainer.train()
-        except TDDivergenceError as err:  # a safe stop: the last good checkpoint stays, results are written
-            results.update(status="diverged", error=str(err), checkpoint=path)
-            return
+            try:
+                if self.cfg.resume:
+                    CheckpointHook(path, max(1, interval)).load(trainer)
+                    # training wall time of the runs before this one, up to the checkpoint
+                    results["resumed_seconds"] = float(trainer.timings["wall"])
+                    log.info("resumed from %s at iteration %d", path, trainer.state.iteration)
+                trainer.train(stop=self.stop)
+            except TDDivergenceError as err:  # a safe stop: the last good checkpoint stays, results are written
+                results.update(status="diverged", error=str(err), checkpoint=path)
+                return
+            finally:
+                shutdown()
+            actor.to("cpu")  # the domains evaluate and save on the CPU, where the environments step
+            d.after_training(actor, trainer, name=name)
+            results["policies"][name] = d.evaluate(actor)
+        except TrainingInterrupted as err:  # a signal: the iterations done so far, for the partial results
+            err.iteration = trainer.state.iteration
+            if interval > 0:
+                results["checkpoint"] = path
+            raise
         finally:
-            shutdown()
-        actor.to("cpu")  # the domains evaluate and save on the CPU, where the environments step
-        d.after_training(actor, trainer, name=name)
-        results["policies"][name] = d.evaluate(actor)
-        results["history"] = [] if eval_hook is None else eval_hook.history
-        results["timings"] = dict(trainer.timings, eval=0.0 if eval_hook is None else eval_hook.seconds,
-                                  iterations=trainer.state.iteration, frames=trainer.state.frames,
-                                  episodes=trainer.state.episodes)
+            results["history"] = [] if eval_hook is None else list(eval_hook.history)
+            results["timings"] = dict(trainer.timings, eval=0.0 if eval_hook is None else eval_hook.seconds,
+                                      iterations=trainer.state.iteration, frames=trainer.state.frames,
+                                      episodes=trainer.state.episodes)
 
     def _log_final(self, results: dict) -> None:
         if self.logger is None:

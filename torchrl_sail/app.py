@@ -27,6 +27,7 @@ import torch
 from omegaconf import DictConfig, OmegaConf
 
 from .config import AppConfig, ConfigError, check_files, load_config, unread_keys
+from .trainer.interrupt import StopRequest
 from .utils.io import WriteError, atomic_json_dump
 
 log = logging.getLogger("torchrl_sail")
@@ -136,15 +137,16 @@ def compose_config(overrides=(), config_name: str = "config") -> DictConfig:
         return compose(config_name, overrides=list(overrides))
 
 
-def run_experiment(cfg, run_dir: str, *, logger="config", plot: bool = False) -> dict:
+def run_experiment(cfg, run_dir: str, *, logger="config", plot: bool = False, stop=None) -> dict:
     """Build the domain and the algorithm of ``cfg`` once and run them; returns the results dict.
 
     ``cfg``: a composed ``DictConfig`` or a validated :class:`~torchrl_sail.config.AppConfig`.
     ``logger``: a TorchRL logger, None, or ``"config"`` (the one ``logger.*`` asks for).
     With ``plot`` the domain's figure is drawn into ``run_dir``. Nothing else is written
-    there but what the domain writes (demonstrations, policy files, checkpoints).
+    there but what the domain writes (demonstrations, policy files, checkpoints). ``stop``: a
+    :class:`~torchrl_sail.trainer.interrupt.StopRequest` the training loop reads.
     """
-    results, algorithm = _run_experiment(cfg, run_dir, logger=logger, plot=plot)
+    results, algorithm = _run_experiment(cfg, run_dir, logger=logger, plot=plot, stop=stop)
     _write_final_checkpoints(algorithm)
     return results
 
@@ -156,7 +158,7 @@ def _write_final_checkpoints(algorithm) -> None:
         hook.write_final()
 
 
-def _run_experiment(cfg, run_dir: str, *, logger="config", plot: bool = False) -> tuple[dict, object]:
+def _run_experiment(cfg, run_dir: str, *, logger="config", plot: bool = False, stop=None) -> tuple[dict, object]:
     """:func:`run_experiment` without the final checkpoint writes: ``(results, algorithm)``."""
     from .algorithms import make_algorithm
     from .domains import make_domain
@@ -165,6 +167,7 @@ def _run_experiment(cfg, run_dir: str, *, logger="config", plot: bool = False) -
     os.makedirs(run_dir, exist_ok=True)
     domain = make_domain(typed, run_dir)
     algorithm = make_algorithm(typed, domain)
+    algorithm.stop = stop
     torch.manual_seed(int(typed.seed))
     if typed.mode == "eval":
         results = domain.evaluate_checkpoints()
@@ -193,22 +196,29 @@ def _warn_unread_overrides(unread: list[str]) -> None:
         print(f"warning: this run did not use: {', '.join(ignored)}", file=sys.stderr)
 
 
-def run_app(cfg, run_dir: str) -> dict:
+def run_app(cfg, run_dir: str, stop=None) -> dict:
     """Run the experiment ``cfg`` (a composed ``DictConfig``) describes; write ``results.json`` into ``run_dir``.
 
     Raises :class:`~torchrl_sail.config.ConfigError` (and the domains' file errors) before
     any work when an option is wrong; ``SystemExit(1)`` after writing results when the TD
     update diverged. The final checkpoint is written after ``results.json``, the policy files
     and the figure; a failed write raises :class:`~torchrl_sail.utils.io.WriteError` naming its file.
+
+    ``stop``: a :class:`~torchrl_sail.trainer.interrupt.StopRequest` (set by a signal). A stopped run
+    writes ``results.json`` marked ``"partial": true`` with what it has (the iteration, the training
+    evaluations so far), then its checkpoint, prints one line saying how to resume and raises
+    ``SystemExit(128 + signal)`` (130 for SIGINT, 143 for SIGTERM).
     """
+    from .trainer.interrupt import TrainingInterrupted
+
     typed = cfg if isinstance(cfg, AppConfig) else load_config(cfg)
-    results, algorithm = _run_experiment(typed, run_dir, plot=True)
+    try:
+        results, algorithm = _run_experiment(typed, run_dir, plot=True, stop=stop)
+    except TrainingInterrupted as err:
+        _stop_interrupted(err, typed, run_dir, stop)
     _warn_unread_overrides(unread_keys(typed))
-    results["config"] = object.__getattribute__(typed, "_composed")
-    if results.get("domain") in METRICS:
-        results["metrics"] = METRICS[results["domain"]]
+    _write_results(results, typed, run_dir)
     out = os.path.join(run_dir, "results.json")
-    atomic_json_dump(results, out)
     print(summary_table(results))
     print(f"results: {out}")
     if "figure" in results:
@@ -220,6 +230,41 @@ def run_app(cfg, run_dir: str) -> dict:
     # the checkpoint last: results.json, the policy files and the figure are on disk whatever happens to it
     _write_final_checkpoints(algorithm)
     return results
+
+
+def _write_results(results: dict, typed: AppConfig, run_dir: str) -> None:
+    """``results.json`` with the run's config and the meaning of its metrics, atomically."""
+    results["config"] = object.__getattribute__(typed, "_composed")
+    if results.get("domain") in METRICS:
+        results["metrics"] = METRICS[results["domain"]]
+    atomic_json_dump(results, os.path.join(run_dir, "results.json"))
+
+
+def _stop_interrupted(err, typed: AppConfig, run_dir: str, stop) -> None:
+    """A run stopped by a signal: the partial ``results.json``, then the checkpoint, one line, exit 128 + signal."""
+    results = dict(err.results or {})
+    results.update(status="interrupted", partial=True, signal=err.signal_name, iteration=err.iteration)
+    _write_results(results, typed, run_dir)
+    for hook in err.checkpoints:
+        hook.write_final()
+    on_disk = [h.iteration_on_disk for h in err.checkpoints if h.iteration_on_disk is not None]
+    partial = os.path.join(run_dir, "results.json")
+    resume = f"resume with resume=true hydra.run.dir={run_dir}"
+    if err.iteration is None:
+        line = (f"interrupted by {err.signal_name} before a resumable state was taken; nothing to resume; "
+                f"partial results: {partial}")
+    elif on_disk and max(on_disk) == err.iteration:
+        line = f"interrupted at iteration {err.iteration}; {resume}"
+    elif on_disk or os.path.exists(os.path.join(run_dir, "checkpoint.pt")):
+        held = f"iteration {max(on_disk)}" if on_disk else "an earlier iteration"
+        line = f"interrupted at iteration {err.iteration}; the checkpoint holds {held}; {resume}"
+    else:
+        line = (f"interrupted at iteration {err.iteration}; no checkpoint (trainer.checkpoint_interval=0), "
+                f"nothing to resume; partial results: {partial}")
+    print(line, file=sys.stderr)
+    if stop is not None:
+        stop.after_stop()  # a chained handler (submitit's requeue) now that the state is on disk
+    raise SystemExit(err.exit_code)
 
 
 # ------------------------------------------------------- the end-of-run table
@@ -329,8 +374,10 @@ def _hydra_main(cfg: DictConfig) -> None:
     _configure_process()
     started = time.time()
     run_dir = _run_dir()
+    stop = StopRequest()
     try:
-        run_app(cfg, run_dir)
+        with _stop_signals(stop):
+            run_app(cfg, run_dir, stop)
     except WriteError as err:  # one line: the file, the OS error, the products this run wrote that are intact
         if _full_error():
             raise
@@ -342,6 +389,24 @@ def _hydra_main(cfg: DictConfig) -> None:
         if isinstance(err, ConfigError):
             _fail(_one_line(err), 2)
         _fail(f"{_one_line(err)} ({type(err).__name__}; HYDRA_FULL_ERROR=1 shows the traceback)", 1)
+
+
+def _stop_signals(stop):
+    """SIGINT and SIGTERM stop the run at the next safe point (:mod:`torchrl_sail.trainer.interrupt`). In a
+    submitit job (a Slurm or local submitit launcher) SIGTERM stays submitit's, and its preemption
+    signal first stops the run, then goes on to submitit's handler, which requeues the job."""
+    import contextlib
+    import signal
+    import threading
+
+    from .trainer.interrupt import stop_on_signals
+
+    if threading.current_thread() is not threading.main_thread():
+        return contextlib.nullcontext()
+    if os.environ.get("SUBMITIT_EXECUTOR"):
+        preempt = getattr(signal, "SIG" + os.environ.get("SUBMITIT_PREEMPT_SIGNAL", "USR2"), None)
+        return stop_on_signals(stop, (signal.SIGINT,), chain=(preempt,) if preempt else ())
+    return stop_on_signals(stop)
 
 
 def _products_written(run_dir: str, *, since: float, failed: str | None = None) -> list[str]:

@@ -175,6 +175,8 @@ class CheckpointHook:
         self.defer_final = bool(defer_final)
         self.failures: list[WriteError] = []
         self._final_state: dict | None = None
+        self._written_iteration: int | None = None  # the iteration whose state the file holds
+        self._final_iteration: int | None = None
 
     def after_iteration(self, trainer, metrics: dict) -> None:
         iteration = trainer.state.iteration
@@ -185,11 +187,24 @@ class CheckpointHook:
                 self.failures.append(err)
                 log.warning("checkpoint of iteration %d not written (the previous one is intact): %s", iteration, err)
 
+    def on_interrupt(self, trainer) -> None:
+        """A stop between iterations (a signal): the state of this iteration is taken for
+        :meth:`write_final` (``defer_final=True``) or written now, unless it is already on disk."""
+        if self._written_iteration == trainer.state.iteration:
+            return
+        self.on_train_end(trainer)
+
     def on_train_end(self, trainer) -> None:
         if self.defer_final:
             self._final_state = trainer.state_dict()  # taken now, before the collector shuts down
+            self._final_iteration = trainer.state.iteration
         else:
             self.save(trainer)
+
+    @property
+    def iteration_on_disk(self) -> int | None:
+        """The iteration of the state this hook last wrote to :attr:`path` (None: it wrote none)."""
+        return self._written_iteration
 
     @property
     def final_pending(self) -> bool:
@@ -203,9 +218,11 @@ class CheckpointHook:
             return
         state, self._final_state = self._final_state, None
         atomic_torch_save(state, self.path)
+        self._written_iteration = self._final_iteration
 
     def save(self, trainer) -> None:
         atomic_torch_save(trainer.state_dict(), self.path)
+        self._written_iteration = trainer.state.iteration
 
     def load(self, trainer) -> None:
         """Restore ``trainer`` from :attr:`path`; raises :class:`CheckpointError` naming the problem."""

@@ -1,6 +1,7 @@
 """The SAIL training loop: source -> step -> hooks (paper Algorithm 1)."""
 from __future__ import annotations
 
+import contextlib
 import time
 from dataclasses import asdict, dataclass
 
@@ -22,9 +23,14 @@ class TrainerState:
     frames: int = 0
 
 
-def run_with_hooks(trainer) -> TrainerState:
+def run_with_hooks(trainer, stop=None) -> TrainerState:
     """``trainer.run_iteration()`` until ``trainer.iterations``, calling ``trainer.hooks`` at the start, after
     every iteration and at the end, and closing them also after an error. Returns ``trainer.state``.
+
+    ``stop``: a :class:`~torchrl_sail.trainer.interrupt.StopRequest`. When it is set (a signal), the loop
+    stops after the iteration it is in and its hooks: every hook's ``on_interrupt(trainer)`` takes the
+    state (a checkpoint), then :class:`~torchrl_sail.trainer.interrupt.TrainingInterrupted` is raised
+    with the iteration. A stop set during the last iteration is raised after ``on_train_end``.
 
     ``trainer.timings["wall"]`` adds up the wall-clock seconds of the iterations and their hooks; it is
     part of the trainer's ``state_dict``, so a resumed run counts the time of the runs before it (up to
@@ -36,17 +42,25 @@ def run_with_hooks(trainer) -> TrainerState:
         if hasattr(hook, "on_train_start"):
             hook.on_train_start(trainer, start)
     try:
-        while trainer.state.iteration < trainer.iterations:
-            metrics = trainer.run_iteration()
-            now = time.perf_counter()  # before the hooks: a checkpoint written by them holds it
-            trainer.timings["wall"] += now - last
-            last = now
+        with stop.deferring() if stop is not None else contextlib.nullcontext():
+            while trainer.state.iteration < trainer.iterations:
+                metrics = trainer.run_iteration()
+                now = time.perf_counter()  # before the hooks: a checkpoint written by them holds it
+                trainer.timings["wall"] += now - last
+                last = now
+                for hook in trainer.hooks:
+                    hook.after_iteration(trainer, metrics)
+                if stop is not None and stop.requested and trainer.state.iteration < trainer.iterations:
+                    for hook in trainer.hooks:
+                        if hasattr(hook, "on_interrupt"):
+                            hook.on_interrupt(trainer)
+                    stop.check(trainer.state.iteration)
             for hook in trainer.hooks:
-                hook.after_iteration(trainer, metrics)
-        for hook in trainer.hooks:
-            if hasattr(hook, "on_train_end"):
-                hook.on_train_end(trainer)
-        trainer.timings["wall"] += time.perf_counter() - last
+                if hasattr(hook, "on_train_end"):
+                    hook.on_train_end(trainer)
+            trainer.timings["wall"] += time.perf_counter() - last
+        if stop is not None:
+            stop.check(trainer.state.iteration)
     finally:  # also after an error: release what the hooks hold (progress bars, files)
         for hook in trainer.hooks:
             if hasattr(hook, "close"):
@@ -152,9 +166,10 @@ class SAILTrainer:
         self.state.iteration += 1
         return metrics
 
-    def train(self) -> TrainerState:
-        """Run until ``iterations``; the hooks see the start, every iteration and the end."""
-        return run_with_hooks(self)
+    def train(self, stop=None) -> TrainerState:
+        """Run until ``iterations``; the hooks see the start, every iteration and the end (``stop``: see
+        :func:`run_with_hooks`)."""
+        return run_with_hooks(self, stop)
 
     # ------------------------------------------------------------------ state
     def state_dict(self) -> dict:

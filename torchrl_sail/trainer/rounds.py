@@ -91,9 +91,10 @@ class RoundTrainer:
         metrics.update(episodes_in_iteration=episodes, frames_in_iteration=batch.numel())
         return metrics
 
-    def train(self) -> TrainerState:
-        """Run until ``iterations``; the hooks see the start, every iteration and the end."""
-        return run_with_hooks(self)
+    def train(self, stop=None) -> TrainerState:
+        """Run until ``iterations``; the hooks see the start, every iteration and the end (``stop``: see
+        :func:`~torchrl_sail.trainer.loop.run_with_hooks`)."""
+        return run_with_hooks(self, stop)
 
     def state_dict(self) -> dict:
         coll = self.collector.state_dict() if hasattr(self.collector, "state_dict") else None
