@@ -160,3 +160,50 @@ def test_a_signal_mid_run_then_resume_equals_an_uninterrupted_run(sig, code, tmp
     full = _finish([target], tmp_path / "full")
     assert resumed["policies"]["sail"] == full["policies"]["sail"]
     assert resumed["history"] == full["history"]
+
+
+def _pids_running(fragment: str) -> list[int]:
+    """The processes whose command line holds ``fragment`` (read from /proc)."""
+    pids = []
+    for name in os.listdir("/proc"):
+        if name.isdigit():
+            try:
+                with open(f"/proc/{name}/cmdline", "rb") as fh:
+                    cmd = fh.read().replace(b"\0", b" ").decode(errors="replace")
+            except OSError:
+                continue
+            if fragment in cmd:
+                pids.append(int(name))
+    return pids
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not os.path.isdir("/proc"), reason="finds the submitit job's process in /proc")
+def test_a_preempted_submitit_job_requeues_and_resumes_to_the_uninterrupted_result(tmp_path):
+    """submitit's preemption signal (SIGUSR2) to a job of a `slurm_local` sweep: the run stops at the end of its
+    iteration, writes its checkpoint, submitit requeues it, and the requeued job continues from the checkpoint
+    to the same result as a run that was never interrupted."""
+    pytest.importorskip("hydra_plugins.hydra_submitit_launcher")
+    sweep_dir = tmp_path / "sweep"
+    run_dir = sweep_dir / "job0"
+    overrides = [*COMMON, "trainer.checkpoint_interval=2", "trainer.iterations=150"]
+    sweep = subprocess.Popen([sys.executable, "-m", "torchrl_sail", "-m", "hydra/launcher=slurm_local", *overrides,
+                              f"hydra.sweep.dir={sweep_dir}", "hydra.sweep.subdir=job0"],
+                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 300
+    while not (run_dir / "checkpoint.pt").exists() and time.monotonic() < deadline and sweep.poll() is None:
+        time.sleep(0.05)
+    jobs = _pids_running(f"submitit.core._submit {sweep_dir}")
+    assert len(jobs) == 1, sweep.stderr.read()[-3000:] if sweep.poll() is not None else jobs
+    os.kill(jobs[0], signal.SIGUSR2)
+    _, err = sweep.communicate(timeout=600)
+    assert sweep.returncode == 0, err[-3000:]
+    log = "".join(p.read_text() for p in [run_dir / "app.log", *sorted(sweep_dir.glob(".submitit/*/*_log.*"))])
+    assert "Requeued job" in log and "continuing the interrupted run" in log
+    stopped_at = int(log.split("interrupted at iteration ")[1].split(";")[0])
+    assert 2 <= stopped_at < 150
+    resumed = json.loads((run_dir / "results.json").read_text())
+    assert "partial" not in resumed and resumed["timings"]["iterations"] == 150
+    full = _finish(["trainer.iterations=150"], tmp_path / "full")
+    assert resumed["policies"]["sail"] == full["policies"]["sail"]
+    assert resumed["history"] == full["history"]

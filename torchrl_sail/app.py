@@ -375,6 +375,9 @@ def _hydra_main(cfg: DictConfig) -> None:
     started = time.time()
     run_dir = _run_dir()
     stop = StopRequest()
+    if _requeued(cfg, run_dir):
+        cfg.resume = True
+        log.info("continuing the interrupted run in %s from its checkpoint (a requeued submitit job)", run_dir)
     try:
         with _stop_signals(stop):
             run_app(cfg, run_dir, stop)
@@ -389,6 +392,21 @@ def _hydra_main(cfg: DictConfig) -> None:
         if isinstance(err, ConfigError):
             _fail(_one_line(err), 2)
         _fail(f"{_one_line(err)} ({type(err).__name__}; HYDRA_FULL_ERROR=1 shows the traceback)", 1)
+
+
+def _requeued(cfg: DictConfig, run_dir: str) -> bool:
+    """Whether this is a submitit job started again (requeued after preemption or a time-out) in a run
+    directory whose run was interrupted and left a checkpoint: then it resumes instead of starting over."""
+    import json
+
+    if not os.environ.get("SUBMITIT_EXECUTOR") or cfg.get("resume") or cfg.get("mode") != "train":
+        return False
+    try:
+        with open(os.path.join(run_dir, "results.json")) as fh:
+            status = json.load(fh).get("status")
+    except (OSError, ValueError, AttributeError):
+        return False
+    return status == "interrupted" and os.path.exists(os.path.join(run_dir, "checkpoint.pt"))
 
 
 def _stop_signals(stop):
