@@ -385,16 +385,7 @@ def test_out_of_range_settings_are_refused(beta, c, trace_clip):
         OffPolicyWeights(LogProbIsAction(), trace_clip=trace_clip)
 
 
-@pytest.mark.xfail(strict=True, reason="a NaN truncation or trace_clip passes the range checks "
-                                       "(`truncation <= 0` and `trace_clip < 1.0` are False for NaN) and every "
-                                       "weight comes out NaN")
 @pytest.mark.parametrize("setting", ["truncation", "trace_clip"])
 def test_nan_truncation_or_trace_clip_is_refused(setting):
-    td = TensorDict({"action": torch.zeros(1, 3, dtype=torch.float64),
-                     "action_log_prob": torch.full((1, 3), -1.0, dtype=torch.float64)}, [1, 3])
-    try:
-        weigher = OffPolicyWeights(LogProbIsAction(), **{setting: math.nan})
-    except ValueError:
-        return
-    w = weigher.weights(td)  # truncation=nan: all NaN; trace_clip=nan: NaN from t = 1 on
-    pytest.fail(f"{setting}=nan was accepted and gave weights {w.tolist()}")
+    with pytest.raises(ValueError, match=f"{setting.replace('truncation', 'truncation c')}.*nan"):
+        OffPolicyWeights(LogProbIsAction(), **{setting: math.nan})

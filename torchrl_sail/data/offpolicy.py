@@ -187,11 +187,11 @@ class OffPolicyWeights(Transform):
         super().__init__(in_keys=[behavior_log_prob_key, action_key], out_keys=[out_key])
         if mode not in WEIGHT_MODES:
             raise ValueError(f"mode must be one of {WEIGHT_MODES}, got {mode!r}")
-        if truncation <= 0:
+        if not truncation > 0:  # written so that nan fails too
             raise ValueError(f"truncation c must be positive, got {truncation}")
         if not 0.0 <= beta < 1.0:
             raise ValueError(f"beta must lie in [0, 1), got {beta}")
-        if trace_clip is not None and trace_clip < 1.0:
+        if trace_clip is not None and not trace_clip >= 1.0:  # nan fails too
             raise ValueError(f"trace_clip must be >= 1 (F starts at 1), got {trace_clip}")
         self.__dict__["_policy"] = policy  # not a submodule: see the class docstring
         self.mode, self.truncation, self.beta, self.trace_clip = mode, float(truncation), float(beta), trace_clip
