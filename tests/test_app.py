@@ -144,6 +144,11 @@ def test_bad_demonstrations_are_one_line(tmp_path):
     (["algo.mu_mode=median"], "error: algo.mu_mode='median' is not one of: batch, ema"),
     (["-m", "algo=sail,relent_irl", "domain=walker"], "error: algo=relent_irl is not available on domain=walker"),
     (["logger.backend=mlflow"], "error: logger.backend='mlflow' is not one of"),
+    # a value the tabular update would cap without a word
+    (["algo=sail_reuse", "algo.td_lr=1e30"], "error: algo.td_lr=1e+30: the tabular TD step moves f(s') by "
+                                             "min(td_lr * w, 1) of the way to its target"),
+    (["domain=walker", "algo=sail_reuse", "algo.behavior_epsilon=0.1"],
+     "error: algo.behavior_epsilon=0.1 is for the tabular domains"),
 ])
 def test_preflight_errors_name_the_key(overrides, message, capsys):
     with pytest.raises(SystemExit) as err:

@@ -155,3 +155,51 @@ def test_the_last_iteration_is_written_once_at_the_end(tmp_path, monkeypatch):
     assert not (tmp_path / "checkpoint.pt").exists()  # deferred: the run writes its results first
     hook.write_final()
     assert torch.load(tmp_path / "checkpoint.pt", weights_only=True)["iteration"] == 10 and not hook.final_pending
+
+
+def _truncated_copy(src, dst, keep: float = 0.5):
+    data = open(src, "rb").read()
+    open(dst, "wb").write(data[: int(len(data) * keep)])
+
+
+@pytest.fixture(scope="module")
+def finished_run(tmp_path_factory):
+    run_dir = tmp_path_factory.mktemp("finished")
+    cmd = [sys.executable, "-m", "torchrl_sail", *QUICK, "trainer.iterations=4", "trainer.checkpoint_interval=2",
+           f"hydra.run.dir={run_dir}"]
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    return run_dir
+
+
+@pytest.mark.parametrize("keep", [0.5, 0.999])
+def test_resume_from_a_truncated_checkpoint_is_one_line_before_any_work(finished_run, tmp_path, keep):
+    """A checkpoint cut short (a full disk, a copy that stopped) is refused before anything is built, naming
+    the file, and the run directory is left as it was."""
+    run_dir = tmp_path / "run"
+    run_dir.mkdir()
+    _truncated_copy(finished_run / "checkpoint.pt", run_dir / "checkpoint.pt", keep)
+    before = sorted(os.listdir(run_dir))
+    cmd = [sys.executable, "-m", "torchrl_sail", *QUICK, "trainer.iterations=6", "resume=true",
+           f"hydra.run.dir={run_dir}"]
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 2 and proc.stderr.strip().splitlines() == [
+        f"error: resume=true: {run_dir / 'checkpoint.pt'} is truncated or damaged (not the whole zip archive "
+        f"torch.save writes); it was not loaded (hydra.run.dir={run_dir})"]
+    assert sorted(os.listdir(run_dir)) == before
+
+
+def test_a_truncated_checkpoint_is_named_by_the_loaders_too(finished_run, tmp_path):
+    """Past the command line's checks (the library API): the same words from CheckpointHook.load and from the
+    eval-mode check of a policy file."""
+    from torchrl_sail.config import ConfigError, _check_tensor_file
+    from torchrl_sail.trainer import CheckpointError, CheckpointHook
+
+    bad = tmp_path / "checkpoint.pt"
+    _truncated_copy(finished_run / "checkpoint.pt", bad)
+    with pytest.raises(CheckpointError, match=r"checkpoint.pt is truncated or damaged .*it was not loaded"):
+        CheckpointHook(str(bad), interval=1).load(_FakeTrainer(0))
+    policy = tmp_path / "sail_policy.pt"
+    _truncated_copy(finished_run / "sail_policy.pt", policy)
+    with pytest.raises(ConfigError, match=r"^domain.checkpoints.sail=.*sail_policy.pt is truncated or damaged"):
+        _check_tensor_file(f"domain.checkpoints.sail={policy}", str(policy))

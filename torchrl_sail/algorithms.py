@@ -166,6 +166,13 @@ class BC(Algorithm):
 class _SAILBase(Algorithm):
     """SAIL from the supervised start: losses, TD updater, policy step, hooks, checkpoint, results."""
 
+    def __init__(self, cfg: AppConfig, domain: Domain, logger=None) -> None:
+        super().__init__(cfg, domain, logger)
+        lr = float(self.opts.td_lr)
+        if domain.tabular and lr > 1.0:  # checked before any work: the update would cap it silently
+            raise ConfigError(f"algo.td_lr={lr:g}: the tabular TD step moves f(s') by min(td_lr * w, 1) of the way "
+                              "to its target (1: onto it), so a td_lr above 1 acts as 1; give a value in (0, 1]")
+
     def iterations(self) -> int:
         raise NotImplementedError
 

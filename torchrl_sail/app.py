@@ -516,6 +516,7 @@ def _hydra_dir(args: list[str], which: str) -> tuple[str, str]:
 
 def _preflight(args: list[str]) -> None:
     """Compose and validate before Hydra runs anything: a bad option is one line, exit 2."""
+    from .algorithms import make_algorithm
     from .domains import domain_class
 
     if any(a.split("=", 1)[0] in _SKIP_PREFLIGHT for a in args if a.startswith("-")):
@@ -536,7 +537,8 @@ def _preflight(args: list[str]) -> None:
             _fail(_compose_error(err, ovs))
         try:
             typed = load_config(cfg)
-            domain_class(typed.domain.name)(typed, os.getcwd())  # the domains' own checks (no work)
+            domain = domain_class(typed.domain.name)(typed, os.getcwd())  # the domains' own checks (no work)
+            make_algorithm(typed, domain)  # and the algorithms' (no work either)
             check_files(typed, run_dir, run_dir_key=run_dir_key, resume_in_run_dir=not multirun)
         except ConfigError as err:
             if _full_error():

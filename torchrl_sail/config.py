@@ -674,6 +674,11 @@ def _check_tensor_file(key: str, path: str) -> None:
 
     import torch
 
+    from .utils.io import whole_archive_problem
+
+    problem = whole_archive_problem(path)
+    if problem is not None:
+        raise ConfigError(f"{key}: {path} {problem}")
     try:
         torch.load(path, map_location="cpu", weights_only=True)
     except pickle.UnpicklingError:  # pickled code or not a torch file: never unpickled
@@ -746,3 +751,8 @@ def check_files(cfg: AppConfig, run_dir: str | None = None, *, run_dir_key: str 
             ckpt = os.path.join(run_dir, "checkpoint.pt")
             if not os.path.isfile(ckpt):
                 raise ConfigError(f"resume=true: no checkpoint to resume from at {ckpt} ({run_dir_key}={run_dir})")
+            from .utils.io import whole_archive_problem
+
+            problem = whole_archive_problem(ckpt)
+            if problem is not None:
+                raise ConfigError(f"resume=true: {ckpt} {problem} ({run_dir_key}={run_dir})")

@@ -18,7 +18,8 @@ from collections.abc import Callable
 
 import torch
 
-from ..utils.io import WriteError, atomic_torch_save, remove_stale_temporaries, unreadable_line
+from ..utils.io import (WriteError, atomic_torch_save, remove_stale_temporaries, unreadable_line,
+                        whole_archive_problem)
 from .loop import CHECKPOINT_FORMAT
 
 log = logging.getLogger("torchrl_sail")
@@ -229,6 +230,9 @@ class CheckpointHook:
         if not os.path.exists(self.path):
             raise CheckpointError(f"no checkpoint at {self.path} to resume from")
         remove_stale_temporaries(self.path)  # a run killed mid-save leaves its temporary file; the checkpoint is whole
+        problem = whole_archive_problem(self.path)
+        if problem is not None:
+            raise CheckpointError(f"the checkpoint {self.path} {problem}")
         try:
             state = torch.load(self.path, map_location="cpu", weights_only=True)
         except pickle.UnpicklingError as err:  # pickled code or not a torch file: never unpickled

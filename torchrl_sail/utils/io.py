@@ -9,7 +9,7 @@ from typing import Any
 
 import torch
 
-__all__ = ["WriteError", "atomic_write_bytes", "atomic_torch_save", "atomic_json_dump", "remove_stale_temporaries",
+__all__ = ["WriteError", "whole_archive_problem", "atomic_write_bytes", "atomic_torch_save", "atomic_json_dump", "remove_stale_temporaries",
            "load_format_file", "NOT_A_TENSOR_FILE", "unreadable_line"]
 
 
@@ -112,6 +112,32 @@ def remove_stale_temporaries(path: str) -> list[str]:
 
 
 NOT_A_TENSOR_FILE = "is not a tensor file this package wrote (or it holds objects other than tensors); it was not loaded"
+
+
+TRUNCATED = "is truncated or damaged (not the whole zip archive torch.save writes); it was not loaded"
+
+
+def whole_archive_problem(path) -> str | None:
+    """Why ``path``, a zip archive as ``torch.save`` writes, is not whole (truncated or damaged), or None: also
+    for a file that is no zip archive at all, which ``torch.load(weights_only=True)`` names. Reads only the
+    zip directory at the end of the file and checks that every member lies inside the file, so it costs
+    milliseconds whatever the file's size."""
+    import zipfile
+
+    try:
+        with open(path, "rb") as fh:
+            if fh.read(4) != b"PK\x03\x04":
+                return None
+        size = os.path.getsize(path)
+        with zipfile.ZipFile(path) as archive:
+            for info in archive.infolist():
+                if info.header_offset + info.compress_size > size:
+                    return TRUNCATED
+    except (zipfile.BadZipFile, EOFError, ValueError):
+        return TRUNCATED
+    except OSError as err:
+        return f"cannot be read: {err.strerror or err}"
+    return None
 
 
 def unreadable_line(path, err: BaseException) -> str:
