@@ -72,7 +72,7 @@ API_PACKAGES = ["objectives", "updaters", "trainer", "data", "modules", "optim",
                 "baselines", "integrations", "verify"]
 # Modules with public names their subpackage does not re-export (docs/api.md lists them too).
 API_MODULES = ["updaters.mlp_semi_gradient", "updaters.captured_step", "updaters.divergence", "trainer.loop",
-               "trainer.rounds", "data.episodes", "data.offpolicy", "modules.discriminators",
+               "trainer.rounds", "trainer.interrupt", "data.episodes", "data.offpolicy", "modules.discriminators",
                "modules.mlp_layout", "modules.standardize", "tabular.collector", "tabular.diagnostics",
                "tabular.exact", "tabular.mdp", "envs.bipedal", "baselines.relent_irl", "data.demonstrations",
                "demos", "domains.gym", "reporting.aggregate", "reporting.figures"]

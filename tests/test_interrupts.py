@@ -207,3 +207,28 @@ def test_a_preempted_submitit_job_requeues_and_resumes_to_the_uninterrupted_resu
     full = _finish(["trainer.iterations=150"], tmp_path / "full")
     assert resumed["policies"]["sail"] == full["policies"]["sail"]
     assert resumed["history"] == full["history"]
+
+
+@pytest.mark.slow
+def test_ctrl_c_to_the_process_group_stops_a_multi_process_collector_run_cleanly(tmp_path):
+    """A terminal's Ctrl-C reaches every process of the group. The walker's collector workers ignore it (they
+    start shielded), so the run stops at its safe point, checkpoints, shuts its workers down and exits 130."""
+    run_dir = tmp_path / "run"
+    cmd = [sys.executable, "-m", "torchrl_sail", "domain=walker", "algo=sail", "trainer.iterations=100000",
+           "trainer.checkpoint_interval=3", "trainer.eval_interval=0", "eval.episodes=2", "trainer.progress=false",
+           "logger.backend=none", f"hydra.run.dir={run_dir}"]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
+    deadline = time.monotonic() + 400
+    while not (run_dir / "checkpoint.pt").exists() and time.monotonic() < deadline and proc.poll() is None:
+        time.sleep(0.1)
+    assert proc.poll() is None, proc.stderr.read()[-3000:]
+    workers = [p for p in _pids_running("multiprocessing.spawn") if os.getpgid(p) == proc.pid]
+    assert workers  # the collector runs in worker processes of the group
+    os.killpg(proc.pid, signal.SIGINT)
+    _, err = proc.communicate(timeout=180)
+    assert proc.returncode == 130, err[-3000:]
+    assert "Traceback" not in err and "process failed" not in err
+    line = err.strip().splitlines()[-1]
+    assert line.startswith("interrupted at iteration ") and line.endswith(f"resume with resume=true hydra.run.dir={run_dir}")
+    assert json.loads((run_dir / "results.json").read_text())["partial"] is True
+    assert not [p for p in workers if os.path.exists(f"/proc/{p}") and "spawn" in open(f"/proc/{p}/cmdline").read()]

@@ -80,6 +80,16 @@ class Algorithm:
     def train(self, demos, supervised, results: dict) -> None:
         """What the algorithm adds to the supervised baseline (nothing for ``bc``)."""
 
+    def make_collector(self, actor, **kwargs):
+        """The domain's collector for ``actor``. With a :attr:`stop`, its worker processes (if any) start
+        shielded from the signals that stop the run (:meth:`~torchrl_sail.trainer.interrupt.StopRequest.shielding_children`):
+        a Ctrl-C to the whole process group then stops the run at its next safe point instead of killing
+        the workers mid-batch."""
+        import contextlib
+
+        with self.stop.shielding_children() if self.stop is not None else contextlib.nullcontext():
+            return self.domain.make_collector(actor, **kwargs)
+
     def read_devices(self) -> None:
         """``algo.device`` (the learner's modules and steps) and ``algo.collector_device`` (collected batches)."""
         o = self.opts
@@ -299,7 +309,7 @@ class SAIL(_SAILBase):
         from .trainer import OnPolicySource
 
         n = self.opts.episodes_per_iteration
-        return OnPolicySource(self.domain.make_collector(actor, **self.collector_devices()),
+        return OnPolicySource(self.make_collector(actor, **self.collector_devices()),
                               episodes_per_iteration=None if n is None else int(n),
                               first_state=str(self.opts.first_state), transition_keys=td_loss.in_keys)
 
@@ -363,7 +373,7 @@ class SAILReuse(_Replay):
             return self._segment_source(actor, weigher)
         epsilon = float(self.opts.behavior_epsilon)
         behavior = actor if epsilon == 0 else make_epsilon_uniform_actor(actor, epsilon)
-        collector = self.domain.make_collector(behavior, num_envs=1, **self.collector_devices())
+        collector = self.make_collector(behavior, num_envs=1, **self.collector_devices())
         replay = EpisodeReplayBuffer(int(self.opts.replay_capacity), self.domain.tabular_model().config.max_steps,
                                      transform=weigher, seed=self.seed, device=self.replay_device())
         return EpisodeReplaySource(replay, collector=collector, new_episodes=1,
@@ -377,7 +387,7 @@ class SAILReuse(_Replay):
         keys = ("action", weigher.behavior_log_prob_key) + (() if weigher.hold is None else (weigher.step_count_key,))
         replay = SegmentReplayBuffer(int(o.replay_frames), keys=keys,
                                      transform=weigher, seed=self.seed, device=self.replay_device())
-        return SegmentReplaySource(replay, self.domain.make_collector(actor, **self.collector_devices()),
+        return SegmentReplaySource(replay, self.make_collector(actor, **self.collector_devices()),
                                    replay_ratio=float(o.replay_ratio), new_batches=int(o.new_batches))
 
 
@@ -488,7 +498,7 @@ class GAIL(Algorithm):
                               max_grad_norm=float(o.max_grad_norm), gamma=float(o.gamma), lmbda=float(o.lmbda),
                               critic_warmup_rounds=int(o.critic_warmup_rounds),
                               generator=torch.Generator().manual_seed(self.seed))
-        collector = d.make_collector(actor, **self.collector_devices())
+        collector = self.make_collector(actor, **self.collector_devices())
         trainer = RoundTrainer(collector, updater, iterations=int(self.cfg.trainer.iterations))
         results.update(gail_reward=str(o.reward), gail_start=str(o.start))
         self._train_with_hooks(trainer, actor, results, self.name, shutdown=collector.shutdown)
@@ -525,7 +535,7 @@ class SQIL(Algorithm):
                               actor_lr=None if o.actor_lr is None else float(o.actor_lr),
                               bc_weight=float(o.bc_weight),
                               generator=torch.Generator().manual_seed(self.seed))
-        collector = d.make_collector(actor, **self.collector_devices())
+        collector = self.make_collector(actor, **self.collector_devices())
         trainer = RoundTrainer(collector, updater, iterations=int(self.cfg.trainer.iterations))
         results.update(sqil_start=str(o.start), sqil_demo_transitions=int(updater.demonstrations.shape[0]))
         self._train_with_hooks(trainer, actor, results, self.name, shutdown=collector.shutdown)

@@ -242,6 +242,12 @@ def _write_results(results: dict, typed: AppConfig, run_dir: str) -> None:
 
 def _stop_interrupted(err, typed: AppConfig, run_dir: str, stop) -> None:
     """A run stopped by a signal: the partial ``results.json``, then the checkpoint, one line, exit 128 + signal."""
+    import gc
+
+    # the frames the stop went up through hold the collector: free them now, while its workers and queues can
+    # still shut down (at interpreter exit a multi-process collector's finaliser waits for ever)
+    err.with_traceback(None)
+    gc.collect()
     results = dict(err.results or {})
     results.update(status="interrupted", partial=True, signal=err.signal_name, iteration=err.iteration)
     _write_results(results, typed, run_dir)

@@ -76,6 +76,7 @@ class StopRequest:
         self.signum: int | None = None
         self._deferring = 0
         self._then: list[Callable[[], None]] = []
+        self._shield: tuple = ()  # the signals stop_on_signals handles that a whole process group receives
 
     @property
     def requested(self) -> bool:
@@ -107,6 +108,26 @@ class StopRequest:
         if self.signum is not None:
             raise TrainingInterrupted(self.signum, iteration)
 
+    @contextlib.contextmanager
+    def shielding_children(self) -> Iterator[None]:
+        """While inside, the signals a whole process group receives (SIGINT from a terminal's Ctrl-C; the
+        chained preemption signal, which Slurm sends to every process of a job) are ignored, so that worker
+        processes started inside (a multi-process collector's) ignore them for their life: the run then stops
+        as one, at its safe point, and shuts its workers down itself. The handlers are back on exit; a
+        signal that arrives inside is lost. Nothing happens unless :func:`stop_on_signals` is active, in
+        the main thread."""
+        import threading
+
+        if not self._shield or threading.current_thread() is not threading.main_thread():
+            yield
+            return
+        previous = {s: signal.signal(s, signal.SIG_IGN) for s in self._shield}
+        try:
+            yield
+        finally:
+            for s, handler in previous.items():
+                signal.signal(s, handler)
+
     def on_stopped(self, callback: Callable[[], None]) -> None:
         self._then.append(callback)
 
@@ -134,10 +155,13 @@ def stop_on_signals(stop: StopRequest, signals=(signal.SIGINT, signal.SIGTERM), 
             stop.on_stopped(lambda: prev(signum, None))
         stop.request(signum)
 
+    group_wide = tuple(s for s in (*signals, *chain) if s != signal.SIGTERM)  # SIGTERM must still end a worker
     try:
         for s in (*signals, *chain):
             previous[s] = signal.signal(s, handler)
+        stop._shield = group_wide
         yield stop
     finally:
+        stop._shield = ()
         for s, prev in previous.items():
             signal.signal(s, prev)
