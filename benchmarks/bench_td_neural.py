@@ -1,16 +1,28 @@
-"""TD-step cost for a neural ``f`` (the walker setting), against the floor of its arithmetic.
+"""TD-step cost for a neural ``f`` (the walker's or Hopper's shape), against the floor of its arithmetic.
 
-``f = make_mlp_grad_net(24, P, hidden=(80, 80), input_norm=True)`` (243,704 weights) and the
-paper's policy ``make_gaussian_actor(24, 4, hidden=(100,), std=0.1)`` (``P = |theta| = 2904``).
+Two shapes (``--shape``, default ``walker``):
+
+* ``walker``: ``f = make_mlp_grad_net(24, P, hidden=(80, 80), input_norm=True)`` (243,704
+  weights) and the paper's policy ``make_gaussian_actor(24, 4, hidden=(100,), std=0.1)``
+  (``P = |theta| = 2904``); the trainer's call takes an iteration's 1,520 transitions;
+* ``hopper``: what ``domain=mujoco`` builds for Hopper-v5 with ``algo=sail_reuse``
+  (``conf/domain/mujoco.yaml``, ``conf/algo_domain/sail_reuse_mujoco.yaml``): the policy
+  ``make_gaussian_actor(11, 3, hidden=(64, 64), std=0.3)`` (tanh, ``P = 5123``) and
+  ``f = make_mlp_grad_net(11, P, hidden=(64, 64), input_norm=True)`` (337,923 weights), both
+  standardising their input by the same (here random) state mean and std; the trainer's call
+  takes an iteration's 2,048 transitions (``replay_ratio`` 4 x 512 new frames). The
+  transitions are unweighted (the trainer scales each by its off-policy weight: one
+  per-row factor in each step).
+
 One TD step at minibatch 16 = the scores ``g(s, a)``, ``f(s)`` without gradient, ``f(s')``
 with it, the semi-gradient backward and one RMSprop step (lr 1e-4).
 
 **The floor**, each part timed alone in this run:
 
-* the GEMMs of the two forwards and the backward (``[32 x 24] -> 80 -> 80 -> 2904`` for both
+* the GEMMs of the two forwards and the backward (``[32 x obs] -> hidden... -> P`` for both
   states stacked, then the weight gradients and the hidden-layer input gradients of the
-  ``s'`` half: about 31 MFLOP), into preallocated outputs;
-* one optimiser pass over the 243,704 weights: RMSprop's arithmetic on flat buffers
+  ``s'`` half: about 31 MFLOP for the walker, 43 for Hopper), into preallocated outputs;
+* one optimiser pass over ``f``'s weights: RMSprop's arithmetic on flat buffers
   (four in-place ops), and, where a C++ compiler is present, the same pass as one
   ``torch.compile``-d loop; the faster counts.
 
@@ -20,8 +32,8 @@ fraction of the floor it reaches (floor time per step / its time per step; 1.0 =
 **Variants**, same run, alternated:
 
 * ``plain torch (autograd)``: the reference, the same math in plain torch (an
-  ``nn.Sequential`` ``f``, the closed-form scores inline, the loss by hand,
-  ``torch.optim.RMSprop``), per minibatch;
+  ``nn.Sequential`` ``f``, the closed-form scores inline, the standardisation and the loss
+  by hand, ``torch.optim.RMSprop``), per minibatch;
 * ``README path``: ``StateDistGradLoss`` + ``torch.optim.RMSprop`` (default and
   ``foreach=True``) or :class:`~torchrl_sail.optim.FlatRMSprop`, per minibatch: what a
   TorchRL user writes, with the loss run as one fused node for an MLP ``f``
@@ -30,16 +42,18 @@ fraction of the floor it reaches (floor time per step / its time per step; 1.0 =
   same update wrapped in ``torch.compile`` (as TorchRL's sota
   scripts compile theirs; compiled before the timing) where a compiler is present;
 * ``trainer: FlatMLPTD``: what the trainer runs (``make_minibatch_td``, the default for an
-  MLP ``f``), called on an iteration's 1,520 transitions (95 minibatches, scores included);
+  MLP ``f``), called on an iteration's transitions (scores included);
   ``compile=True`` too where a compiler is present; and ``MinibatchTD`` + RMSprop, the
   trainer's previous step, called the same way.
 
-Before timing, ``FlatMLPTD`` and ``MinibatchTD`` + ``torch.optim.RMSprop`` run the same
+Before timing, the plain-torch reference's scores and loss are compared with the package's
+(``GaussianMLPScore``, per-sample autograd, ``StateDistGradLoss``) at float32 and at float64,
+``FlatMLPTD`` and ``MinibatchTD`` + ``torch.optim.RMSprop`` run the same
 three iterations at float64 from the same ``f``, and the README path takes 20 RMSprop steps
 with the fused and the autograd loss; the run stops if the weights of a pair differ by
-more than 1e-10. Then the score functions alone (samples/s).
+more than 1e-10 (the float64 loss: relative). Then the score functions alone (samples/s).
 
-Run: ``python benchmarks/bench_td_neural.py [--quick] [--threads N] [--no-compile]``.
+Run: ``python benchmarks/bench_td_neural.py [--shape walker|hopper] [--quick] [--threads N] [--no-compile]``.
 The figures are only comparable within one run (shared, noisy machine).
 """
 from __future__ import annotations
@@ -48,6 +62,7 @@ import argparse
 import copy
 import shutil
 import sys
+from dataclasses import dataclass
 
 import _common  # noqa: F401  (puts the checkout on sys.path)
 import torch
@@ -61,51 +76,145 @@ from torchrl_sail.optim import FlatRMSprop
 from torchrl_sail.scores import FuncScore, GaussianMLPScore, num_parameters
 from torchrl_sail.updaters import FlatMLPTD, FusedTDLoss, MinibatchTD, make_minibatch_td
 
-OBS, ACT, STD = 24, 4, 0.1
+
+@dataclass(frozen=True)
+class Shape:
+    """One setting's sizes: the policy's, ``f``'s hidden layers, the trainer's transitions per call."""
+
+    obs: int
+    act: int
+    hidden: tuple[int, ...]  # the policy's hidden layers (tanh)
+    std: float  # the policy's fixed std
+    f_hidden: tuple[int, ...]  # f's hidden layers (ReLU)
+    iteration: int  # transitions per trainer call
+    obs_norm: bool  # the policy and f standardise their input (by the same mean and std)
+    about: str
+
+
+SHAPES = {
+    # 22.8M frames / 15000 iterations = 1,520 transitions per walker iteration
+    "walker": Shape(24, 4, (100,), 0.1, (80, 80), 1520, False, "the walker (the paper's policy and f)"),
+    # domain=mujoco, algo=sail_reuse: replay_ratio 4 x (8 envs x 64 steps) = 2,048 TD transitions per iteration
+    "hopper": Shape(11, 3, (64, 64), 0.3, (64, 64), 2048, True, "MuJoCo Hopper-v5 (domain=mujoco, algo=sail_reuse)"),
+}
+S = SHAPES["walker"]  # the selected shape (main sets it from --shape)
+MB = 16
+_NORM: tuple[torch.Tensor, torch.Tensor] | None = None
+
+
+def state_norm() -> tuple[torch.Tensor, torch.Tensor] | None:
+    """The states' (mean, std) the policy and f standardise by (None: no standardisation).
+
+    The domain fits them to the demonstrated states; here a fixed random draw, far from (0, 1),
+    so that a missing or misplaced standardisation shows in the agreement checks."""
+    global _NORM
+    if not S.obs_norm:
+        return None
+    if _NORM is None:
+        gen = torch.Generator().manual_seed(11)
+        _NORM = (torch.randn(S.obs, generator=gen), 0.2 + 2 * torch.rand(S.obs, generator=gen))
+    return _NORM
+
+
+def make_actor():
+    """The shape's policy, as the domain builds it (its input standardisation set)."""
+    actor = make_gaussian_actor(S.obs, S.act, hidden=S.hidden, std=S.std)
+    norm = state_norm()
+    if norm is not None:
+        next(m for m in actor.modules() if isinstance(m, GaussianMLP)).input_norm.set_(*norm)
+    return actor
+
+
+def make_f(P: int, *, input_norm: bool = False, zero_last: bool = True):
+    """The shape's f from ``make_mlp_grad_net``; with the shape's standardisation, as the domain sets it."""
+    norm = state_norm()
+    f = make_mlp_grad_net(S.obs, P, hidden=S.f_hidden, input_norm=input_norm or norm is not None,
+                          zero_last=zero_last)
+    if norm is not None:
+        f.module[0].set_(norm[0].clone(), norm[1].clone())
+    return f
 
 
 def make_batches(n: int, batch: int, gen: torch.Generator) -> list[TensorDict]:
+    norm = state_norm()
     out = []
     for _ in range(n):
-        x = torch.randn(batch, OBS, generator=gen)
-        out.append(
-            TensorDict(
-                {
-                    "observation": x,
-                    "action": torch.randn(batch, ACT, generator=gen).clamp(-1, 1),
-                    "next": {"observation": x + 0.1 * torch.randn(batch, OBS, generator=gen)},
-                },
-                [batch],
-            )
-        )
+        x = torch.randn(batch, S.obs, generator=gen)
+        xn = x + 0.1 * torch.randn(batch, S.obs, generator=gen)
+        a = torch.randn(batch, S.act, generator=gen).clamp(-1, 1)
+        if norm is not None:  # states on the scale the standardisation undoes
+            x, xn = norm[0] + norm[1] * x, norm[0] + norm[1] * xn
+        out.append(TensorDict({"observation": x, "action": a, "next": {"observation": xn}}, [batch]))
     return out
 
 
-def inline_scores(W1, b1, W2, b2, x, a, inv_var):
-    """Closed-form grad log N(a; W2 tanh(W1 x + b1) + b2, sigma^2), columns in parameters() order."""
-    h = torch.tanh(x @ W1.T + b1)
-    loc = h @ W2.T + b2
-    d2 = (a - loc) * inv_var
-    d1 = (d2 @ W2) * (1 - h * h)
+@dataclass
+class PolicyParts:
+    """A GaussianMLP's pieces for the closed-form scores: ``(W, b)`` per layer, activation, input norm, 1/sigma^2."""
+
+    layers: list[tuple[torch.Tensor, torch.Tensor]]
+    activation: str
+    norm: tuple[torch.Tensor, torch.Tensor] | None
+    inv_var: float
+
+
+def policy_parts(net: GaussianMLP) -> PolicyParts:
+    mods = list(net.net)
+    lin = [m for m in mods if isinstance(m, nn.Linear)]
+    acts = {type(m) for m in mods if not isinstance(m, nn.Linear)}
+    if acts - {nn.Tanh, nn.ReLU} or len(acts) > 1:
+        raise TypeError(f"the inline scores support one Tanh or ReLU activation, found {acts}")
+    activation = "relu" if nn.ReLU in acts else "tanh"
+    norm = None
+    if S.obs_norm:
+        norm = (net.input_norm.loc.detach(), net.input_norm.scale.detach())
+    return PolicyParts([(m.weight.detach(), m.bias.detach()) for m in lin], activation, norm,
+                       float(torch.exp(-2 * net.log_std[0])))
+
+
+def inline_scores(pol: PolicyParts, x, a):
+    """Closed-form grad log N(a; mlp((x - loc) / scale), sigma^2), columns in parameters() order."""
+    h = x if pol.norm is None else (x - pol.norm[0]) / pol.norm[1]
+    last = len(pol.layers) - 1
+    ins = []
+    for i, (W, b) in enumerate(pol.layers):
+        ins.append(h)
+        h = h @ W.T + b
+        if i < last:
+            h = torch.tanh(h) if pol.activation == "tanh" else torch.relu(h)
+    d = (a - h) * pol.inv_var
     B = x.shape[0]
-    return torch.cat([(d1[:, :, None] * x[:, None, :]).reshape(B, -1), d1, (d2[:, :, None] * h[:, None, :]).reshape(B, -1), d2], 1)
+    cols = []
+    for i in range(last, -1, -1):
+        below = ins[i]
+        cols = [(d[:, :, None] * below[:, None, :]).reshape(B, -1), d] + cols
+        if i:
+            d = d @ pol.layers[i][0]
+            d = d * (1 - below * below) if pol.activation == "tanh" else d * (below > 0)
+    return torch.cat(cols, 1)
 
 
 class PlainTD:
     """The plain-torch reference TD step."""
 
     def __init__(self, actor_net: GaussianMLP, P: int, opt_kwargs: dict, gamma: float = 1.0):
-        lin = [m for m in actor_net.net if isinstance(m, nn.Linear)]
-        self.W1, self.b1, self.W2, self.b2 = (t.detach() for t in (lin[0].weight, lin[0].bias, lin[1].weight, lin[1].bias))
-        self.inv_var = float(torch.exp(-2 * actor_net.log_std[0]))
-        self.f = nn.Sequential(nn.Linear(OBS, 80), nn.ReLU(), nn.Linear(80, 80), nn.ReLU(), nn.Linear(80, P))
+        self.pol = policy_parts(actor_net)
+        self.norm = state_norm()
+        dims = [S.obs, *S.f_hidden]
+        mods = []
+        for i, o in zip(dims, dims[1:]):
+            mods += [nn.Linear(i, o), nn.ReLU()]
+        self.f = nn.Sequential(*mods, nn.Linear(dims[-1], P))
         nn.init.zeros_(self.f[-1].weight)
         nn.init.zeros_(self.f[-1].bias)
         self.opt = torch.optim.RMSprop(self.f.parameters(), lr=1e-4, **opt_kwargs)
         self.gamma = gamma
 
     def loss(self, x, a, xn):
-        g = inline_scores(self.W1, self.b1, self.W2, self.b2, x, a, self.inv_var)
+        g = inline_scores(self.pol, x, a)
+        if self.norm is not None:
+            loc, scale = self.norm
+            x, xn = (x - loc) / scale, (xn - loc) / scale
         with torch.no_grad():
             target = self.gamma * self.f(x) + g
         return 0.5 * (target - self.f(xn)).pow(2).sum(-1).mean()
@@ -127,7 +236,7 @@ class OursTD:
 
     def __init__(self, actor, P: int, opt_kwargs: dict, gamma: float = 1.0, optimizer=torch.optim.RMSprop,
                  compile: bool = False, implementation: str = "auto"):
-        self.f = make_mlp_grad_net(OBS, P, hidden=(80, 80))
+        self.f = make_f(P)
         self.loss = StateDistGradLoss(self.f, actor, gamma=gamma)
         self.run = self.loss if implementation == "autograd" else FusedTDLoss(self.loss)
         self.opt = optimizer(self.loss.parameters(), lr=1e-4, **opt_kwargs)
@@ -153,34 +262,37 @@ def per_sample_autograd_scores(net: GaussianMLP, x, a) -> torch.Tensor:
     return torch.stack(rows)
 
 
-def check_agreement(actor, net: GaussianMLP, P: int) -> tuple[float, float]:
-    """(max score difference, loss difference) between ours and the reference on one batch."""
-    td = make_batches(1, 32, torch.Generator().manual_seed(3))[0]
-    ours = OursTD(actor, P, {})
+def check_agreement(actor, net: GaussianMLP, P: int, dtype=torch.float32) -> tuple[float, float, float]:
+    """(max score difference, loss difference, loss) between ours and the reference on one batch, at ``dtype``."""
+    if dtype != torch.float32:
+        actor = copy.deepcopy(actor).to(dtype)
+        net = next(m for m in actor.modules() if isinstance(m, GaussianMLP))
+    td = make_batches(1, 32, torch.Generator().manual_seed(3))[0].to(dtype)
+    f = make_f(P).to(dtype)
+    loss = StateDistGradLoss(f, actor)
     ref = PlainTD(net, P, {})
+    ref.f.to(dtype)
     with torch.no_grad():  # same random f in both (the last layer is no longer zero)
-        for p in ours.loss.grad_net_params.values(True, True):
+        for p in f.module.parameters():  # not the Standardize buffers
             p.normal_(0, 0.1)
-        for q, p in zip(ref.f.parameters(), ours.f.module.parameters()):
+        for q, p in zip(ref.f.parameters(), f.module.parameters(), strict=True):
             q.copy_(p)
     x, a = td["observation"], td["action"]
     s_ours = GaussianMLPScore(actor)(td)
-    s_ref = inline_scores(ref.W1, ref.b1, ref.W2, ref.b2, x, a, ref.inv_var)
+    s_ref = inline_scores(ref.pol, x, a)
     s_auto = per_sample_autograd_scores(net, x, a)
     ds = max((s_ours - s_ref).abs().max().item(), (s_ours - s_auto).abs().max().item())
-    dl = abs(ours.loss(td)["loss_state_dist_grad"].item() - ref.loss(x, a, td["next", "observation"]).item())
-    return ds, dl
-
-
-ITER = 1520  # transitions per walker iteration (22.8M frames / 15000 iterations)
-MB = 16
+    value = loss(td)["loss_state_dist_grad"].item()
+    dl = abs(value - ref.loss(x, a, td["next", "observation"]).item())
+    return ds, dl, value
 
 
 class Floor:
     """The step's GEMMs and one RMSprop pass on flat buffers, each alone, preallocated."""
 
     def __init__(self, P: int, gen: torch.Generator):
-        sizes = [(80, OBS), (80,), (80, 80), (80,), (P, 80), (P,)]
+        dims = [S.obs, *S.f_hidden, P]
+        sizes = [z for i, o in zip(dims, dims[1:]) for z in ((o, i), (o,))]
         n = sum(torch.Size(z).numel() for z in sizes)
         self.n = n
         self.flat = torch.randn(n, generator=gen) * 0.05
@@ -192,23 +304,29 @@ class Floor:
             k = torch.Size(z).numel()
             views.append((self.flat[o:o + k].view(z), self.grad[o:o + k].view(z)))
             o += k
-        (self.W1, self.g1), (self.b1, _), (self.W2, self.g2), (self.b2, _), (self.W3, self.g3), (self.b3, _) = views
-        self.X = torch.randn(2 * MB, OBS, generator=gen)
-        self.h1, self.h2, self.out = torch.empty(2 * MB, 80), torch.empty(2 * MB, 80), torch.empty(2 * MB, P)
+        # per layer: (W, dW, b); the hidden outputs of the stacked forward; the backward's D per layer
+        self.layers = [(views[2 * j][0], views[2 * j][1], views[2 * j + 1][0]) for j in range(len(dims) - 1)]
+        self.X = torch.randn(2 * MB, S.obs, generator=gen)
+        self.hs = [torch.empty(2 * MB, d) for d in dims[1:]]
         self.D = torch.randn(MB, P, generator=gen) * 1e-2
-        self.dh2, self.dh1 = torch.empty(MB, 80), torch.empty(MB, 80)
-        self.flops = 2 * (2 * MB * (OBS * 80 + 80 * 80 + 80 * P)) + 2 * MB * (80 * P + P * 80 + 80 * 80 + 80 * 80 + 80 * OBS)
+        self.ds = [torch.empty(MB, d) for d in dims[1:-1]]  # input gradients of the hidden layers
+        mac = sum(i * o for i, o in zip(dims, dims[1:]))
+        self.flops = 2 * (2 * MB * mac) + 2 * MB * (mac + sum(i * o for i, o in zip(dims[1:], dims[2:])))
 
     def gemms(self) -> None:
         B = MB
-        torch.addmm(self.b1, self.X, self.W1.t(), out=self.h1)
-        torch.addmm(self.b2, self.h1, self.W2.t(), out=self.h2)
-        torch.addmm(self.b3, self.h2, self.W3.t(), out=self.out)
-        torch.mm(self.D.t(), self.h2[B:], out=self.g3)
-        torch.mm(self.D, self.W3, out=self.dh2)
-        torch.mm(self.dh2.t(), self.h1[B:], out=self.g2)
-        torch.mm(self.dh2, self.W2, out=self.dh1)
-        torch.mm(self.dh1.t(), self.X[B:], out=self.g1)
+        h = self.X
+        for (W, _, b), out in zip(self.layers, self.hs):
+            torch.addmm(b, h, W.t(), out=out)
+            h = out
+        D = self.D
+        for j in range(len(self.layers) - 1, -1, -1):
+            W, dW, _ = self.layers[j]
+            below = self.X if j == 0 else self.hs[j - 1]
+            torch.mm(D.t(), below[B:], out=dW)
+            if j:
+                torch.mm(D, W, out=self.ds[j - 1])
+                D = self.ds[j - 1]
 
     def rmsprop(self) -> None:
         self.sa.mul_(0.99).addcmul_(self.grad, self.grad, value=0.01)
@@ -227,7 +345,7 @@ def check_flat_agreement(actor64, P: int) -> float:
     fs, ups = [], []
     for flat in (False, True):
         torch.manual_seed(5)
-        f = make_mlp_grad_net(OBS, P, hidden=(80, 80), input_norm=True, zero_last=False).to(torch.float64)
+        f = make_f(P, input_norm=True, zero_last=False).to(torch.float64)
         loss = StateDistGradLoss(f, actor64)
         ups.append(FlatMLPTD(loss, lr=1e-4, minibatch=MB) if flat else
                    MinibatchTD(loss, torch.optim.RMSprop(loss.parameters(), lr=1e-4), minibatch=MB))
@@ -246,7 +364,7 @@ def readme_path_weights(actor64, P: int, variants: list[tuple[type, str]], seed:
     batches = [b.to(torch.float64) for b in make_batches(20, MB, torch.Generator().manual_seed(seed))]
     for opt_cls, implementation in variants:
         torch.manual_seed(seed + 1)
-        f = make_mlp_grad_net(OBS, P, hidden=(80, 80), input_norm=input_norm, zero_last=False).to(torch.float64)
+        f = make_f(P, input_norm=input_norm, zero_last=False).to(torch.float64)
         loss = StateDistGradLoss(f, actor64)
         run = loss if implementation == "autograd" else FusedTDLoss(loss)
         opt = opt_cls(loss.parameters(), lr=1e-4)
@@ -269,12 +387,16 @@ def check_fused_agreement(actor64, P: int) -> float:
 
 
 def main() -> None:
+    global S
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--shape", choices=sorted(SHAPES), default="walker",
+                   help="the policy's and f's sizes: the walker's (default) or Hopper-v5's (domain=mujoco)")
     p.add_argument("--quick", action="store_true", help="fewer steps and repeats")
     p.add_argument("--threads", type=int, default=1)
     p.add_argument("--repeats", type=int, default=None)
     p.add_argument("--no-compile", action="store_true", help="skip the torch.compile variants")
     args = p.parse_args()
+    S = SHAPES[args.shape]
     torch.set_num_threads(args.threads)
     repeats = args.repeats or (3 if args.quick else 7)
     compile_ok = not args.no_compile and (shutil.which("g++") or shutil.which("cc")) is not None
@@ -283,20 +405,29 @@ def main() -> None:
     torch.manual_seed(0)
     gen = torch.Generator().manual_seed(0)
 
-    actor = make_gaussian_actor(OBS, ACT, hidden=(100,), std=STD)
+    actor = make_actor()
     net = next(m for m in actor.modules() if isinstance(m, GaussianMLP))
     P = num_parameters(actor)
-    ds, dl = check_agreement(actor, net, P)
+    pol = policy_parts(net)
+    ds, dl, _ = check_agreement(actor, net, P)
+    ds64, dl64, loss64 = check_agreement(actor, net, P, torch.float64)
+    dl64 /= max(abs(loss64), 1.0)
     dflat = check_flat_agreement(copy.deepcopy(actor).to(torch.float64), P)
     dopt = check_flat_optimizer_agreement(copy.deepcopy(actor).to(torch.float64), P)
     dfused = check_fused_agreement(copy.deepcopy(actor).to(torch.float64), P)
     print(f"agreement: max score difference {ds:.1e}, loss difference {dl:.1e} (ours vs plain torch); "
+          f"at float64 {ds64:.1e} and {dl64:.1e} (relative); "
           f"FlatMLPTD vs MinibatchTD + RMSprop after 3 iterations at float64: max weight difference {dflat:.1e}; "
           f"FlatRMSprop vs torch.optim.RMSprop after 20 minibatches at float64: {dopt:.1e}; "
           f"StateDistGradLoss fused vs autograd after 20 RMSprop steps at float64: {dfused:.1e}")
-    if not (ds < 1e-3 and dl < 1e-3 * 10 and dflat < 1e-10 and dopt < 1e-10 and dfused < 1e-10):
+    if not (ds < 1e-3 and dl < 1e-3 * 10 and ds64 < 1e-10 and dl64 < 1e-10 and dflat < 1e-10 and dopt < 1e-10
+            and dfused < 1e-10):
         raise SystemExit("the variants disagree: the timings below would be meaningless")
-    print(f"|theta| = {P}, f: {OBS}-80-80-{P} ({sum(q.numel() for q in make_mlp_grad_net(OBS, P).parameters()):,} weights); "
+    f_dims = "-".join(str(d) for d in (S.obs, *S.f_hidden, P))
+    print(f"shape: {args.shape}, {S.about}: policy {'-'.join(str(d) for d in (S.obs, *S.hidden, S.act))} "
+          f"({pol.activation}, std {S.std}{', standardised inputs' if S.obs_norm else ''}); "
+          f"the trainer's call: {S.iteration:,} transitions")
+    print(f"|theta| = {P}, f: {f_dims} ({sum(q.numel() for q in make_f(P).parameters()):,} weights); "
           f"{torch.get_num_threads()} torch thread(s); median of {repeats} alternated repeats")
 
     # ------------------------------------------------------------- the floor
@@ -328,7 +459,7 @@ def main() -> None:
     # ------------------------------------------------------------- the steps
     per_mb = 40 if args.quick else 120
     batches = make_batches(per_mb, MB, gen)
-    iteration = torch.cat(make_batches(ITER // MB, MB, gen))
+    iteration = torch.cat(make_batches(S.iteration // MB, MB, gen))
     variants = {}
     readme = [("README path: StateDistGradLoss + RMSprop", {}, {}),
               ("README path, implementation='autograd': + RMSprop", {}, {"implementation": "autograd"}),
@@ -351,7 +482,7 @@ def main() -> None:
         variants[label] = run
 
     def trainer_variant(make):
-        loss = StateDistGradLoss(make_mlp_grad_net(OBS, P, hidden=(80, 80), input_norm=True), actor)
+        loss = StateDistGradLoss(make_f(P, input_norm=True), actor)
         updater = make(loss)
         updater(iteration)
         updater.end_iteration()
@@ -359,7 +490,7 @@ def main() -> None:
         def run():
             updater(iteration)
             updater.end_iteration()
-            return ITER
+            return S.iteration
 
         return run
 
@@ -400,13 +531,9 @@ def main() -> None:
                 closed(td)
             return n_fast * batch
 
-        lin = [m for m in net.net if isinstance(m, nn.Linear)]
-        W1, b1, W2, b2 = (t.detach() for t in (lin[0].weight, lin[0].bias, lin[1].weight, lin[1].bias))
-        inv_var = float(torch.exp(-2 * net.log_std[0]))
-
         def inline():
             for _ in range(n_fast):
-                inline_scores(W1, b1, W2, b2, x, a, inv_var)
+                inline_scores(pol, x, a)
             return n_fast * batch
 
         rates = interleaved(
