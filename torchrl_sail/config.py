@@ -704,6 +704,10 @@ def _eval_checkpoints(domain) -> list[tuple[str, str]]:
                                   f"give the path of a {n}_policy.pt")
         return out
     out = [(n, str(_peek(ck, n) or "")) for n in fields if _peek(ck, n)]
+    if not out and _peek(domain, "name") == "mujoco":  # none named: the policies shipped for the env
+        from .domains.mujoco import shipped_policies
+
+        out = list(shipped_policies(str(_peek(domain, "env_id"))).items())
     if not out:
         raise ConfigError(f"mode=eval on domain={domain.name} needs a policy file: domain.checkpoints.sail=RUN_DIR/"
                           f"sail_policy.pt (any of: {', '.join(fields)})")

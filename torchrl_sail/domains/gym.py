@@ -309,11 +309,15 @@ class GymDomain(Domain):
     def evaluate(self, policy) -> dict:
         return evaluate_return(self.eval_env, policy, int(self.cfg.eval.episodes), self.eval_seed())
 
-    def evaluate_checkpoints(self) -> dict:
-        """``mode=eval``: the mean return (95% CI) of every policy file ``domain.checkpoints.<name>`` names."""
+    def eval_checkpoint_paths(self) -> dict[str, str]:
+        """``{name: path}`` of the policy files ``mode=eval`` evaluates: those ``domain.checkpoints.<name>`` names."""
         ck = self.opts.checkpoints
         paths = {name: str(getattr(ck, name) or "") for name in self.policy_names}
-        given = {name: path for name, path in paths.items() if path}
+        return {name: path for name, path in paths.items() if path}
+
+    def evaluate_checkpoints(self) -> dict:
+        """``mode=eval``: the mean return (95% CI) of every policy file :meth:`eval_checkpoint_paths` names."""
+        given = self.eval_checkpoint_paths()
         if not given:
             raise ConfigError(f"mode=eval on domain={self.name} needs a policy file: domain.checkpoints.sail=RUN_DIR/"
                               f"sail_policy.pt (any of: {', '.join(self.policy_names)})")

@@ -27,12 +27,26 @@ from .gym import GymDomain
 
 log = logging.getLogger(__name__)
 
-__all__ = ["MujocoDomain", "ASSETS", "REFERENCES", "normalised_return", "reference_returns"]
+__all__ = ["MujocoDomain", "ASSETS", "REFERENCES", "SHIPPED_POLICIES", "normalised_return", "reference_returns",
+           "shipped_policies"]
 
 #: The package's MuJoCo assets (demonstrations, the experts' evaluations).
 ASSETS = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "assets", "mujoco")
 #: ``domain.env_id`` -> its shipped expert's evaluation (relative to :data:`ASSETS`).
 REFERENCES = {"Hopper-v5": "hopper/eval.json"}
+#: ``domain.env_id`` -> the directory of its shipped policies (``<name>_policy.pt``, and ``policies.json``: how
+#: each was trained), relative to :data:`ASSETS`; ``mode=eval`` with no ``domain.checkpoints.*`` evaluates them.
+SHIPPED_POLICIES = {"Hopper-v5": "hopper/policies"}
+
+
+def shipped_policies(env_id: str) -> dict[str, str]:
+    """``{name: path}`` of the policies shipped for ``env_id`` (empty when there are none)."""
+    rel = SHIPPED_POLICIES.get(env_id)
+    if rel is None:
+        return {}
+    folder = os.path.join(ASSETS, rel)
+    names = sorted(f[: -len("_policy.pt")] for f in os.listdir(folder) if f.endswith("_policy.pt"))
+    return {name: os.path.join(folder, f"{name}_policy.pt") for name in names}
 
 
 def reference_returns(env_id: str, expert: float | None = None, random: float | None = None) -> dict | None:
@@ -143,6 +157,18 @@ class MujocoDomain(GymDomain):
 
     def evaluate(self, policy) -> dict:
         return self._normalise(dict(super().evaluate(policy), eval_seed=self.eval_seed()))
+
+    def eval_checkpoint_paths(self) -> dict[str, str]:
+        """The policy files ``domain.checkpoints.<name>`` names; with none named, the ones shipped for
+        ``domain.env_id`` (:data:`SHIPPED_POLICIES`)."""
+        given = super().eval_checkpoint_paths()
+        if given:
+            return given
+        shipped = shipped_policies(self.env_id)
+        if shipped:
+            log.info("no domain.checkpoints.* given: evaluating the policies shipped for %s (%s)", self.env_id,
+                     ", ".join(shipped))
+        return shipped
 
     def evaluate_checkpoints(self) -> dict:
         results = super().evaluate_checkpoints()
