@@ -259,3 +259,30 @@ def test_missing_action_key_raises(kind):
             TabularSoftmaxScore(actor).blocks(td)
     with pytest.raises(KeyError, match="'my_action'"):
         make_score_function(actor, action_key="my_action")(td.set("action", torch.zeros(3)))
+
+
+@pytest.mark.parametrize("kind", ["gaussian", "tabular", "func"])
+def test_scores_written_into_a_given_buffer_equal_fresh_ones(kind):
+    """``score(td, out=buf)`` fills ``buf`` (even one holding other numbers) and returns it, with the same values as
+    a call without it; a buffer of the wrong shape is refused by name."""
+    from tensordict import TensorDict
+
+    from torchrl_sail.modules import make_gaussian_actor, make_tabular_actor
+    from torchrl_sail.scores import FuncScore, make_score_function
+
+    torch.manual_seed(0)
+    if kind == "tabular":
+        actor = make_tabular_actor(5, 3)
+        td = TensorDict({"observation": torch.tensor([[0, 4, 2], [1, 1, 3]]),
+                         "action": torch.tensor([[2, 0, 1], [1, 1, 0]])}, [2, 3])
+    else:
+        actor = make_gaussian_actor(4, 2, hidden=(8, 8), std=0.3)
+        td = TensorDict({"observation": torch.randn(2, 3, 4), "action": torch.randn(2, 3, 2)}, [2, 3])
+    score = FuncScore(actor) if kind == "func" else make_score_function(actor)
+    fresh = score(td)
+    buf = torch.full((6, score.num_params), 7.0)
+    got = score(td, out=buf)
+    assert got.shape == fresh.shape and got.data_ptr() == buf.data_ptr()
+    torch.testing.assert_close(got, fresh, rtol=0, atol=0)
+    with pytest.raises(ValueError, match=r"out must have shape \[6, "):
+        score(td, out=torch.empty(5, score.num_params))

@@ -73,16 +73,29 @@ class ScoreFunction:
         """The keys a call reads: the actor's inputs and the action (``action_key`` may be changed)."""
         return [*self._inputs, self.action_key]
 
-    def __call__(self, tensordict: TensorDictBase) -> torch.Tensor:
+    def __call__(self, tensordict: TensorDictBase, *, out: torch.Tensor | None = None) -> torch.Tensor:
+        """The scores of ``tensordict``'s rows, ``[*B, num_params]``.
+
+        ``out``: a ``[N, num_params]`` tensor (``N`` the number of rows) to write them into and return
+        (reshaped to ``[*B, num_params]``) instead of a new one: a caller that scores a large batch every call
+        (a TD updater) keeps one buffer instead of mapping fresh memory each time.
+        """
         batch = tensordict.batch_size
         flat = tensordict.reshape(-1) if len(batch) != 1 else tensordict
         if flat.get(self.action_key, default=None) is None:
             raise KeyError(f"score function: input is missing the action key {self.action_key!r}")
+        if out is not None and tuple(out.shape) != (flat.batch_size.numel(), self.num_params):
+            raise ValueError(f"score function: out must have shape [{flat.batch_size.numel()}, {self.num_params}], "
+                             f"got {list(out.shape)}")
         with torch.no_grad():
-            out = self._flat(flat)
-        return out.reshape(*batch, self.num_params)
+            res = self._flat(flat, out=out)
+            if out is not None and res is not out:
+                out.copy_(res)
+                res = out
+        return res.reshape(*batch, self.num_params)
 
-    def _flat(self, td: TensorDictBase) -> torch.Tensor:  # pragma: no cover - abstract
+    def _flat(self, td: TensorDictBase, out: torch.Tensor | None = None) -> torch.Tensor:  # pragma: no cover
+        """The scores of the flat batch ``td``; a subclass may write them into ``out`` (else the caller copies)."""
         raise NotImplementedError
 
 
@@ -117,7 +130,7 @@ class FuncScore(ScoreFunction):
 
         self._grad = torch.func.grad(log_prob)
 
-    def _flat(self, td: TensorDictBase) -> torch.Tensor:
+    def _flat(self, td: TensorDictBase, out: torch.Tensor | None = None) -> torch.Tensor:
         names = [n for n, p in self.actor.named_parameters() if p.requires_grad]
         params = {n: p.detach() for n, p in self.actor.named_parameters() if p.requires_grad}
         inputs = [td.get(k) for k in self._inputs]
@@ -163,10 +176,13 @@ class TabularSoftmaxScore(ScoreFunction):
             vals[torch.arange(s.numel(), device=vals.device), a] += 1.0
         return s, vals
 
-    def _flat(self, td: TensorDictBase) -> torch.Tensor:
+    def _flat(self, td: TensorDictBase, out: torch.Tensor | None = None) -> torch.Tensor:
         s, vals = self.blocks(td)
         A = self.policy.num_actions
-        out = torch.zeros(s.numel(), self.num_params, dtype=vals.dtype, device=vals.device)
+        if out is None or out.dtype != vals.dtype or out.device != vals.device:
+            out = torch.zeros(s.numel(), self.num_params, dtype=vals.dtype, device=vals.device)
+        else:
+            out.zero_()
         cols = s[:, None] * A + torch.arange(A, device=s.device)
         out.scatter_(1, cols, vals)
         return out
@@ -212,7 +228,7 @@ class GaussianMLPScore(ScoreFunction):
             self._layout, self._col = layout, col
         return self._col
 
-    def _flat(self, td: TensorDictBase) -> torch.Tensor:
+    def _flat(self, td: TensorDictBase, out: torch.Tensor | None = None) -> torch.Tensor:
         x = self.gmlp.standardize(td.get(self.observation_key))
         a = td.get(self.action_key)
         B = x.shape[0]
@@ -226,7 +242,8 @@ class GaussianMLPScore(ScoreFunction):
         loc = h
         inv_var = torch.exp(-2 * self.gmlp.log_std)
         z = a - loc
-        out = torch.empty(B, self.num_params, dtype=loc.dtype, device=loc.device)
+        if out is None or out.dtype != loc.dtype or out.device != loc.device or not out.is_contiguous():
+            out = torch.empty(B, self.num_params, dtype=loc.dtype, device=loc.device)
         col = self._columns()
         compiling = torch.compiler.is_compiling()
         delta = z * inv_var  # d logp / d loc

@@ -198,8 +198,11 @@ class StateDistGradLoss(LossModule):
         self._in_keys = values
 
     # ----------------------------------------------------------------- inputs
-    def scores(self, tensordict: TensorDictBase) -> torch.Tensor:
-        """``g(s, a)`` of each transition, ``[*B, |theta|]`` (read or computed, without gradient)."""
+    def scores(self, tensordict: TensorDictBase, *, out: torch.Tensor | None = None) -> torch.Tensor:
+        """``g(s, a)`` of each transition, ``[*B, |theta|]`` (read or computed, without gradient).
+
+        ``out``: a ``[N, |theta|]`` buffer the computed scores are written into (see
+        :class:`~torchrl_sail.scores.ScoreFunction`); scores read from the input are returned as they are."""
         owner = type(self).__name__
         g = tensordict.get(self.tensor_keys.score, default=None)
         if g is None:
@@ -207,11 +210,12 @@ class StateDistGradLoss(LossModule):
                 require_key(tensordict, self.tensor_keys.score, owner, "no policy was given to compute scores")
             for key in getattr(self.score_fn, "in_keys", [self.tensor_keys.action]):
                 require_key(tensordict, key, owner)
+            kwargs = {} if out is None else {"out": out}  # a score function of one's own need not take out=
             if "policy_params" in self._modules:
                 with self.policy_params.to_module(self.policy, preserve_module_state=False):
-                    g = self.score_fn(tensordict)
+                    g = self.score_fn(tensordict, **kwargs)
             else:
-                g = self.score_fn(tensordict)
+                g = self.score_fn(tensordict, **kwargs)
         if g.shape[-1] != self.num_params:
             raise ValueError(f"{owner}: score has {g.shape[-1]} entries, expected |theta| = {self.num_params}")
         return g

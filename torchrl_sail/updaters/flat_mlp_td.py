@@ -171,6 +171,7 @@ class FlatMLPTD:
         self._ptrs = [p.data_ptr() for p in self._params]
         self._weight_grads = [(self._grads[id(w)], self._grads[id(b)]) for w, b, _ in self._layers]
         self._buffers: dict[int, list[torch.Tensor]] = {}
+        self._scores: torch.Tensor | None = None  # the kept buffer of a call's scores (_score_buffer)
         self._errors: list[torch.Tensor] = []
         self._inputs: list[TensorDictBase] = []
         self.compile, self.cuda_graph = bool(compile), bool(cuda_graph)
@@ -196,6 +197,16 @@ class FlatMLPTD:
             bufs = [torch.empty(rows, w.shape[0], dtype=ref.dtype, device=ref.device) for w, _, _ in self._layers]
             self._buffers[rows] = bufs
         return bufs
+
+    def _score_buffer(self, rows: int) -> torch.Tensor:
+        """``[rows, |theta|]`` rows of one kept buffer for a call's scores: a fresh buffer of a large call (Hopper's
+        2,048 x 5,123 floats, 42 MB) is mapped and page-faulted anew by the allocator on every call."""
+        buf = self._scores
+        if buf is None or buf.shape[0] < rows:
+            ref = self._flat
+            buf = torch.empty(rows, self.td_loss.num_params, dtype=ref.dtype, device=ref.device)
+            self._scores = buf
+        return buf[:rows]
 
     def _scales(self, flat: TensorDictBase, n: int, mb: int) -> tuple[torch.Tensor | None, torch.Tensor | None]:
         """Per-transition factors of d loss / d f(s') (None: 1/b of each minibatch) and the td_error mask."""
@@ -236,7 +247,7 @@ class FlatMLPTD:
         if x.shape != (n, in_features) or xn.shape != (n, in_features):
             raise ValueError(f"{owner}: {key!r} and its next state must have shape [{n}, {in_features}], "
                              f"got {list(x.shape)} and {list(xn.shape)}")
-        g = loss.scores(flat).to(ref.dtype)
+        g = loss.scores(flat, out=self._score_buffer(n)).to(ref.dtype)
         if self._standardize is not None:
             loc, scale = self._standardize
             x, xn = (x - loc) / scale, (xn - loc) / scale
