@@ -7,6 +7,7 @@ domain:
   disc_hidden: [64, 64]
   value_hidden: [64, 64]
 algo:
+  reward: survival            # -log(1 - D) >= 0, as imitation's GAIL; with logit (log D - log(1 - D)) Hopper learnt to fall at once
   disc_steps: 4
   disc_batch: 256
   disc_lr: 3.0e-4
