@@ -177,17 +177,23 @@ def _leaves(loss):
     return [*loss.parameters(), *loss.buffers()]
 
 
-@pytest.mark.parametrize("which", ["td", "sail"])
-def test_double_moves_every_tensor_the_loss_uses(which):
+def _loss_and_data(which, *, with_mean=False, **sail_kwargs):
+    """``(loss, data, actor, f)``: the TD loss on transitions, or the SAIL loss (mu set; with ``with_mean`` a
+    ``StateDistMean`` holds it) on demonstrations."""
     actor = gaussian_actor()
     f = mlp_f(actor)
     if which == "td":
-        loss = StateDistGradLoss(f, actor)
-        data = transitions(extra=False)
-    else:
-        loss = SAILLoss(actor, f, prior_weight=0.1)
-        set_mu(loss, torch.randn(num_params(actor)))
-        data = demos()
+        return StateDistGradLoss(f, actor), transitions(extra=False), actor, f
+    if with_mean:
+        sail_kwargs["state_dist_mean"] = StateDistMean(f)
+    loss = SAILLoss(actor, f, **sail_kwargs)
+    set_mu(loss, torch.randn(num_params(actor)))
+    return loss, demos(), actor, f
+
+
+@pytest.mark.parametrize("which", ["td", "sail"])
+def test_double_moves_every_tensor_the_loss_uses(which):
+    loss, data, actor, f = _loss_and_data(which, prior_weight=0.1)
     loss.double()
     for t in [*loss.state_dict().values(), *actor.parameters(), *f.parameters()]:
         if t.is_floating_point():
@@ -200,18 +206,12 @@ def test_double_moves_every_tensor_the_loss_uses(which):
 
 @pytest.mark.parametrize("which", ["td", "sail"])
 def test_state_dict_and_deepcopy_hold_every_network(which):
-    actor = gaussian_actor()
-    f = mlp_f(actor)
+    loss, data, _, _ = _loss_and_data(which, with_mean=True)
+    keys = list(loss.state_dict())
     if which == "td":
-        loss = StateDistGradLoss(f, actor)
-        data = transitions(extra=False)
-        assert any(k.startswith("policy_params") for k in loss.state_dict())
-        assert any(k.startswith("grad_net_params") for k in loss.state_dict())
+        assert any(k.startswith("policy_params") for k in keys)
+        assert any(k.startswith("grad_net_params") for k in keys)
     else:
-        loss = SAILLoss(actor, f, state_dist_mean=StateDistMean(f))
-        set_mu(loss, torch.randn(num_params(actor)))
-        data = demos()
-        keys = list(loss.state_dict())
         assert any(k.startswith("grad_net_params") for k in keys) and "state_dist_mean.mu" in keys
     before = {k: v.clone() for k, v in loss(data).items()}
     twin = copy.deepcopy(loss)
