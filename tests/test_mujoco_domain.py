@@ -83,13 +83,32 @@ def test_the_preset_composes_for_every_algorithm(algo):
     assert os.path.isdir(cfg.demos.path) and cfg.demos.path.endswith(os.path.join("mujoco", "hopper", "demos_1"))
 
 
+@pytest.mark.parametrize("env_id, name, obs_dim", [("Hopper-v5", "hopper", 11), ("Walker2d-v5", "walker2d", 17)])
 @pytest.mark.parametrize("n", [1, 4, 25])
-def test_shipped_demonstration_sets_load_with_their_episodes(n, tmp_path):
+def test_shipped_demonstration_sets_load_with_their_episodes(n, env_id, name, obs_dim, tmp_path):
     from torchrl_sail.domains.mujoco import MujocoDomain
 
-    cfg = typed("domain=mujoco", "algo=bc", f"demos=hopper_{n}", *QUIET)
+    cfg = typed("domain=mujoco", f"domain.env_id={env_id}", "algo=bc", f"demos={name}_{n}", *QUIET)
     demos = MujocoDomain(cfg, str(tmp_path)).demonstrations()
-    assert demos.batch_size == torch.Size([1000 * n]) and demos["observation"].shape[-1] == 11
+    assert demos.batch_size == torch.Size([1000 * n]) and demos["observation"].shape[-1] == obs_dim
+    # the stored set: n episodes of 1000 steps, each as good as the expert's evaluation that normalises returns
+    from torchrl_sail.data import load_demonstrations
+
+    stored = load_demonstrations(os.path.join(ASSETS, name, f"demos_{n}")).reshape(-1)
+    assert stored["episode"].unique().numel() == n and int(stored["next", "done"].sum()) == n
+    with open(os.path.join(ASSETS, name, "eval.json")) as fh:
+        ev = json.load(fh)
+    assert ev["env_id"] == env_id and ev["episodes"] == 100
+    per_episode = stored["next", "reward"].reshape(n, 1000).sum(-1).tolist()
+    assert all(r > ev["return_mean"] - 4 * ev["return_std"] for r in per_episode), per_episode
+
+
+def test_demonstrations_of_another_env_are_refused(tmp_path):
+    from torchrl_sail.domains.mujoco import MujocoDomain
+
+    cfg = typed("domain=mujoco", "domain.env_id=Hopper-v5", "algo=bc", "demos=walker2d_1", *QUIET)
+    with pytest.raises(Exception, match=r"per-step shape \[17\], expected \[11\]"):
+        MujocoDomain(cfg, str(tmp_path)).demonstrations()
 
 
 def test_every_algorithm_of_the_domain_has_a_preset_and_a_run():
@@ -145,10 +164,10 @@ def test_reference_returns_are_the_shipped_evaluation_or_the_given_ones():
     ref = reference_returns("Hopper-v5")
     assert ref["expert_return"] == ev["return_mean"] and ref["random_return"] == ev["random_return_mean"]
     assert reference_returns("Hopper-v5", 100.0, 0.0)["expert_return"] == 100.0
-    assert reference_returns("Walker2d-v5") is None
-    assert reference_returns("Walker2d-v5", 5000.0, 1.0)["random_return"] == 1.0
+    assert reference_returns("HalfCheetah-v5") is None
+    assert reference_returns("HalfCheetah-v5", 5000.0, 1.0)["random_return"] == 1.0
     with pytest.raises(ConfigError, match="expert_return > random_return"):
-        reference_returns("Walker2d-v5", 1.0, 5.0)
+        reference_returns("HalfCheetah-v5", 1.0, 5.0)
 
 
 def test_evaluations_carry_the_normalised_return_and_interval(tmp_path):

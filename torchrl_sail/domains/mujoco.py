@@ -3,9 +3,10 @@
 Everything the gym domain does (:mod:`torchrl_sail.domains.gym`: the Gaussian MLP policy, BC start,
 MLP ``f_w``, the peers' networks, policy files, ``mode=eval``), plus:
 
-* shipped demonstrations: ``demos=hopper_1`` (``hopper_4``, ``hopper_25``; ``conf/demos/``) sets
-  ``demos.path`` to that directory of the package's assets (``torchrl_sail/assets/mujoco/hopper/``);
-  any other ``demos.path`` is read as the gym domain reads it;
+* shipped demonstrations: ``demos=hopper_1`` (``hopper_4``, ``hopper_25``, and ``walker2d_1``,
+  ``walker2d_4``, ``walker2d_25`` for Walker2d-v5; ``conf/demos/``) sets ``demos.path`` to that directory
+  of the package's assets (``torchrl_sail/assets/mujoco/hopper/``, ``.../walker2d/``); any other
+  ``demos.path`` is read as the gym domain reads it;
 * observation standardisation (``domain.obs_norm``): the policy's and ``f_w``'s input is the state
   standardised by the demonstrated states' mean and std (stored in the policy file);
 * the normalised return ``(return - random) / (expert - random)`` of every evaluated policy, with the
@@ -33,7 +34,7 @@ __all__ = ["MujocoDomain", "ASSETS", "REFERENCES", "SHIPPED_POLICIES", "normalis
 #: The package's MuJoCo assets (demonstrations, the experts' evaluations).
 ASSETS = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "assets", "mujoco")
 #: ``domain.env_id`` -> its shipped expert's evaluation (relative to :data:`ASSETS`).
-REFERENCES = {"Hopper-v5": "hopper/eval.json"}
+REFERENCES = {"Hopper-v5": "hopper/eval.json", "Walker2d-v5": "walker2d/eval.json"}
 #: ``domain.env_id`` -> the directory of its shipped policies (``<name>_policy.pt``, and ``policies.json``: how
 #: each was trained), relative to :data:`ASSETS`; ``mode=eval`` with no ``domain.checkpoints.*`` evaluates them.
 SHIPPED_POLICIES = {"Hopper-v5": "hopper/policies"}
@@ -45,6 +46,8 @@ def shipped_policies(env_id: str) -> dict[str, str]:
     if rel is None:
         return {}
     folder = os.path.join(ASSETS, rel)
+    if not os.path.isdir(folder):
+        return {}
     names = sorted(f[: -len("_policy.pt")] for f in os.listdir(folder) if f.endswith("_policy.pt"))
     return {name: os.path.join(folder, f"{name}_policy.pt") for name in names}
 
@@ -90,7 +93,7 @@ class MujocoDomain(GymDomain):
             raise ConfigError('domain=mujoco needs MuJoCo: pip install "torchrl-sail[mujoco]"')
         if cfg.mode == "train" and not cfg.demos.path:
             raise ConfigError("domain=mujoco needs demonstrations: demos=hopper_1 (hopper_4, hopper_25: the shipped "
-                              "Hopper-v5 sets) or demos.path=DIR")
+                              "Hopper-v5 sets; walker2d_1, walker2d_4, walker2d_25: Walker2d-v5's) or demos.path=DIR")
         super().__init__(cfg, run_dir)
         self._obs_demos = None
         self._reference = False  # not read yet
