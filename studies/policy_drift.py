@@ -24,11 +24,13 @@ import torch
 from omegaconf import OmegaConf
 
 
-def _vector(actor) -> torch.Tensor:
+def parameter_vector(actor) -> torch.Tensor:
+    """The policy's trained parameters as one flat vector."""
     return torch.cat([p.detach().flatten() for p in actor.parameters() if p.requires_grad])
 
 
-def _likelihood_gradient(actor, demos) -> torch.Tensor:
+def likelihood_gradient(actor, demos) -> torch.Tensor:
+    """``mean_D grad_theta log pi(a|s)`` over ``demos``, flat in ``parameters()`` order."""
     actor.zero_grad()
     obs = demos.select("observation").clone()
     actor.get_dist(obs).log_prob(demos.get("action")).mean().backward()
@@ -40,20 +42,20 @@ def describe(run: str, demos) -> list[str]:
     from torchrl_sail.modules import make_mlp_grad_net
 
     bc = load_walker_policy(os.path.join(run, "bc_policy.pt"))[0]
-    start = _vector(bc)
+    start = parameter_vector(bc)
     snaps = sorted(glob.glob(os.path.join(run, "policies", "sail_policy_*.pt")))
     lines = [f"## {run}"]
     drift = []
     for path in snaps:
         it = int(os.path.basename(path)[len("sail_policy_"):-3])
         if it % 2000 == 0:
-            drift.append(f"{it}: {float((_vector(load_walker_policy(path)[0]) - start).norm()):.3f}")
+            drift.append(f"{it}: {float((parameter_vector(load_walker_policy(path)[0]) - start).norm()):.3f}")
     lines.append("distance from BC by iteration: " + (", ".join(drift) or "no snapshots kept"))
     best = os.path.join(run, "best_snapshot.json")
     if os.path.exists(best):
         info = json.load(open(best))
         snap = load_walker_policy(os.path.join(run, info["snapshot"]))[0]
-        lines.append(f"best snapshot: iteration {info['iteration']}, distance {float((_vector(snap) - start).norm()):.3f}")
+        lines.append(f"best snapshot: iteration {info['iteration']}, distance {float((parameter_vector(snap) - start).norm()):.3f}")
     ck = torch.load(os.path.join(run, "checkpoint.pt"), weights_only=False, map_location="cpu")
     step, it = ck["step"], ck["state"]["iteration"]
     weights = step["grad_net"]
@@ -64,8 +66,8 @@ def describe(run: str, demos) -> list[str]:
         c = f(demos.select("observation").clone()).get("state_dist_grad").mean(0) - step["mu"]["mu"]
     at = os.path.join(run, "policies", f"sail_policy_{it:06d}.pt")
     policy = load_walker_policy(at if os.path.exists(at) else os.path.join(run, "sail_policy.pt"))[0]
-    g = _likelihood_gradient(policy, demos)
-    moved = _vector(policy) - start
+    g = likelihood_gradient(policy, demos)
+    moved = parameter_vector(policy) - start
     cos = torch.nn.functional.cosine_similarity(moved, c, 0)
     lines.append(f"at iteration {it}: |state term| {float(c.norm()):.4g}, |likelihood gradient| {float(g.norm()):.4g}, "
                  f"median per-coordinate ratio {float((c.abs() / g.abs().clamp_min(1e-12)).median()):.0f}; "

@@ -6,6 +6,7 @@ behaviour cloning's gradient, the second the state term. This script loads the `
 
 * ``|state|``: the norm of the state term on the run's demonstrations (and on the other shipped
   demonstration sets), ``|bc|``: the norm of behaviour cloning's gradient there, and their cosine;
+* ``|theta - bc|``: how far the policy moved from its BC start (L2 over the trained parameters);
 * ``|agent|``: the norm of ``mean f_w - mu`` over fresh states of the policy itself (stochastic
   actions, as the collector samples). The true ``grad log d`` has mean zero under ``d``, so this is zero
   for a perfect ``f_w`` and ``mu``; its size against ``|state|`` says how much of the state term is
@@ -75,24 +76,6 @@ def load_run(run: str, bc_policy_path: str | None = None):
                           "env_id": meta["env_id"]}
 
 
-def theta_of(actor) -> list[torch.Tensor]:
-    return [p for p in actor.parameters() if p.requires_grad]
-
-
-def bc_gradient(actor, demos) -> torch.Tensor:
-    """``mean_D grad_theta log pi(a|s)``, flat in ``theta`` order."""
-    from tensordict import TensorDict
-
-    params = theta_of(actor)
-    td = TensorDict({"observation": demos["observation"]}, [demos.batch_size[0]])
-    dist = actor.get_dist(td)
-    lp = dist.log_prob(demos["action"])
-    if lp.ndim > 1:
-        lp = lp.sum(-1)
-    grads = torch.autograd.grad(lp.mean(), params)
-    return torch.cat([g.reshape(-1) for g in grads])
-
-
 @torch.no_grad()
 def f_mean(f, observation: torch.Tensor, mu: torch.Tensor) -> torch.Tensor:
     from tensordict import TensorDict
@@ -160,7 +143,9 @@ def main(argv=None) -> int:
     args = p.parse_args(argv)
     torch.set_num_threads(1)
 
+    from studies.policy_drift import likelihood_gradient, parameter_vector
     from torchrl_sail.data import load_demonstrations
+    from torchrl_sail.domains.gym import load_gym_policy
     from torchrl_sail.utils.io import atomic_json_dump
 
     asset = os.path.join(ROOT, "torchrl_sail", "assets", "mujoco", "hopper")
@@ -178,12 +163,14 @@ def main(argv=None) -> int:
         torch.manual_seed(args.seed)
         agent = agent_states(actor, meta["env_id"], args.episodes, args.seed)
         a_term = f_mean(f, agent, mu)
+        start = parameter_vector(load_gym_policy(os.path.join(run, "bc_policy.pt"))[0])
         row = {"run": os.path.basename(os.path.normpath(run)), "label": label, **meta, "agent_states": int(agent.shape[0]),
-               "agent_norm": float(a_term.norm()), "sets": {}}
+               "agent_norm": float(a_term.norm()), "distance_from_bc": float((parameter_vector(actor) - start).norm()),
+               "sets": {}}
         terms[run] = {}
         for name, demos in demo_sets.items():
             s_term = f_mean(f, demos["observation"], mu)
-            g = bc_gradient(actor, demos)
+            g = likelihood_gradient(actor, demos)
             terms[run][name] = s_term
             row["sets"][name] = {"state_norm": float(s_term.norm()), "bc_norm": float(g.norm()),
                                  "cos_state_bc": cosine(s_term, g), "cos_state_agent": cosine(s_term, a_term),
@@ -192,11 +179,11 @@ def main(argv=None) -> int:
         rows.append(row)
 
     print(f"{'run':34s} {'iter':>5s} {'demos':10s} {'|state|':>9s} {'|bc|':>9s} {'cos(s,bc)':>9s} "
-          f"{'|agent|':>9s} {'cos(s,ag)':>9s}")
+          f"{'|agent|':>9s} {'cos(s,ag)':>9s} {'|theta-bc|':>10s}")
     for row in rows:
         for name, s in row["sets"].items():
             print(f"{row['run'][:34]:34s} {row['iteration']:5d} {name:10s} {s['state_norm']:9.3g} {s['bc_norm']:9.3g} "
-                  f"{s['cos_state_bc']:9.3f} {row['agent_norm']:9.3g} {s['cos_state_agent']:9.3f}")
+                  f"{s['cos_state_bc']:9.3f} {row['agent_norm']:9.3g} {s['cos_state_agent']:9.3f} {row['distance_from_bc']:10.3g}")
     for row in rows:
         print(f"{row['run']}: |f(s) - mu| on {args.demos[0]} by distance to the agent's states (agent std units):")
         for b in row["support"]:
