@@ -148,6 +148,12 @@ def test_eval_without_checkpoints_evaluates_the_shipped_policies_as_recorded(tmp
     got, want = res["policies"]["bc"], recorded["bc"]["evaluation"]
     assert got["return_mean"] == pytest.approx(want["return_mean"], rel=1e-6)
     assert got["normalised_return"] == pytest.approx(want["normalised_return"], rel=1e-6)
+    # every other shipped policy: its recorded evaluation, to the precision a 1000-step MuJoCo rollout keeps
+    # across CPUs (a hopping policy's episodes run ten times longer than BC's)
+    for name, entry in recorded.items():
+        assert entry["evaluation"]["episodes"] == episodes and entry["evaluation"]["eval_seed"] == 10000
+        got = res["policies"][name]
+        assert got["normalised_return"] == pytest.approx(entry["evaluation"]["normalised_return"], abs=0.01), name
 
 
 # ------------------------------------------------------------ the normalised return
