@@ -81,6 +81,9 @@ def test_the_preset_composes_for_every_algorithm(algo):
     assert isinstance(d, MujocoOptions) and d.name == "mujoco" and d.env_id == "Hopper-v5"
     assert list(d.hidden) == [64, 64] and d.obs_norm is True
     assert os.path.isdir(cfg.demos.path) and cfg.demos.path.endswith(os.path.join("mujoco", "hopper", "demos_1"))
+    if algo in ("sail", "sail_reuse"):
+        # the policy rate measured on Hopper: at 1e-5 the policy's steps undo a one-demonstration BC start
+        assert cfg.algo.policy_lr == pytest.approx(1e-6)
 
 
 @pytest.mark.parametrize("env_id, name, obs_dim", [("Hopper-v5", "hopper", 11), ("Walker2d-v5", "walker2d", 17)])

@@ -1,13 +1,14 @@
 # @package _global_
-# On-policy SAIL on a MuJoCo env: a starting point, not tuned. One iteration is one collector
-# batch of num_envs x steps_per_batch = 8 x 64 = 512 frames.
+# On-policy SAIL on a MuJoCo env. One iteration is one collector batch of num_envs x steps_per_batch
+# = 8 x 64 = 512 frames. policy_lr as sail_reuse's (measured there, docs/studies/mujoco.md: at 1e-5 the
+# policy's RMSprop steps undo a BC start from one demonstration); on-policy SAIL itself is not measured here.
 algo:
   td_lr: 1.0e-4               # RMSprop for f_w
   td_impl: auto               # auto: FlatMLPTD for an MLP f | flat | autograd
   td_compile: false
   td_cuda_graph: false
   td_minibatch: 16            # transitions per f_w step
-  policy_lr: 1.0e-5           # RMSprop for the policy
+  policy_lr: 1.0e-6           # RMSprop for the policy
   policy_start_episodes: 0
   demo_batch_size: 256
   episodes_per_iteration: null  # an iteration is one collector batch
