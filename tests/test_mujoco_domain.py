@@ -121,7 +121,9 @@ def test_every_algorithm_of_the_domain_has_a_preset_and_a_run():
     conf = os.path.dirname(conf_init)
     for algo in ALGOS:
         text = open(os.path.join(conf, "algo_domain", f"{algo}_mujoco.yaml")).read()
-        assert "a starting point, not tuned" in text
+        # each preset says how far it was measured: untuned, or what the study measured it on
+        assert any(says in text for says in ("a starting point, not tuned", "measured on Hopper-v5",
+                                              "not measured here")), algo
 
 
 def test_training_needs_demonstrations_and_eval_needs_a_policy(tmp_path):

@@ -54,6 +54,14 @@ def _sub(state: dict, prefix: str) -> dict:
     return {k[len(prefix):]: v for k, v in flat.items() if k.startswith(prefix)}
 
 
+def run_command(run: str) -> str:
+    """The ``sail`` command line of a run directory (its Hydra overrides, without the run directory)."""
+    from omegaconf import OmegaConf
+
+    overrides = OmegaConf.load(os.path.join(run, ".hydra", "overrides.yaml"))
+    return " ".join(["sail", *(str(o) for o in overrides if not str(o).startswith(("hydra.run.dir", "trainer.progress")))])
+
+
 def load_run(run: str, bc_policy_path: str | None = None):
     """``(actor, f, mu, meta)`` at the run's last checkpoint."""
     from torchrl_sail.domains.gym import _policy_net, load_gym_policy
@@ -164,7 +172,7 @@ def main(argv=None) -> int:
         agent = agent_states(actor, meta["env_id"], args.episodes, args.seed)
         a_term = f_mean(f, agent, mu)
         start = parameter_vector(load_gym_policy(os.path.join(run, "bc_policy.pt"))[0])
-        row = {"run": os.path.basename(os.path.normpath(run)), "label": label, **meta, "agent_states": int(agent.shape[0]),
+        row = {"run": os.path.basename(os.path.normpath(run)), "label": label, "command": run_command(run), **meta, "agent_states": int(agent.shape[0]),
                "agent_norm": float(a_term.norm()), "distance_from_bc": float((parameter_vector(actor) - start).norm()),
                "sets": {}}
         terms[run] = {}

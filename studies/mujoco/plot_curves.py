@@ -37,13 +37,14 @@ def curve_of(run: dict) -> list[tuple[int, float]]:
     return [(int(it) * per, float(v)) for it, v in evals]
 
 
-def grouped(runs: list[dict]) -> dict[str, list[list[tuple[int, float]]]]:
+def grouped(runs: list[dict], per_seed: bool = False) -> dict[str, list[list[tuple[int, float]]]]:
+    """Curves by method (``per_seed``: by method and seed, one curve each)."""
     groups: dict[str, list] = {}
     for run in runs:
         curve = curve_of(run)
         if len(curve) < 2:
             continue
-        name = re.sub(r", seed \d+$", "", run["method"])
+        name = run["method"] if per_seed else re.sub(r", seed \d+$", "", run["method"])
         groups.setdefault(name, []).append(curve)
     return groups
 
@@ -66,6 +67,8 @@ def main(argv=None) -> int:
     p.add_argument("record")
     p.add_argument("out")
     p.add_argument("--title", default="Hopper-v4, one demonstration")
+    p.add_argument("--only", default=None, help="draw only the methods this regular expression finds")
+    p.add_argument("--per-seed", action="store_true", help="one line per seed instead of the mean and its band")
     args = p.parse_args(argv)
     import matplotlib
 
@@ -73,10 +76,13 @@ def main(argv=None) -> int:
     import matplotlib.pyplot as plt
 
     runs = json.load(open(args.record))["runs"]
-    fig, ax = plt.subplots(figsize=(7.5, 4.5))
-    for name, curves in sorted(grouped(runs).items()):
+    fig, ax = plt.subplots(figsize=(8, 5.5))
+    for name, curves in sorted(grouped(runs, args.per_seed).items()):
+        if args.only and not re.search(args.only, name):
+            continue
         xs, mean, half, n = band(curves)
-        line, = ax.plot(xs / 1e6, mean, label=f"{name} ({n} seed{'s' if n > 1 else ''})")
+        label = name if args.per_seed else f"{name} ({n} seed{'s' if n > 1 else ''})"
+        line, = ax.plot(xs / 1e6, mean, label=label)
         if n > 1:
             ax.fill_between(xs / 1e6, mean - half, mean + half, color=line.get_color(), alpha=0.2)
     ax.axhline(1.0, color="k", lw=0.8, ls="--")
@@ -84,9 +90,9 @@ def main(argv=None) -> int:
     ax.set_xlabel("environment frames (millions)")
     ax.set_ylabel("normalised return")
     ax.set_title(args.title)
-    ax.legend(fontsize=7, loc="upper left")
+    ax.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.13), ncol=1)
     fig.tight_layout()
-    fig.savefig(args.out, dpi=110)
+    fig.savefig(args.out, dpi=110, bbox_inches="tight")
     print(f"wrote {args.out}")
     return 0
 

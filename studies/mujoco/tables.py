@@ -16,9 +16,17 @@ import json
 import math
 import os
 import re
+import sys
 
 HERE = os.path.dirname(os.path.abspath(__file__))
-T975 = {1: 12.706, 2: 4.303, 3: 3.182, 4: 2.776}
+if HERE not in sys.path:
+    sys.path.insert(0, HERE)
+#: The code the runs ran: ``first_runs.json``'s from a copy of main taken at about this commit,
+#: ``hopper_v5_runs.json``'s and the measurements' from a copy of this one.
+FIRST_RUNS_COMMIT = "c30c516"
+V5_RUNS_COMMIT = "88f093f"
+MACHINE = "AMD EPYC"
+T975 = {1: 12.706, 2: 4.303, 3: 3.182, 4: 2.776, 5: 2.571, 6: 2.447, 7: 2.365, 8: 2.306, 9: 2.262, 10: 2.228}
 
 
 def load(name: str) -> dict:
@@ -50,13 +58,29 @@ def snapshot_near(run: dict, frames: int) -> dict:
     return min(snaps, key=lambda s: abs(s["frames"] - frames))
 
 
-def per_seed_rows(runs: list[dict], pick) -> list[list[str]]:
-    """One row per method: frames, seed 0 / 1 / 2 (normalised return [95% CI over episodes]), mean +- CI."""
+def best_of(run: dict) -> str:
+    """The run's best training evaluation (5 episodes) and the frames it came at."""
+    from plot_curves import curve_of
+
+    curve = curve_of(run)
+    if len(curve) < 2:
+        return ""
+    frames, value = max(curve[1:], key=lambda c: c[1])
+    return f"{value:.3f} ({frames / 1e3:.0f}k)"
+
+
+def per_seed_rows(runs: list[dict], pick, best: bool = False) -> tuple[list[list[str]], list[list[str]]]:
+    """One row per method: frames, seed 0 / 1 / 2 (normalised return [95% CI over episodes]), mean +- CI
+    (and, with ``best``, each seed's best training evaluation); and each row's commands (its runs')."""
     groups: dict[str, dict[int, dict]] = {}
+    bests: dict[str, dict[int, str]] = {}
+    commands: dict[str, list[str]] = {}
     for run in runs:
         got = pick(run)
         if got is not None:
             groups.setdefault(method_of(run), {})[seed_of(run)] = got
+            bests.setdefault(method_of(run), {})[seed_of(run)] = best_of(run)
+            commands.setdefault(method_of(run), []).append(run["command"])
     rows = []
     for name, by_seed in groups.items():
         frames = sorted({e["frames"] for e in by_seed.values()})
@@ -67,8 +91,11 @@ def per_seed_rows(runs: list[dict], pick) -> list[list[str]]:
                          f"{e['normalised_return']:.3f} [{e['normalised_return_ci95'][0]:.3f}, "
                          f"{e['normalised_return_ci95'][1]:.3f}]")
         label = "-" if frames == [0] else "/".join(f"{f / 1e3:.0f}k" for f in frames)
-        rows.append([name, label, *cells, mean_ci([e["normalised_return"] for e in by_seed.values()])])
-    return rows
+        row = [name, label, *cells, mean_ci([e["normalised_return"] for e in by_seed.values()])]
+        if best:
+            row.append(" / ".join(bests[name].get(s, "") or "-" for s in (0, 1, 2)))
+        rows.append(row)
+    return rows, [commands[name] for name in groups]
 
 
 def v4_table() -> dict:
@@ -86,9 +113,10 @@ def v4_table() -> dict:
             return None
         return f
 
-    rows = per_seed_rows(runs, at_300k)
+    rows, commands = per_seed_rows(runs, at_300k)
     return {"id": "hopper_v4_1demo_300k", "title": "Hopper-v4, one demonstration, at about 300k frames",
-            "columns": ["method", "frames", "seed 0", "seed 1", "seed 2", "mean +- 95% CI over seeds"], "rows": rows}
+            "columns": ["method", "frames", "seed 0", "seed 1", "seed 2", "mean +- 95% CI over seeds"], "rows": rows,
+            "commands": commands, "commit": FIRST_RUNS_COMMIT}
 
 
 def v5_table() -> dict | None:
@@ -102,31 +130,147 @@ def v5_table() -> dict | None:
             return None
         return {**f, "frames": 0 if run["method"].startswith("BC") else f["frames"]}
 
+    rows, commands = per_seed_rows(runs, final, best=True)
     return {"id": "hopper_v5", "title": "Hopper-v5, final policies",
-            "columns": ["method", "frames", "seed 0", "seed 1", "seed 2", "mean +- 95% CI over seeds"],
-            "rows": per_seed_rows(runs, final)}
+            "columns": ["method", "frames", "seed 0", "seed 1", "seed 2", "mean +- 95% CI over seeds",
+                        "best training evaluation, seeds 0 / 1 / 2 (at frames)"],
+            "rows": rows, "commands": commands, "commit": V5_RUNS_COMMIT}
+
+
+def at_frames(run: dict, frames: int) -> float | None:
+    """The run's training evaluation (5 episodes) at exactly ``frames``, if it has one."""
+    from plot_curves import curve_of
+
+    return next((v for f, v in curve_of(run) if f == frames), None)
+
+
+def welch(a: list[float], b: list[float]) -> str:
+    """``mean(a) - mean(b)`` with a Welch 95% interval (t at the floor of the Welch degrees of freedom)."""
+    if len(a) < 2 or len(b) < 2:
+        return ""
+    ma, mb = sum(a) / len(a), sum(b) / len(b)
+    va = sum((x - ma) ** 2 for x in a) / (len(a) - 1) / len(a)
+    vb = sum((x - mb) ** 2 for x in b) / (len(b) - 1) / len(b)
+    se = math.sqrt(va + vb)
+    if se == 0:
+        return f"{ma - mb:+.3f}"
+    df = (va + vb) ** 2 / (va ** 2 / (len(a) - 1) + vb ** 2 / (len(b) - 1))
+    t = T975.get(max(1, math.floor(df)), 1.96)
+    return f"{ma - mb:+.3f} [{ma - mb - t * se:+.3f}, {ma - mb + t * se:+.3f}]"
+
+
+#: The equal-frames comparison: (label, method in hopper_v5_runs.json) and the budgets.
+EQUAL_FRAMES = (("SAIL with replay, policy_lr 1e-6", "SAIL with replay, policy_lr 1e-6, 1 demo"),
+                ("GAIL (ours, survival reward, from BC)", "GAIL (ours, survival reward, from BC), 1 demo"))
+BUDGETS = (307_200, 512_000, 1_024_000)
+
+
+def equal_frames_table() -> dict | None:
+    if not os.path.exists(os.path.join(HERE, "hopper_v5_runs.json")):
+        return None
+    runs = load("hopper_v5_runs.json")["runs"]
+    rows, commands, values = [], [], {}
+    for label, method in EQUAL_FRAMES:
+        mine = sorted((r for r in runs if method_of(r) == method), key=seed_of)
+        cells = []
+        for budget in BUDGETS:
+            got = {seed_of(r): at_frames(r, budget) for r in mine}
+            got = {k: v for k, v in got.items() if v is not None}
+            values[(label, budget)] = list(got.values())
+            per = " / ".join(f"{got[k]:.3f}" if k in got else "-" for k in (0, 1, 2))
+            cells.append(f"{per}: {mean_ci(list(got.values()))}" if got else "")
+        rows.append([label, *cells])
+        commands.append([r["command"] for r in mine])
+    (sail, _), (gail, _) = EQUAL_FRAMES
+    rows.append(["difference, SAIL - GAIL (Welch 95%)",
+                 *[welch(values[(sail, b)], values[(gail, b)]) for b in BUDGETS]])
+    commands.append([c for cs in commands for c in cs])
+    return {"id": "equal_frames", "title": "Hopper-v5, one demonstration, at equal frames: training evaluations "
+            "(5 episodes), seeds 0 / 1 / 2, then mean +- 95% CI over seeds",
+            "columns": ["method", *[f"{b / 1e3:.0f}k frames" for b in BUDGETS]],
+            "rows": rows, "commands": commands, "commit": V5_RUNS_COMMIT}
 
 
 def state_term_table() -> dict | None:
     if not os.path.exists(os.path.join(HERE, "state_term.json")):
         return None
     data = load("state_term.json")
-    rows = []
+    rows, commands = [], []
+    diagnose = ("python studies/mujoco/diagnose_state_term.py --demos hopper_1 hopper_4 --episodes 10 "
+                "--out studies/mujoco/state_term.json --runs RUN ... --labels LABEL ...")
     for r in data["runs"]:
-        s = r["sets"][data.get("demos", "hopper_1")] if "demos" in data else next(iter(r["sets"].values()))
+        commands.append([r["command"], diagnose])
+        s = r["sets"][data["demos"]]
         near = [b for b in r["support"] if b["distance"][1] <= 1.0]
         far = [b for b in r["support"] if b["distance"][0] >= 2.0]
         near_n = sum(b["states"] for b in near)
         far_n = sum(b["states"] for b in far)
         near_f = sum(b["f_minus_mu_norm"] * b["states"] for b in near) / near_n if near_n else float("nan")
         far_f = sum(b["f_minus_mu_norm"] * b["states"] for b in far) / far_n if far_n else float("nan")
-        rows.append([r["label"], str(r["frames"]), f"{s['state_norm']:.3g}", f"{s['bc_norm']:.3g}",
+        rows.append([r["label"], f"{r['frames'] / 1e3:.0f}k", f"{r['distance_from_bc']:.3f}", f"{s['state_norm']:.3g}", f"{s['bc_norm']:.3g}",
                      f"{s['state_norm'] / s['bc_norm']:.0f}", f"{s['cos_state_bc']:.2f}",
-                     f"{near_f:.3g} ({near_n})", f"{far_f:.3g} ({far_n})"])
+                     f"{near_f:.3g} ({near_n})" if near_n else "- (0)", f"{far_f:.3g} ({far_n})" if far_n else "- (0)"])
     return {"id": "state_term", "title": "SAIL's state term on the demonstrated states (demos=hopper_1)",
-            "columns": ["policy and f_w", "frames", "|state term|", "|BC gradient|", "ratio", "cosine",
+            "columns": ["run (policy and its f_w)", "frames", "|theta - BC|", "|state term|", "|BC gradient|", "ratio", "cosine",
                         "|f - mu| within 1 sd of the agent's states (states)", "|f - mu| beyond 2 sd (states)"],
-            "rows": rows}
+            "rows": rows, "commands": commands, "commit": V5_RUNS_COMMIT}
+
+
+def write_json(name: str, obj) -> None:
+    with open(os.path.join(HERE, name), "w") as fh:
+        json.dump(obj, fh, indent=1)
+        fh.write("\n")
+
+
+def manifest(tables: list[dict]) -> dict:
+    """The study's manifest: every table row with its commands, the commit its code came from and the machine."""
+    rows = [{"table": t["id"], "row": str(i + 1), "command": cmds, "commit": t["commit"], "machine": MACHINE}
+            for t in tables for i, cmds in enumerate(t["commands"])]
+    files = sorted(str(os.path.relpath(os.path.join(dp, f), HERE)) for dp, _, fs in os.walk(HERE) for f in fs
+                   if not f.endswith((".py", ".pyc")) and f != "manifest.json" and "__pycache__" not in dp)
+    return {"study": "mujoco", "title": "MuJoCo Hopper: SAIL against GAIL and BC from one and four demonstrations",
+            "driver": "python studies/mujoco/tables.py --write",
+            "machine_note": "'machine' is lscpu's model name (2 cores); MuJoCo episodes at one evaluation seed "
+                            "repeat exactly only on the same CPU model",
+            "tables": "tables.json: every table of docs/studies/mujoco.md built from the records",
+            "rows": rows, "files": files}
+
+
+def likelihood_table() -> dict | None:
+    rows, commands = [], []
+    for name, policy in (("likelihood_steps_hopper_1.json", "BC, 1 demo, seed 2"),
+                         ("likelihood_steps_hopper_4.json", "BC, 4 demos, seed 0")):
+        if not os.path.exists(os.path.join(HERE, name)):
+            continue
+        data = load(name)
+        for run in data["runs"]:
+            curve = run["curve"]
+            rows.append([policy, f"{run['optimizer']} {run['lr']:g}",
+                         *[f"{c['normalised_return']:.3f} ({c['distance']:.3f})" for c in curve]])
+            commands.append([f"python studies/mujoco/likelihood_steps.py --policy {data['policy']} --demos {data['demos']} "
+                             f"--runs {run['optimizer']}:{run['lr']:g} --out studies/mujoco/{name}"])
+    if not rows:
+        return None
+    steps = [c["step"] for c in load("likelihood_steps_hopper_1.json")["runs"][0]["curve"]]
+    return {"id": "likelihood_steps", "title": "Steps on the demonstration likelihood alone (no environment, "
+            "no state term): normalised return over 5 episodes (L2 distance from the start)",
+            "columns": ["start", "optimiser, learning rate", *[f"step {k}" for k in steps]],
+            "rows": rows, "commands": commands, "commit": V5_RUNS_COMMIT}
+
+
+def perturb_table() -> dict | None:
+    if not os.path.exists(os.path.join(HERE, "perturb_hopper_1.json")):
+        return None
+    data = load("perturb_hopper_1.json")
+    rows = [[f"{r['radius']:g}", str(len(r["normalised_returns"])), f"{r['mean']:.3f}", f"{r['min']:.3f}",
+             f"{r['max']:.3f}"] for r in data["rows"]]
+    cmd = (f"python studies/mujoco/perturb_policy.py --policy {data['policy']} --radii "
+           + " ".join(f"{r['radius']:g}" for r in data["rows"]) + f" --draws 5 --episodes {data['episodes']} "
+           "--out studies/mujoco/perturb_hopper_1.json")
+    return {"id": "perturb", "title": f"Random moves of the BC policy (1 demo, seed 2; {data['parameters']} "
+            f"parameters): normalised return over {data['episodes']} episodes",
+            "columns": ["L2 radius", "random directions", "mean", "min", "max"], "rows": rows,
+            "commands": [[cmd]] * len(rows), "commit": V5_RUNS_COMMIT}
 
 
 def markdown(table: dict) -> str:
@@ -138,15 +282,21 @@ def markdown(table: dict) -> str:
 
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--write", action="store_true", help="write studies/mujoco/tables.json")
+    p.add_argument("--write", action="store_true", help="write studies/mujoco/tables.json and manifest.json")
+    p.add_argument("--table", default=None, help="print only this table, without its title")
     args = p.parse_args(argv)
-    tables = [t for t in (v4_table(), v5_table(), state_term_table()) if t is not None]
+    tables = [t for t in (v4_table(), v5_table(), equal_frames_table(), state_term_table(), likelihood_table(),
+                          perturb_table())
+              if t is not None]
     for t in tables:
-        print(markdown(t), end="\n\n")
+        if args.table is None:
+            print(markdown(t), end="\n\n")
+        elif t["id"] == args.table:
+            print(markdown(t).split("\n", 2)[2])
     if args.write:
-        with open(os.path.join(HERE, "tables.json"), "w") as fh:
-            json.dump({"source": "studies/mujoco/tables.py, from the study's records", "tables": tables}, fh, indent=1)
-            fh.write("\n")
+        write_json("tables.json", {"source": "studies/mujoco/tables.py, from the study's records",
+                                   "tables": [{k: t[k] for k in ("id", "title", "columns", "rows")} for t in tables]})
+        write_json("manifest.json", manifest(tables))
     return 0
 
 
