@@ -10,7 +10,7 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-STUDIES = ["fig1_racetrack", "fig2_racetrack", "walker", "walker_reuse", "peers", "speed"]
+STUDIES = ["fig1_racetrack", "fig2_racetrack", "walker", "walker_reuse", "peers", "speed", "mujoco"]
 #: Absolute paths as build machines write them.
 ABSOLUTE = re.compile(r"(?<![\w.~-])/(work|root|home|tmp)/")
 MAX_FILES = 600
