@@ -159,9 +159,13 @@ def welch(a: list[float], b: list[float]) -> str:
     return f"{ma - mb:+.3f} [{ma - mb - t * se:+.3f}, {ma - mb + t * se:+.3f}]"
 
 
-#: The equal-frames comparison: (label, method in hopper_v5_runs.json) and the budgets.
-EQUAL_FRAMES = (("SAIL with replay, policy_lr 1e-6", "SAIL with replay, policy_lr 1e-6, 1 demo"),
-                ("GAIL (ours, survival reward, from BC)", "GAIL (ours, survival reward, from BC), 1 demo"))
+#: The equal-frames comparisons: (demonstrations, (label, method in hopper_v5_runs.json) for SAIL and GAIL).
+EQUAL_FRAMES = (
+    ("1 demo", (("SAIL with replay, policy_lr 1e-6", "SAIL with replay, policy_lr 1e-6, 1 demo"),
+                ("GAIL (ours, survival reward, from BC)", "GAIL (ours, survival reward, from BC), 1 demo"))),
+    ("4 demos", (("SAIL with replay, policy_lr 1e-6", "SAIL with replay, policy_lr 1e-6, 4 demos"),
+                 ("GAIL (ours, survival reward, from BC)", "GAIL (ours, survival reward, from BC), 4 demos"))),
+)
 BUDGETS = (307_200, 512_000, 1_024_000)
 
 
@@ -169,24 +173,26 @@ def equal_frames_table() -> dict | None:
     if not os.path.exists(os.path.join(HERE, "hopper_v5_runs.json")):
         return None
     runs = load("hopper_v5_runs.json")["runs"]
-    rows, commands, values = [], [], {}
-    for label, method in EQUAL_FRAMES:
-        mine = sorted((r for r in runs if method_of(r) == method), key=seed_of)
-        cells = []
-        for budget in BUDGETS:
-            got = {seed_of(r): at_frames(r, budget) for r in mine}
-            got = {k: v for k, v in got.items() if v is not None}
-            values[(label, budget)] = list(got.values())
-            per = " / ".join(f"{got[k]:.3f}" if k in got else "-" for k in (0, 1, 2))
-            cells.append(f"{per}: {mean_ci(list(got.values()))}" if got else "")
-        rows.append([label, *cells])
-        commands.append([r["command"] for r in mine])
-    (sail, _), (gail, _) = EQUAL_FRAMES
-    rows.append(["difference, SAIL - GAIL (Welch 95%)",
-                 *[welch(values[(sail, b)], values[(gail, b)]) for b in BUDGETS]])
-    commands.append([c for cs in commands for c in cs])
-    return {"id": "equal_frames", "title": "Hopper-v5, one demonstration, at equal frames: training evaluations "
-            "(5 episodes), seeds 0 / 1 / 2, then mean +- 95% CI over seeds",
+    rows, commands = [], []
+    for demos, pair in EQUAL_FRAMES:
+        values = {}
+        for label, method in pair:
+            mine = sorted((r for r in runs if method_of(r) == method), key=seed_of)
+            cells = []
+            for budget in BUDGETS:
+                got = {seed_of(r): at_frames(r, budget) for r in mine}
+                got = {k: v for k, v in got.items() if v is not None}
+                values[(label, budget)] = list(got.values())
+                per = " / ".join(f"{got[k]:.3f}" if k in got else "-" for k in (0, 1, 2))
+                cells.append(f"{per}: {mean_ci(list(got.values()))}" if got else "")
+            rows.append([f"{label}, {demos}", *cells])
+            commands.append([r["command"] for r in mine])
+        (sail, _), (gail, _) = pair
+        rows.append([f"difference, SAIL - GAIL, {demos} (Welch 95%)",
+                     *[welch(values[(sail, b)], values[(gail, b)]) for b in BUDGETS]])
+        commands.append([c for cs in commands[-2:] for c in cs])
+    return {"id": "equal_frames", "title": "Hopper-v5 at equal frames: training evaluations (5 episodes), seeds "
+            "0 / 1 / 2, then mean +- 95% CI over seeds",
             "columns": ["method", *[f"{b / 1e3:.0f}k frames" for b in BUDGETS]],
             "rows": rows, "commands": commands, "commit": V5_RUNS_COMMIT}
 
