@@ -58,8 +58,13 @@ def run_command(run: str) -> str:
     """The ``sail`` command line of a run directory (its Hydra overrides, without the run directory)."""
     from omegaconf import OmegaConf
 
-    overrides = OmegaConf.load(os.path.join(run, ".hydra", "overrides.yaml"))
-    return " ".join(["sail", *(str(o) for o in overrides if not str(o).startswith(("hydra.run.dir", "trainer.progress")))])
+    overrides = [str(o) for o in OmegaConf.load(os.path.join(run, ".hydra", "overrides.yaml"))
+                 if not str(o).startswith(("hydra.run.dir", "trainer.progress", "resume="))]
+    # the policy rate the run used, also where it came from a preset (presets change; the record must not)
+    rate = OmegaConf.load(os.path.join(run, ".hydra", "config.yaml")).algo.get("policy_lr")
+    if rate is not None and not any(o.startswith("algo.policy_lr=") for o in overrides):
+        overrides.append(f"algo.policy_lr={rate:g}")
+    return " ".join(["sail", *overrides])
 
 
 def load_run(run: str, bc_policy_path: str | None = None):
