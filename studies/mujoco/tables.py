@@ -26,7 +26,7 @@ if HERE not in sys.path:
 FIRST_RUNS_COMMIT = "c30c516"
 V5_RUNS_COMMIT = "88f093f"
 MACHINE = "AMD EPYC"
-T975 = {1: 12.706, 2: 4.303, 3: 3.182, 4: 2.776, 5: 2.571, 6: 2.447, 7: 2.365, 8: 2.306, 9: 2.262, 10: 2.228}
+from plot_curves import T975  # noqa: E402  (one table of t quantiles for the study's scripts)
 
 
 def load(name: str) -> dict:
