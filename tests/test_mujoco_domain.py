@@ -86,7 +86,8 @@ def test_the_preset_composes_for_every_algorithm(algo):
         assert cfg.algo.policy_lr == pytest.approx(1e-6)
 
 
-@pytest.mark.parametrize("env_id, name, obs_dim", [("Hopper-v5", "hopper", 11), ("Walker2d-v5", "walker2d", 17)])
+@pytest.mark.parametrize("env_id, name, obs_dim", [("Hopper-v5", "hopper", 11), ("Walker2d-v5", "walker2d", 17),
+                                                    ("HalfCheetah-v5", "halfcheetah", 17)])
 @pytest.mark.parametrize("n", [1, 4, 25])
 def test_shipped_demonstration_sets_load_with_their_episodes(n, env_id, name, obs_dim, tmp_path):
     from torchrl_sail.domains.mujoco import MujocoDomain

@@ -3,9 +3,10 @@
 Everything the gym domain does (:mod:`torchrl_sail.domains.gym`: the Gaussian MLP policy, BC start,
 MLP ``f_w``, the peers' networks, policy files, ``mode=eval``), plus:
 
-* shipped demonstrations: ``demos=hopper_1`` (``hopper_4``, ``hopper_25``, and ``walker2d_1``,
-  ``walker2d_4``, ``walker2d_25`` for Walker2d-v5; ``conf/demos/``) sets ``demos.path`` to that directory
-  of the package's assets (``torchrl_sail/assets/mujoco/hopper/``, ``.../walker2d/``); any other
+* shipped demonstrations: ``demos=hopper_1`` (``hopper_4``, ``hopper_25``; ``walker2d_1``,
+  ``walker2d_4``, ``walker2d_25`` for Walker2d-v5; ``halfcheetah_1``, ``halfcheetah_4``, ``halfcheetah_25``
+  for HalfCheetah-v5; ``conf/demos/``) sets ``demos.path`` to that directory of the package's assets
+  (``torchrl_sail/assets/mujoco/hopper/``, ``.../walker2d/``, ``.../halfcheetah/``); any other
   ``demos.path`` is read as the gym domain reads it;
 * observation standardisation (``domain.obs_norm``): the policy's and ``f_w``'s input is the state
   standardised by the demonstrated states' mean and std (stored in the policy file);
@@ -34,7 +35,8 @@ __all__ = ["MujocoDomain", "ASSETS", "REFERENCES", "SHIPPED_POLICIES", "normalis
 #: The package's MuJoCo assets (demonstrations, the experts' evaluations).
 ASSETS = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "assets", "mujoco")
 #: ``domain.env_id`` -> its shipped expert's evaluation (relative to :data:`ASSETS`).
-REFERENCES = {"Hopper-v5": "hopper/eval.json", "Walker2d-v5": "walker2d/eval.json"}
+REFERENCES = {"Hopper-v5": "hopper/eval.json", "Walker2d-v5": "walker2d/eval.json",
+              "HalfCheetah-v5": "halfcheetah/eval.json"}
 #: ``domain.env_id`` -> the directory of its shipped policies (``<name>_policy.pt``, and ``policies.json``: how
 #: each was trained), relative to :data:`ASSETS`; ``mode=eval`` with no ``domain.checkpoints.*`` evaluates them.
 SHIPPED_POLICIES = {"Hopper-v5": "hopper/policies"}
@@ -93,7 +95,8 @@ class MujocoDomain(GymDomain):
             raise ConfigError('domain=mujoco needs MuJoCo: pip install "torchrl-sail[mujoco]"')
         if cfg.mode == "train" and not cfg.demos.path:
             raise ConfigError("domain=mujoco needs demonstrations: demos=hopper_1 (hopper_4, hopper_25: the shipped "
-                              "Hopper-v5 sets; walker2d_1, walker2d_4, walker2d_25: Walker2d-v5's) or demos.path=DIR")
+                              "Hopper-v5 sets; walker2d_1, walker2d_4, walker2d_25: Walker2d-v5's; "
+                              "halfcheetah_1, halfcheetah_4, halfcheetah_25: HalfCheetah-v5's) or demos.path=DIR")
         super().__init__(cfg, run_dir)
         self._obs_demos = None
         self._reference = False  # not read yet
