@@ -176,10 +176,10 @@ def test_reference_returns_are_the_shipped_evaluation_or_the_given_ones():
     ref = reference_returns("Hopper-v5")
     assert ref["expert_return"] == ev["return_mean"] and ref["random_return"] == ev["random_return_mean"]
     assert reference_returns("Hopper-v5", 100.0, 0.0)["expert_return"] == 100.0
-    assert reference_returns("HalfCheetah-v5") is None
-    assert reference_returns("HalfCheetah-v5", 5000.0, 1.0)["random_return"] == 1.0
+    assert reference_returns("Ant-v5") is None
+    assert reference_returns("Ant-v5", 5000.0, 1.0)["random_return"] == 1.0
     with pytest.raises(ConfigError, match="expert_return > random_return"):
-        reference_returns("HalfCheetah-v5", 1.0, 5.0)
+        reference_returns("Ant-v5", 1.0, 5.0)
 
 
 def test_evaluations_carry_the_normalised_return_and_interval(tmp_path):
