@@ -405,3 +405,27 @@ def test_a_non_finite_option_stops_the_cli_before_any_work(tmp_path):
     assert proc.returncode == 2
     assert proc.stderr.strip().splitlines() == ["error: algo.policy_lr=inf must be a finite number"]
     assert not run_dir.exists() or not (run_dir / "demos").exists()
+
+
+@pytest.mark.parametrize("algo", ["sail", "sail_reuse", "sail_uniform"])
+def test_policy_optimizer_is_the_configured_one_at_policy_lr(algo, tmp_path):
+    from torchrl_sail.algorithms import make_algorithm
+    from torchrl_sail.domains import make_domain
+
+    def step_of(*overrides):
+        cfg = typed("domain=racetrack", f"algo={algo}", "algo.policy_lr=0.5", *overrides)
+        opt_algo = make_algorithm(cfg, make_domain(cfg, str(tmp_path)))
+        p = torch.nn.Parameter(torch.tensor([1.0, 1.0]))
+        opt = opt_algo.policy_optimizer([p])
+        p.grad = torch.tensor([4.0, 0.01])
+        opt.step()
+        return opt, (1.0 - p.detach()).tolist()
+
+    opt, moved = step_of()  # the default: RMSprop, about policy_lr per parameter whatever the gradient's size
+    assert isinstance(opt, torch.optim.RMSprop) and opt.param_groups[0]["lr"] == 0.5
+    assert moved[0] == pytest.approx(moved[1], rel=1e-3) and moved[0] > 0.5
+    opt, moved = step_of("algo.policy_optimizer=sgd")  # SGD: lr times the gradient
+    assert type(opt) is torch.optim.SGD
+    assert moved == pytest.approx([2.0, 0.005])
+    with pytest.raises(ConfigError, match="policy_optimizer"):
+        typed("domain=racetrack", f"algo={algo}", "algo.policy_optimizer=adam")

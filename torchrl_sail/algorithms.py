@@ -209,12 +209,17 @@ class _SAILBase(Algorithm):
         f, td_loss, mu, td = self._estimator(actor)
         objective = SAILLoss(actor, f, state_dist_mean=mu, state_coef=float(o.state_coef),
                                   prior_weight=float(o.prior_weight))
-        policy_opt = torch.optim.RMSprop(objective.parameters(), lr=float(o.policy_lr))
+        policy_opt = self.policy_optimizer(objective.parameters())
         trust = None if o.trust_radius is None else ParameterTrustRegion(objective.parameters(), float(o.trust_radius))
         source = self.make_source(actor, td_loss)
         step = SAILStep(td, objective, policy_opt, demos, grad_net=f, demo_batch_size=o.demo_batch_size,
                         generator=torch.Generator().manual_seed(self.seed), trust_region=trust)
         self._run_with_diagnostics(source, step, actor, f, mu, demos, results)
+
+    def policy_optimizer(self, params) -> torch.optim.Optimizer:
+        """The policy's optimiser over ``params``: ``algo.policy_optimizer`` at ``algo.policy_lr``."""
+        kind, lr = str(self.opts.policy_optimizer), float(self.opts.policy_lr)
+        return torch.optim.SGD(params, lr=lr) if kind == "sgd" else torch.optim.RMSprop(params, lr=lr)
 
     def split_half(self) -> str:
         """``"off"``, or how two half-data estimates of ``f_w`` are used (:class:`SplitHalfSAILStep`)."""
@@ -249,8 +254,8 @@ class _SAILBase(Algorithm):
         objective = SAILLoss(actor, AveragedGradNet(fs), state_dist_mean=mean, state_coef=float(o.state_coef),
                                   prior_weight=float(o.prior_weight))
         shrink = self.split_half() == "shrink"
-        policy_opt = torch.optim.RMSprop(objective.parameters(), lr=float(o.policy_lr))
-        state_opt = torch.optim.RMSprop(objective.parameters(), lr=float(o.policy_lr)) if shrink else None
+        policy_opt = self.policy_optimizer(objective.parameters())
+        state_opt = self.policy_optimizer(objective.parameters()) if shrink else None
         source = self.make_split_source(actor, losses)
         step = SplitHalfSAILStep(tds, objective, policy_opt, demos, grad_nets=fs, state_optimizer=state_opt,
                                  shrink=shrink, demo_batch_size=o.demo_batch_size,

@@ -340,7 +340,10 @@ class SailCommon(Options):
     td_compile: Optional[bool] = _opt(None, doc="neural f_w: torch.compile FlatMLPTD's step (needs a C++ compiler)")
     td_cuda_graph: Optional[bool] = _opt(None, doc="neural f_w on algo.device=cuda: replay FlatMLPTD's step as a "
                                                    "CUDA graph (CapturedStep)")
-    policy_lr: float = _opt(0.01, gt=0.0, doc="RMSprop for the policy")
+    policy_lr: float = _opt(0.01, gt=0.0, doc="the policy's learning rate (algo.policy_optimizer's)")
+    policy_optimizer: str = _opt("rmsprop", choices=("rmsprop", "sgd"),
+                                 doc="the policy's optimiser: rmsprop (the paper's; its step has about the size "
+                                     "policy_lr whatever the gradient's) | sgd (the step scales with the gradient)")
     demo_batch_size: Optional[int] = _opt(None, ge=1, doc="demonstrated pairs per policy step (null: all)")
     state_coef: float = 1.0
     prior_weight: float = _opt(0.0, ge=0.0)

@@ -17,6 +17,7 @@ algo:
   td_lr: 0.1
   td_lr_decay: 0.995
   policy_lr: 0.01
+  policy_optimizer: rmsprop  # rmsprop (the paper) | sgd
   demo_batch_size: null
   state_coef: 1.0
   prior_weight: 0.0
