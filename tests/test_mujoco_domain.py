@@ -132,23 +132,25 @@ def test_training_needs_demonstrations_and_eval_needs_a_policy(tmp_path):
 
     with pytest.raises(ConfigError, match="demos=hopper_1"):
         MujocoDomain(typed("domain=mujoco", "algo=sail"), str(tmp_path))
-    domain = MujocoDomain(typed("domain=mujoco", "domain.env_id=Walker2d-v5", "algo=sail", "mode=eval"), str(tmp_path))
-    with pytest.raises(ConfigError, match="domain.checkpoints.sail"):  # nothing shipped for Walker2d-v5
+    domain = MujocoDomain(typed("domain=mujoco", "domain.env_id=HalfCheetah-v5", "algo=sail", "mode=eval"),
+                          str(tmp_path))
+    with pytest.raises(ConfigError, match="domain.checkpoints.sail"):  # nothing shipped for HalfCheetah-v5
         domain.evaluate_checkpoints()
 
 
-def test_eval_without_checkpoints_evaluates_the_shipped_policies_as_recorded(tmp_path):
-    """`sail domain=mujoco domain.env_id=Hopper-v5 mode=eval`: the policies shipped for the env, each giving the
+@pytest.mark.parametrize("env_id, name", [("Hopper-v5", "hopper"), ("Walker2d-v5", "walker2d")])
+def test_eval_without_checkpoints_evaluates_the_shipped_policies_as_recorded(env_id, name, tmp_path):
+    """`sail domain=mujoco domain.env_id=<env> mode=eval`: the policies shipped for the env, each giving the
     evaluation its policies.json records (same episodes, same seed)."""
     from torchrl_sail.domains.mujoco import shipped_policies
 
-    shipped = shipped_policies("Hopper-v5")
-    assert "bc" in shipped and all(os.path.isfile(p) for p in shipped.values())
-    with open(os.path.join(ASSETS, "hopper", "policies", "policies.json")) as fh:
+    shipped = shipped_policies(env_id)
+    assert {"bc", "gail", "sail_reuse"} <= set(shipped) and all(os.path.isfile(p) for p in shipped.values())
+    with open(os.path.join(ASSETS, name, "policies", "policies.json")) as fh:
         recorded = json.load(fh)
     assert set(recorded) == set(shipped)
     episodes = recorded["bc"]["evaluation"]["episodes"]
-    res = run_experiment(compose_config(["domain=mujoco", "domain.env_id=Hopper-v5", "algo=sail", "mode=eval",
+    res = run_experiment(compose_config(["domain=mujoco", f"domain.env_id={env_id}", "algo=sail", "mode=eval",
                                          f"eval.episodes={episodes}", *QUIET]), str(tmp_path))
     assert set(res["policies"]) == set(shipped)
     got, want = res["policies"]["bc"], recorded["bc"]["evaluation"]

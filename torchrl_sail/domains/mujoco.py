@@ -39,7 +39,7 @@ REFERENCES = {"Hopper-v5": "hopper/eval.json", "Walker2d-v5": "walker2d/eval.jso
               "HalfCheetah-v5": "halfcheetah/eval.json"}
 #: ``domain.env_id`` -> the directory of its shipped policies (``<name>_policy.pt``, and ``policies.json``: how
 #: each was trained), relative to :data:`ASSETS`; ``mode=eval`` with no ``domain.checkpoints.*`` evaluates them.
-SHIPPED_POLICIES = {"Hopper-v5": "hopper/policies"}
+SHIPPED_POLICIES = {"Hopper-v5": "hopper/policies", "Walker2d-v5": "walker2d/policies"}
 
 
 def shipped_policies(env_id: str) -> dict[str, str]:
