@@ -4,7 +4,9 @@
     python studies/mujoco/tables.py --write    # also write studies/mujoco/tables.json
 
 Each table is built from ``first_runs.json`` (Hopper-v4, one demonstration), ``hopper_v5_runs.json``
-(Hopper-v5) and ``state_term.json`` (``diagnose_state_term.py``'s measurements). Mean +- 95% CI over
+(Hopper-v5), ``walker2d_v5_runs.json``, ``halfcheetah_v5_runs.json`` and the measurement records
+(``state_term.json``: ``diagnose_state_term.py``'s; ``likelihood_steps_*.json``, ``perturb_*.json``). A run
+recorded with a ``commit`` ran from that commit's code instead of its table's. Mean +- 95% CI over
 seeds is Student's t; with three seeds the interquartile mean as ``rliable`` computes it
 (``scipy.stats.trim_mean(scores, 0.25)``) cuts no score and equals the mean, so it is not a column of
 its own. It is a study script, not part of the package.
@@ -25,6 +27,9 @@ if HERE not in sys.path:
 #: ``hopper_v5_runs.json``'s and the measurements' from a copy of this one.
 FIRST_RUNS_COMMIT = "c30c516"
 V5_RUNS_COMMIT = "88f093f"
+#: Walker2d-v5's and HalfCheetah-v5's runs: from a copy of this commit.
+OTHER_ENVS_COMMIT = "645c0eb"
+TITLE = "MuJoCo: SAIL against GAIL and BC from one and four demonstrations"
 MACHINE = "AMD EPYC"
 from plot_curves import T975  # noqa: E402  (one table of t quantiles for the study's scripts)
 
@@ -69,18 +74,31 @@ def best_of(run: dict) -> str:
     return f"{value:.3f} ({frames / 1e3:.0f}k)"
 
 
+#: method -> the commit its runs came from, where a record's row says: filled by each :func:`per_seed_rows` call
+#: and read by :func:`row_commits` right after it.
+ROW_COMMITS: dict[str, str] = {}
+
+
+def row_commits(rows: list[list[str]], default: str) -> list[str]:
+    """Each row's commit: its runs' own where the record gives one, else the table's."""
+    return [ROW_COMMITS.get(row[0], default) for row in rows]
+
+
 def per_seed_rows(runs: list[dict], pick, best: bool = False) -> tuple[list[list[str]], list[list[str]]]:
     """One row per method: frames, seed 0 / 1 / 2 (normalised return [95% CI over episodes]), mean +- CI
     (and, with ``best``, each seed's best training evaluation); and each row's commands (its runs')."""
     groups: dict[str, dict[int, dict]] = {}
     bests: dict[str, dict[int, str]] = {}
     commands: dict[str, list[str]] = {}
+    ROW_COMMITS.clear()  # read by row_commits right after this call
     for run in runs:
         got = pick(run)
         if got is not None:
             groups.setdefault(method_of(run), {})[seed_of(run)] = got
             bests.setdefault(method_of(run), {})[seed_of(run)] = best_of(run)
             commands.setdefault(method_of(run), []).append(run["command"])
+            if "commit" in run:  # a run from later code than its record's other runs says so
+                ROW_COMMITS[method_of(run)] = run["commit"]
     rows = []
     for name, by_seed in groups.items():
         frames = sorted({e["frames"] for e in by_seed.values()})
@@ -116,13 +134,57 @@ def v4_table() -> dict:
     rows, commands = per_seed_rows(runs, at_300k)
     return {"id": "hopper_v4_1demo_300k", "title": "Hopper-v4, one demonstration, at about 300k frames",
             "columns": ["method", "frames", "seed 0", "seed 1", "seed 2", "mean +- 95% CI over seeds"], "rows": rows,
-            "commands": commands, "commit": FIRST_RUNS_COMMIT}
+            "commands": commands, "commit": FIRST_RUNS_COMMIT, "row_commits": row_commits(rows, FIRST_RUNS_COMMIT)}
 
 
-def v5_table() -> dict | None:
-    if not os.path.exists(os.path.join(HERE, "hopper_v5_runs.json")):
+#: The Hopper-v4 differences at about 300k frames: (label, method a, method b) of ``first_runs.json``.
+V4_DIFFERENCES = (
+    ("SAIL with replay (policy_lr 1e-6, from BC) - GAIL (imitation, from scratch)",
+     "SAIL with replay, policy_lr 1e-6, 1 demo", "GAIL (imitation 1.0.1, its tuned Hopper settings, from scratch), 1 demo"),
+    ("SAIL with replay (policy_lr 1e-6, from BC) - GAIL (ours, from BC)",
+     "SAIL with replay, policy_lr 1e-6, 1 demo", "GAIL (ours, survival reward, from BC), 1 demo"),
+    ("GAIL (ours, from scratch) - GAIL (imitation, from scratch)",
+     "GAIL (ours, survival reward, from scratch), 1 demo", "GAIL (imitation 1.0.1, its tuned Hopper settings, from scratch), 1 demo"),
+    ("GAIL (ours, from BC) - GAIL (imitation, from scratch)",
+     "GAIL (ours, survival reward, from BC), 1 demo", "GAIL (imitation 1.0.1, its tuned Hopper settings, from scratch), 1 demo"),
+)
+
+
+def v4_difference_table() -> dict:
+    runs = load("first_runs.json")["runs"]
+
+    def at_300k(run) -> float | None:
+        if "snapshots" in run:
+            return snapshot_near(run, 307_200)["normalised_return"]
+        f = run.get("final_at_150_iterations") or run.get("final")
+        return f["normalised_return"] if f is not None and f.get("frames") == 307_200 else None
+
+    rows, commands, commits = [], [], []
+    for label, a, b in V4_DIFFERENCES:
+        xa = [v for v in (at_300k(r) for r in runs if method_of(r) == a) if v is not None]
+        xb = [v for v in (at_300k(r) for r in runs if method_of(r) == b) if v is not None]
+        if len(xa) < 2 or len(xb) < 2:
+            continue
+        rows.append([label, f"{len(xa)} / {len(xb)}", welch(xa, xb)])
+        commands.append([r["command"] for r in runs if method_of(r) in (a, b)])
+        commits.append(next((r["commit"] for r in runs if method_of(r) == a and "commit" in r), FIRST_RUNS_COMMIT))
+    return {"id": "hopper_v4_differences", "title": "Hopper-v4, one demonstration, about 300k frames: differences of "
+            "the final policies' normalised return (Welch 95% interval over seeds)",
+            "columns": ["difference", "seeds", "mean difference [95% CI]"], "rows": rows, "commands": commands,
+            "commit": FIRST_RUNS_COMMIT, "row_commits": commits}
+
+
+def is_bc_tuning(run: dict) -> bool:
+    """A run of the BC regularisation sweep (its own table)."""
+    return run["method"].startswith("BC (ours, weight decay") or run["method"].startswith("BC (ours, hold-out")
+
+
+def final_table(record: str, table_id: str, title: str, commit: str, keep=lambda run: True,
+                best: bool = True) -> dict | None:
+    """Final policies of a record's runs, one row per method (seeds 0 / 1 / 2)."""
+    if not os.path.exists(os.path.join(HERE, record)):
         return None
-    runs = load("hopper_v5_runs.json")["runs"]
+    runs = [r for r in load(record)["runs"] if keep(r)]
 
     def final(run):
         f = run.get("final")
@@ -130,11 +192,60 @@ def v5_table() -> dict | None:
             return None
         return {**f, "frames": 0 if run["method"].startswith("BC") else f["frames"]}
 
-    rows, commands = per_seed_rows(runs, final, best=True)
-    return {"id": "hopper_v5", "title": "Hopper-v5, final policies",
-            "columns": ["method", "frames", "seed 0", "seed 1", "seed 2", "mean +- 95% CI over seeds",
-                        "best training evaluation, seeds 0 / 1 / 2 (at frames)"],
-            "rows": rows, "commands": commands, "commit": V5_RUNS_COMMIT}
+    rows, commands = per_seed_rows(runs, final, best=best)
+    columns = ["method", "frames", "seed 0", "seed 1", "seed 2", "mean +- 95% CI over seeds"]
+    if best:
+        columns.append("best training evaluation, seeds 0 / 1 / 2 (at frames)")
+    return {"id": table_id, "title": title, "columns": columns, "rows": rows, "commands": commands,
+            "commit": commit, "row_commits": row_commits(rows, commit)}
+
+
+def v5_table() -> dict | None:
+    return final_table("hopper_v5_runs.json", "hopper_v5", "Hopper-v5, final policies", V5_RUNS_COMMIT,
+                       keep=lambda run: not is_bc_tuning(run))
+
+
+def bc_tuning_table() -> dict | None:
+    return final_table("hopper_v5_runs.json", "hopper_v5_bc_tuning",
+                       "Hopper-v5, one demonstration: BC's regularisation (final policies)", V5_RUNS_COMMIT,
+                       keep=lambda run: is_bc_tuning(run) or run["method"] == "BC (ours), 1 demo, seed %d" % seed_of(run),
+                       best=False)
+
+
+def walker2d_table() -> dict | None:
+    return final_table("walker2d_v5_runs.json", "walker2d_v5", "Walker2d-v5, final policies", OTHER_ENVS_COMMIT)
+
+
+#: Walker2d-v5's differences of final policies: (label, method a, method b) of ``walker2d_v5_runs.json``.
+WALKER2D_DIFFERENCES = (
+    ("SAIL with replay - GAIL (ours), both from BC", "SAIL with replay, policy_lr 1e-6, 1 demo",
+     "GAIL (ours, survival reward, from BC), 1 demo"),
+    ("SAIL with replay - its BC start", "SAIL with replay, policy_lr 1e-6, 1 demo", "BC (ours), 1 demo"),
+    ("GAIL (ours) - its BC start", "GAIL (ours, survival reward, from BC), 1 demo", "BC (ours), 1 demo"),
+)
+
+
+def walker2d_difference_table() -> dict | None:
+    if not os.path.exists(os.path.join(HERE, "walker2d_v5_runs.json")):
+        return None
+    runs = load("walker2d_v5_runs.json")["runs"]
+    rows, commands = [], []
+    for label, a, b in WALKER2D_DIFFERENCES:
+        xa = [r["final"]["normalised_return"] for r in runs if method_of(r) == a and r.get("final")]
+        xb = [r["final"]["normalised_return"] for r in runs if method_of(r) == b and r.get("final")]
+        if len(xa) < 2 or len(xb) < 2:
+            continue
+        rows.append([label, f"{len(xa)} / {len(xb)}", welch(xa, xb)])
+        commands.append([r["command"] for r in runs if method_of(r) in (a, b)])
+    return {"id": "walker2d_v5_differences", "title": "Walker2d-v5, one demonstration, 307k frames: differences of "
+            "the final policies' normalised return (Welch 95% interval over seeds)",
+            "columns": ["difference", "seeds", "mean difference [95% CI]"], "rows": rows, "commands": commands,
+            "commit": OTHER_ENVS_COMMIT}
+
+
+def halfcheetah_table() -> dict | None:
+    return final_table("halfcheetah_v5_runs.json", "halfcheetah_v5", "HalfCheetah-v5, final policies",
+                       OTHER_ENVS_COMMIT)
 
 
 def at_frames(run: dict, frames: int) -> float | None:
@@ -230,11 +341,12 @@ def write_json(name: str, obj) -> None:
 
 def manifest(tables: list[dict]) -> dict:
     """The study's manifest: every table row with its commands, the commit its code came from and the machine."""
-    rows = [{"table": t["id"], "row": str(i + 1), "command": cmds, "commit": t["commit"], "machine": MACHINE}
+    rows = [{"table": t["id"], "row": str(i + 1), "command": cmds,
+             "commit": (t.get("row_commits") or [t["commit"]] * len(t["commands"]))[i], "machine": MACHINE}
             for t in tables for i, cmds in enumerate(t["commands"])]
     files = sorted(str(os.path.relpath(os.path.join(dp, f), HERE)) for dp, _, fs in os.walk(HERE) for f in fs
                    if not f.endswith((".py", ".pyc")) and f != "manifest.json" and "__pycache__" not in dp)
-    return {"study": "mujoco", "title": "MuJoCo Hopper: SAIL against GAIL and BC from one and four demonstrations",
+    return {"study": "mujoco", "title": TITLE,
             "driver": "python studies/mujoco/tables.py --write",
             "machine_note": "'machine' is lscpu's model name (2 cores); MuJoCo episodes at one evaluation seed "
                             "repeat exactly only on the same CPU model",
@@ -291,8 +403,8 @@ def main(argv=None) -> int:
     p.add_argument("--write", action="store_true", help="write studies/mujoco/tables.json and manifest.json")
     p.add_argument("--table", default=None, help="print only this table, without its title")
     args = p.parse_args(argv)
-    tables = [t for t in (v4_table(), v5_table(), equal_frames_table(), state_term_table(), likelihood_table(),
-                          perturb_table())
+    tables = [t for t in (v4_table(), v4_difference_table(), v5_table(), bc_tuning_table(), equal_frames_table(),
+                          walker2d_table(), walker2d_difference_table(), halfcheetah_table(), state_term_table(), likelihood_table(), perturb_table())
               if t is not None]
     for t in tables:
         if args.table is None:
