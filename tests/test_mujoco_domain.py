@@ -138,8 +138,11 @@ def test_training_needs_demonstrations_and_eval_needs_a_policy(tmp_path):
         domain.evaluate_checkpoints()
 
 
-@pytest.mark.parametrize("env_id, name", [("Hopper-v5", "hopper"), ("Walker2d-v5", "walker2d")])
-def test_eval_without_checkpoints_evaluates_the_shipped_policies_as_recorded(env_id, name, tmp_path):
+# bc_rel: how closely BC's return repeats its record. Hopper's BC falls within about 100 steps and repeats to
+# round-off; Walker2d's walks for hundreds of steps, long enough for the round-off of another thread count or
+# CPU to move the return by about 1e-4 of it, so it is held to the normalised tolerance below like the others.
+@pytest.mark.parametrize("env_id, name, bc_rel", [("Hopper-v5", "hopper", 1e-6), ("Walker2d-v5", "walker2d", None)])
+def test_eval_without_checkpoints_evaluates_the_shipped_policies_as_recorded(env_id, name, bc_rel, tmp_path):
     """`sail domain=mujoco domain.env_id=<env> mode=eval`: the policies shipped for the env, each giving the
     evaluation its policies.json records (same episodes, same seed)."""
     from torchrl_sail.domains.mujoco import shipped_policies
@@ -154,8 +157,9 @@ def test_eval_without_checkpoints_evaluates_the_shipped_policies_as_recorded(env
                                          f"eval.episodes={episodes}", *QUIET]), str(tmp_path))
     assert set(res["policies"]) == set(shipped)
     got, want = res["policies"]["bc"], recorded["bc"]["evaluation"]
-    assert got["return_mean"] == pytest.approx(want["return_mean"], rel=1e-6)
-    assert got["normalised_return"] == pytest.approx(want["normalised_return"], rel=1e-6)
+    if bc_rel is not None:
+        assert got["return_mean"] == pytest.approx(want["return_mean"], rel=bc_rel)
+        assert got["normalised_return"] == pytest.approx(want["normalised_return"], rel=bc_rel)
     # every other shipped policy: its recorded evaluation, to the precision a 1000-step MuJoCo rollout keeps
     # across CPUs (a hopping policy's episodes run ten times longer than BC's)
     for name, entry in recorded.items():
