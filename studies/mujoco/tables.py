@@ -150,28 +150,31 @@ V4_DIFFERENCES = (
 )
 
 
-def v4_difference_table() -> dict:
-    runs = load("first_runs.json")["runs"]
+def difference_table(runs: list[dict], pairs, value, table_id: str, title: str, commit: str) -> dict:
+    """Welch differences ``a - b`` of each ``(label, method a, method b)`` in ``pairs``, ``value(run)`` per seed."""
+    rows, commands, commits = [], [], []
+    for label, a, b in pairs:
+        xa = [v for v in (value(r) for r in runs if method_of(r) == a) if v is not None]
+        xb = [v for v in (value(r) for r in runs if method_of(r) == b) if v is not None]
+        if len(xa) < 2 or len(xb) < 2:
+            continue
+        rows.append([label, f"{len(xa)} / {len(xb)}", welch(xa, xb)])
+        commands.append([r["command"] for r in runs if method_of(r) in (a, b)])
+        commits.append(next((r["commit"] for r in runs if method_of(r) == a and "commit" in r), commit))
+    return {"id": table_id, "title": title, "columns": ["difference", "seeds", "mean difference [95% CI]"],
+            "rows": rows, "commands": commands, "commit": commit, "row_commits": commits}
 
+
+def v4_difference_table() -> dict:
     def at_300k(run) -> float | None:
         if "snapshots" in run:
             return snapshot_near(run, 307_200)["normalised_return"]
         f = run.get("final_at_150_iterations") or run.get("final")
         return f["normalised_return"] if f is not None and f.get("frames") == 307_200 else None
 
-    rows, commands, commits = [], [], []
-    for label, a, b in V4_DIFFERENCES:
-        xa = [v for v in (at_300k(r) for r in runs if method_of(r) == a) if v is not None]
-        xb = [v for v in (at_300k(r) for r in runs if method_of(r) == b) if v is not None]
-        if len(xa) < 2 or len(xb) < 2:
-            continue
-        rows.append([label, f"{len(xa)} / {len(xb)}", welch(xa, xb)])
-        commands.append([r["command"] for r in runs if method_of(r) in (a, b)])
-        commits.append(next((r["commit"] for r in runs if method_of(r) == a and "commit" in r), FIRST_RUNS_COMMIT))
-    return {"id": "hopper_v4_differences", "title": "Hopper-v4, one demonstration, about 300k frames: differences of "
-            "the final policies' normalised return (Welch 95% interval over seeds)",
-            "columns": ["difference", "seeds", "mean difference [95% CI]"], "rows": rows, "commands": commands,
-            "commit": FIRST_RUNS_COMMIT, "row_commits": commits}
+    return difference_table(load("first_runs.json")["runs"], V4_DIFFERENCES, at_300k, "hopper_v4_differences",
+                            "Hopper-v4, one demonstration, about 300k frames: differences of the final policies' "
+                            "normalised return (Welch 95% interval over seeds)", FIRST_RUNS_COMMIT)
 
 
 def is_bc_tuning(run: dict) -> bool:
@@ -228,19 +231,10 @@ WALKER2D_DIFFERENCES = (
 def walker2d_difference_table() -> dict | None:
     if not os.path.exists(os.path.join(HERE, "walker2d_v5_runs.json")):
         return None
-    runs = load("walker2d_v5_runs.json")["runs"]
-    rows, commands = [], []
-    for label, a, b in WALKER2D_DIFFERENCES:
-        xa = [r["final"]["normalised_return"] for r in runs if method_of(r) == a and r.get("final")]
-        xb = [r["final"]["normalised_return"] for r in runs if method_of(r) == b and r.get("final")]
-        if len(xa) < 2 or len(xb) < 2:
-            continue
-        rows.append([label, f"{len(xa)} / {len(xb)}", welch(xa, xb)])
-        commands.append([r["command"] for r in runs if method_of(r) in (a, b)])
-    return {"id": "walker2d_v5_differences", "title": "Walker2d-v5, one demonstration, 307k frames: differences of "
-            "the final policies' normalised return (Welch 95% interval over seeds)",
-            "columns": ["difference", "seeds", "mean difference [95% CI]"], "rows": rows, "commands": commands,
-            "commit": OTHER_ENVS_COMMIT}
+    return difference_table(load("walker2d_v5_runs.json")["runs"], WALKER2D_DIFFERENCES,
+                            lambda run: (run.get("final") or {}).get("normalised_return"), "walker2d_v5_differences",
+                            "Walker2d-v5, one demonstration, 307k frames: differences of the final policies' "
+                            "normalised return (Welch 95% interval over seeds)", OTHER_ENVS_COMMIT)
 
 
 def halfcheetah_table() -> dict | None:
