@@ -41,6 +41,8 @@ class Algorithm:
     """Runs one algorithm on a domain in ``mode=train``; :meth:`run` returns the results dict."""
 
     name: ClassVar[str] = ""
+    #: whether training evaluates the policy as it goes (``trainer.eval_interval``; what ``trainer.select_by`` needs)
+    has_training_evaluations: ClassVar[bool] = False
 
     def __init__(self, cfg: AppConfig, domain: Domain, logger=None) -> None:
         self.cfg, self.domain, self.logger = cfg, domain, logger
@@ -57,6 +59,7 @@ class Algorithm:
 
         t_start = time.perf_counter()
         d = self.domain
+        self.check_selection()
         results: dict = {"algo": self.name, "policies": {}}
         try:
             demos = d.demonstrations()
@@ -108,16 +111,19 @@ class Algorithm:
         """Run ``trainer`` (a SAILTrainer or RoundTrainer) with the configured hooks, call ``shutdown``
         (the collector's), then evaluate ``actor`` as ``results["policies"][name]``. With ``resume`` it
         continues from ``<run dir>/checkpoint.pt``."""
-        from .trainer import CheckpointHook, EvaluationHook, LoggingHook, ProgressHook
+        from .trainer import CheckpointHook, EvaluationHook, LoggingHook, PolicySelectionHook, ProgressHook
         from .trainer.interrupt import TrainingInterrupted
         from .updaters import TDDivergenceError
 
         tr, d = self.cfg.trainer, self.domain
         path = os.path.join(d.run_dir, "checkpoint.pt")
-        eval_hook = None
+        eval_hook = selection = None
         if int(tr.eval_interval) > 0:
             eval_hook = EvaluationHook(d.training_eval(actor, name=name), interval=int(tr.eval_interval))
             trainer.hooks.append(eval_hook)
+        if tr.select_by is not None:  # checked by check_selection before any training
+            selection = PolicySelectionHook(eval_hook, actor, key=str(tr.select_by))
+            trainer.hooks.append(selection)
         log_interval = int(tr.log_interval)
         if self.logger is not None:
             trainer.hooks.append(LoggingHook(self.logger, interval=log_interval))
@@ -144,6 +150,8 @@ class Algorithm:
             actor.to("cpu")  # the domains evaluate and save on the CPU, where the environments step
             d.after_training(actor, trainer, name=name)
             results["policies"][name] = d.evaluate(actor)
+            if selection is not None:
+                self._keep_selected(selection, results, name)
         except TrainingInterrupted as err:  # a signal: the iterations done so far, for the partial results
             err.iteration = trainer.state.iteration
             if interval > 0:
@@ -154,6 +162,36 @@ class Algorithm:
             results["timings"] = dict(trainer.timings, eval=0.0 if eval_hook is None else eval_hook.seconds,
                                       iterations=trainer.state.iteration, frames=trainer.state.frames,
                                       episodes=trainer.state.episodes)
+
+    def _keep_selected(self, selection, results: dict, name: str) -> None:
+        """Save and evaluate the policy ``selection`` kept as ``<name>_selected``; its evaluation is in
+        ``results["selection"]``."""
+        sel, policy = selection.selected, selection.selected_policy()
+        if policy is None:  # no evaluation ran (a run resumed at its last iteration with no history)
+            log.warning("trainer.select_by=%s: no training evaluation to select from", selection.key)
+            return
+        self.domain.save_policy(policy, name=f"{name}_selected", selected_by=selection.key, **sel)
+        results["policies"][f"{name}_selected"] = self.domain.evaluate(policy)
+        results["selection"] = {"by": selection.key, "policy": f"{name}_selected", **sel}
+        log.info("selected by %s: the policy of iteration %d (%d frames), %s %.4g", selection.key,
+                 sel["iteration"], sel["frames"], selection.key, sel[selection.key])
+
+    def check_selection(self) -> None:
+        """``trainer.select_by`` needs training evaluations that report it: a ConfigError otherwise, before any
+        training."""
+        tr, d = self.cfg.trainer, self.domain
+        if tr.select_by is None:
+            return
+        if not self.has_training_evaluations:
+            raise ConfigError(f"trainer.select_by={tr.select_by}: algo={self.name} has no training evaluations to "
+                              "select a policy from")
+        if tr.select_by not in d.selection_metrics:
+            have = ", ".join(d.selection_metrics) or "none"
+            raise ConfigError(f"trainer.select_by={tr.select_by}: domain={d.name}'s training evaluation does not "
+                              f"report it (it reports, without the reward: {have})")
+        if tr.eval_interval is None or not int(tr.eval_interval) > 0:
+            raise ConfigError(f"trainer.select_by={tr.select_by} selects among the training evaluations: it needs "
+                              f"trainer.eval_interval > 0, not {tr.eval_interval}")
 
     def _log_final(self, results: dict) -> None:
         if self.logger is None:
@@ -175,6 +213,8 @@ class BC(Algorithm):
 
 class _SAILBase(Algorithm):
     """SAIL from the supervised start: losses, TD updater, policy step, hooks, checkpoint, results."""
+
+    has_training_evaluations = True
 
     def __init__(self, cfg: AppConfig, domain: Domain, logger=None) -> None:
         super().__init__(cfg, domain, logger)
@@ -484,6 +524,7 @@ class GAIL(Algorithm):
     """
 
     name = "gail"
+    has_training_evaluations = True
 
     def train(self, demos, supervised, results: dict) -> None:
         from .baselines import GAILUpdater
@@ -519,6 +560,7 @@ class SQIL(Algorithm):
     """
 
     name = "sqil"
+    has_training_evaluations = True
 
     def train(self, demos, supervised, results: dict) -> None:
         from .baselines import SQILUpdater

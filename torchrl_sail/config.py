@@ -145,6 +145,10 @@ class TrainerOptions(Options):
     eval_interval: Optional[int] = _opt(None, ge=0, doc="iterations between evaluations (0: none)")
     log_interval: Optional[int] = _opt(None, ge=1, doc="iterations between logged training metrics")
     checkpoint_interval: Optional[int] = _opt(None, ge=0, doc="iterations between checkpoints (0: none)")
+    select_by: Optional[str] = _opt(None, choices=("state_distance", "demo_coverage", "demo_fidelity"),
+                                    doc="also keep the policy of the training evaluation with the lowest of this "
+                                        "reward-free number (gym and mujoco domains), saved and evaluated as "
+                                        "<algo>_selected (null: none)")
     progress: bool = _opt(True, doc="progress bars")
     diagnose_interval: int = _opt(0, ge=0, doc="SAIL on a tabular domain: iterations between exact measurements of "
                                                "the state term and f_w against the restart chain's gradient "

@@ -4,8 +4,10 @@ from .episode_buffer import EpisodeAssembler, EpisodeReplayBuffer
 from .episodes import RestartLinker, episode_starts, link_episode_restarts
 from .offpolicy import OffPolicyWeights, emphatic_trace
 from .segment_replay import SegmentReplayBuffer
+from .state_distance import DemoStateDistance
 
 __all__ = [
+    "DemoStateDistance",
     "DemonstrationError",
     "EpisodeAssembler",
     "EpisodeReplayBuffer",

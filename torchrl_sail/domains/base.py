@@ -44,12 +44,15 @@ class Domain:
             otherwise a network (:class:`~torchrl_sail.updaters.MinibatchTD`).
         baseline_key: ``results["policies"]`` key of the supervised (BC) policy.
         figure: file name of the figure :meth:`plot` draws (None: none).
+        selection_metrics: the reward-free numbers :meth:`training_eval` reports that a run can keep its
+            policy by (``trainer.select_by``; lower is better). None on a domain whose evaluation has none.
     """
 
     name: ClassVar[str] = ""
     tabular: ClassVar[bool] = False
     baseline_key: ClassVar[str] = "supervised"
     figure: ClassVar[str | None] = None
+    selection_metrics: ClassVar[tuple[str, ...]] = ()
 
     def __init__(self, cfg: AppConfig, run_dir: str) -> None:
         self.cfg, self.run_dir = cfg, run_dir

@@ -21,14 +21,14 @@ from torchrl.data import Categorical
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from ..config import ConfigError
-from ..data import DemonstrationError, load_demonstrations
+from ..data import DemonstrationError, DemoStateDistance, load_demonstrations
 from ..envs import make_gym_env
 from ..utils.io import atomic_torch_save, atomic_write_bytes, load_format_file
 from .base import Domain
 
 log = logging.getLogger(__name__)
 
-__all__ = ["GymDomain", "GymPolicyError", "evaluate_return", "load_gym_policy", "save_gym_policy", "plot_curve"]
+__all__ = ["GymDomain", "GymPolicyError", "deterministic_episodes", "evaluate_return", "return_statistics", "load_gym_policy", "save_gym_policy", "plot_curve"]
 
 POLICY_FORMAT = "torchrl_sail.gym_policy/1"
 #: Student's t 97.5% quantiles by degrees of freedom (the normal's 1.96 beyond the table).
@@ -41,18 +41,29 @@ TRAIN_EVAL_EPISODES = 5
 
 
 @torch.no_grad()
+def deterministic_episodes(env, actor, episodes: int, seed: int) -> list:
+    """``episodes`` rollouts of the deterministic policy (one TensorDict each); ``env`` is a one-env batch and
+    episode ``k`` is seeded ``seed + k``."""
+    rolls = []
+    for k in range(episodes):
+        env.set_seed(seed + k)
+        with set_exploration_type(ExplorationType.DETERMINISTIC):
+            rolls.append(env.rollout(100_000, actor))
+    return rolls
+
+
 def evaluate_return(env, actor, episodes: int, seed: int) -> dict:
     """Mean undiscounted return of the deterministic policy over ``episodes`` episodes.
 
     ``env`` is a one-env batch; episode ``k`` is seeded ``seed + k``.
     ``return_ci95`` is the 95% confidence interval of the mean (Student's t over the episodes).
     """
-    returns = []
-    for k in range(episodes):
-        env.set_seed(seed + k)
-        with set_exploration_type(ExplorationType.DETERMINISTIC):
-            roll = env.rollout(100_000, actor)
-        returns.append(float(roll.get(("next", "reward")).sum()))
+    return return_statistics(deterministic_episodes(env, actor, episodes, seed))
+
+
+def return_statistics(rolls: list) -> dict:
+    """The mean undiscounted return of rollouts, its spread and its 95% interval (Student's t over them)."""
+    returns = [float(roll.get(("next", "reward")).sum()) for roll in rolls]
     t = torch.tensor(returns, dtype=torch.float64)
     mean, n = float(t.mean()), len(returns)
     half = float("nan")
@@ -177,6 +188,7 @@ class GymDomain(Domain):
     figure = "curve.png"
     #: ``domain.checkpoints`` entries, in the order ``mode=eval`` evaluates them.
     policy_names = ("bc", "sail", "sail_reuse", "gail", "sqil")
+    selection_metrics = ("state_distance", "demo_coverage", "demo_fidelity")
 
     def __init__(self, cfg, run_dir: str) -> None:
         super().__init__(cfg, run_dir)
@@ -191,6 +203,7 @@ class GymDomain(Domain):
         except gymnasium.error.Error as err:
             raise ConfigError(f"domain.env_id={self.env_id!r} is not a registered gymnasium env: {err}") from None
         self._eval_env = None
+        self._state_distance = None  # read with the demonstrations
 
     @property
     def eval_env(self):
@@ -218,6 +231,8 @@ class GymDomain(Domain):
             demos.set(("next", "observation"), demos.get(("next", "observation")).float())
         if demos.get("action").is_floating_point():
             demos.set("action", demos.get("action").float())
+        obs = demos.get("observation")  # the training evaluation measures how far the policy's states are from these
+        self._state_distance = DemoStateDistance(obs.reshape(-1, obs.shape[-1]))
         return demos
 
     def describe(self, demos) -> dict:
@@ -293,11 +308,20 @@ class GymDomain(Domain):
                                   **devices)
 
     def training_eval(self, actor, *, name: str = "sail"):
+        """The mean return of a few deterministic episodes and, with the demonstrations read, how far their
+        states are from the demonstrated ones, averaged over the episodes
+        (:meth:`~torchrl_sail.data.DemoStateDistance.over_episodes`: reward-free, what
+        ``trainer.select_by=state_distance`` selects by)."""
         n = min(int(self.cfg.eval.episodes), TRAIN_EVAL_EPISODES)
+        measure = self._state_distance
 
         def fn(iteration: int) -> dict:
-            return {"return_mean": evaluate_return(self.eval_env, actor, n, self.seed + 10_000)["return_mean"],
-                    "episodes_evaluated": n}
+            rolls = deterministic_episodes(self.eval_env, actor, n, self.seed + 10_000)
+            out = {"return_mean": return_statistics(rolls)["return_mean"], "episodes_evaluated": n}
+            if measure is not None:  # each episode on its own, then the mean: an early end counts in full
+                out.update(measure.over_episodes(
+                    [roll.get("observation").reshape(-1, roll.get("observation").shape[-1]).float() for roll in rolls]))
+            return out
 
         return fn
 

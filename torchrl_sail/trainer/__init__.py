@@ -7,11 +7,11 @@
   by their agreement;
 * :mod:`~torchrl_sail.trainer.loop`: :class:`SAILTrainer`, source -> step -> hooks;
 * :mod:`~torchrl_sail.trainer.rounds`: :class:`RoundTrainer`, collector -> updater -> hooks (GAIL, SQIL);
-* :mod:`~torchrl_sail.trainer.hooks`: evaluation, logging, progress, checkpoints;
+* :mod:`~torchrl_sail.trainer.hooks`: evaluation, policy selection, logging, progress, checkpoints;
 * :mod:`~torchrl_sail.trainer.collector`: :class:`ResumableCollector`.
 """
 from .collector import ResumableCollector
-from .hooks import CheckpointError, CheckpointHook, EvaluationHook, LoggingHook, ProgressHook
+from .hooks import CheckpointError, CheckpointHook, EvaluationHook, LoggingHook, PolicySelectionHook, ProgressHook
 from .loop import SAILTrainer, TrainerState
 from .rounds import RoundTrainer
 from .sources import (FIRST_STATE_RULES, EpisodeReplaySource, GroupedSource, OnPolicySource, SegmentReplaySource,
@@ -24,6 +24,7 @@ __all__ = [
     "CheckpointHook",
     "EpisodeReplaySource",
     "EvaluationHook",
+    "PolicySelectionHook",
     "GroupedSource",
     "AveragedStateDistMean",
     "SplitHalfSAILStep",

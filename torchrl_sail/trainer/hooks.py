@@ -1,11 +1,12 @@
-"""Trainer hooks, one job each: evaluate, log, show progress, checkpoint.
+"""Trainer hooks, one job each: evaluate, keep the selected policy, log, show progress, checkpoint.
 
 A hook has ``after_iteration(trainer, metrics)`` and may have
 ``on_train_start(trainer, metrics)``, ``on_train_end(trainer)``, ``close()`` and
 ``state_dict()`` / ``load_state_dict()``. Hooks run in list order after each
 iteration and share the iteration's ``metrics`` dict: :class:`EvaluationHook`
 adds its results under ``"eval/<name>"``, which :class:`LoggingHook` and
-:class:`ProgressHook` then show. Put the evaluation first.
+:class:`ProgressHook` then show. Put the evaluation first (and a :class:`PolicySelectionHook`,
+which reads the evaluation's history, after it).
 """
 from __future__ import annotations
 
@@ -24,7 +25,7 @@ from .loop import CHECKPOINT_FORMAT
 
 log = logging.getLogger("torchrl_sail")
 
-__all__ = ["EvaluationHook", "LoggingHook", "ProgressHook", "CheckpointHook", "CheckpointError"]
+__all__ = ["EvaluationHook", "PolicySelectionHook", "LoggingHook", "ProgressHook", "CheckpointHook", "CheckpointError"]
 
 
 class CheckpointError(RuntimeError):
@@ -84,6 +85,84 @@ class EvaluationHook:
 
     def load_state_dict(self, state: dict) -> None:
         self.history, self.seconds = list(state["history"]), float(state["seconds"])
+
+
+class PolicySelectionHook:
+    """Keep a copy of the policy at the training evaluation with the lowest ``key``.
+
+    After each evaluation of ``evaluation`` (an :class:`EvaluationHook`, earlier in the hook list) whose
+    record holds ``key`` lower than every one before, the hook copies ``policy``'s state (on the CPU);
+    a tie keeps the earlier policy. The evaluation at the start counts, so the start itself can be
+    selected. :attr:`selected` says which evaluation it was, :meth:`selected_policy` rebuilds that
+    policy. The copy is part of :meth:`state_dict`, so a resumed run keeps it.
+
+    ``key`` should be a number the evaluation reports without the reward (for an imitation run:
+    ``state_distance``, how far the evaluation's states are from the demonstrated ones), or the choice
+    uses what imitation does not have.
+
+    Examples:
+        >>> import torch
+        >>> from torchrl_sail.trainer import EvaluationHook, PolicySelectionHook
+        >>> policy = torch.nn.Linear(2, 1)
+        >>> evaluation = EvaluationHook(lambda it: {"state_distance": 1.0}, interval=10)
+        >>> hook = PolicySelectionHook(evaluation, policy, key="state_distance")
+        >>> hook.selected is None
+        True
+    """
+
+    def __init__(self, evaluation: EvaluationHook, policy: torch.nn.Module, key: str) -> None:
+        self.evaluation, self.policy, self.key = evaluation, policy, str(key)
+        self.selected: dict | None = None
+        self._policy_state: dict | None = None
+        self._seen = 0
+
+    def _consider(self) -> None:
+        history = self.evaluation.history
+        if len(history) == self._seen:
+            return
+        self._seen = len(history)
+        record = history[-1]
+        if self.key not in record:
+            raise KeyError(f"policy selection by {self.key!r}: the training evaluation reports no such number "
+                           f"(it reports: {', '.join(k for k in record if k not in ('iteration', 'episodes', 'frames'))})")
+        value = _scalar(record[self.key])
+        if value is None or not math.isfinite(value):
+            raise ValueError(f"policy selection by {self.key!r}: the evaluation at iteration {record['iteration']} "
+                             f"gave {record[self.key]!r}, not a finite number")
+        if self.selected is None or value < self.selected[self.key]:
+            self.selected = {"iteration": int(record["iteration"]), "frames": int(record["frames"]),
+                             "episodes": int(record["episodes"]), self.key: value}
+            self._policy_state = {k: v.detach().to("cpu", copy=True) for k, v in self.policy.state_dict().items()}
+
+    def on_train_start(self, trainer, metrics: dict) -> None:
+        self._consider()
+
+    def after_iteration(self, trainer, metrics: dict) -> None:
+        self._consider()
+
+    def on_train_end(self, trainer) -> None:
+        self._consider()
+
+    def selected_policy(self) -> torch.nn.Module | None:
+        """A copy of the policy with the selected state, on the CPU (None: no evaluation yet)."""
+        import copy
+
+        if self._policy_state is None:
+            return None
+        policy = copy.deepcopy(self.policy).to("cpu")
+        policy.load_state_dict(self._policy_state)
+        return policy
+
+    def state_dict(self) -> dict:
+        return {"key": self.key, "selected": None if self.selected is None else dict(self.selected),
+                "policy": self._policy_state, "seen": self._seen}
+
+    def load_state_dict(self, state: dict) -> None:
+        if state["key"] != self.key:
+            raise CheckpointError(f"the checkpoint's policy selection is by {state['key']!r}, this run's by "
+                                  f"{self.key!r}: resume with trainer.select_by={state['key']}")
+        self.selected = None if state["selected"] is None else dict(state["selected"])
+        self._policy_state, self._seen = state["policy"], int(state["seen"])
 
 
 class LoggingHook:

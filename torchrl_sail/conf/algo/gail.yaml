@@ -28,3 +28,4 @@ trainer:
   eval_interval: 10     # rounds between evaluations (0: none)
   log_interval: 10
   checkpoint_interval: 100
+  select_by: null           # state_distance: also keep the policy of the training evaluation whose states are nearest the demonstrations (gym, mujoco)

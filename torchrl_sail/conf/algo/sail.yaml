@@ -25,3 +25,4 @@ trainer:
   eval_interval: 100         # iterations between evaluations (0: none)
   log_interval: 10
   checkpoint_interval: 1000  # iterations between atomic checkpoints (0: none)
+  select_by: null           # state_distance: also keep the policy of the training evaluation whose states are nearest the demonstrations (gym, mujoco)

@@ -32,3 +32,4 @@ trainer:
   eval_interval: 100
   log_interval: 10
   checkpoint_interval: 1000
+  select_by: null           # state_distance: also keep the policy of the training evaluation whose states are nearest the demonstrations (gym, mujoco)

@@ -23,3 +23,4 @@ trainer:
   eval_interval: 10
   log_interval: 10
   checkpoint_interval: 100
+  select_by: null           # state_distance: also keep the policy of the training evaluation whose states are nearest the demonstrations (gym, mujoco)
