@@ -4,8 +4,10 @@
     python studies/mujoco/tables.py --write    # also write studies/mujoco/tables.json
 
 Each table is built from ``first_runs.json`` (Hopper-v4, one demonstration), ``hopper_v5_runs.json``
-(Hopper-v5), ``walker2d_v5_runs.json``, ``halfcheetah_v5_runs.json`` and the measurement records
-(``state_term.json``: ``diagnose_state_term.py``'s; ``likelihood_steps_*.json``, ``perturb_*.json``). A run
+(Hopper-v5), ``selection_runs.json`` and ``selection_walker2d_runs.json`` (``selection_record.py``'s: runs with
+``trainer.select_by``),
+``walker2d_v5_runs.json``, ``halfcheetah_v5_runs.json`` and the measurement records
+(``state_term.json``, ``state_term_fall.json``: ``diagnose_state_term.py``'s; ``likelihood_steps_*.json``, ``perturb_*.json``). A run
 recorded with a ``commit`` ran from that commit's code instead of its table's. Mean +- 95% CI over
 seeds is Student's t; with three seeds the interquartile mean as ``rliable`` computes it
 (``scipy.stats.trim_mean(scores, 0.25)``) cuts no score and equals the mean, so it is not a column of
@@ -242,11 +244,76 @@ def halfcheetah_table() -> dict | None:
                        OTHER_ENVS_COMMIT)
 
 
+#: ``selection_runs.json``'s runs: from a copy of this commit (``trainer.select_by`` and the state distance).
+SELECTION_COMMIT = "9ffeb44"
+
+
+def selection_table(record: str = "selection_runs.json", table_id: str = "selection",
+                    env: str = "Hopper-v5") -> dict | None:
+    """Runs with ``trainer.select_by=state_distance``: the final and the kept policy of each method on unseen
+    episodes, and where each seed's kept policy came from."""
+    if not os.path.exists(os.path.join(HERE, record)):
+        return None
+    runs = load(record)["runs"]
+    rows, commands = [], []
+    for key, what in (("final_unseen", "final policy"), ("selected_unseen", "policy kept by state distance")):
+        picked = [dict(r, method=re.sub(r"(, \d+ demos?, seed \d+)$", f", {what}\\1", r["method"])) for r in runs]
+        got, cmds = per_seed_rows(picked, lambda run, key=key: dict(run[key], frames=run["frames"]))
+        for row in got:
+            kept = {seed_of(r): r["selection"] for r in picked if method_of(r) == row[0]}
+            row.append(" / ".join(("start" if kept[s]["frames"] == 0 else f"{kept[s]['frames'] / 1e3:.0f}k")
+                                  if s in kept else "-" for s in (0, 1, 2))
+                       if key == "selected_unseen" else "")
+        rows += got
+        commands += cmds
+    order = sorted(range(len(rows)), key=lambda i: (0 if rows[i][0].startswith("SAIL") else 1, i))
+    rows, commands = [rows[i] for i in order], [commands[i] for i in order]
+    return {"id": table_id, "title": f"{env}, one demonstration: the final policy and the policy kept by "
+            "its state distance (trainer.select_by=state_distance), 20 unseen episodes each",
+            "columns": ["method", "frames", "seed 0", "seed 1", "seed 2", "mean +- 95% CI over seeds",
+                        "kept at, seeds 0 / 1 / 2"],
+            "rows": rows, "commands": commands, "commit": SELECTION_COMMIT,
+            "row_commits": [SELECTION_COMMIT] * len(rows)}
+
+
+def selection_difference_table() -> dict | None:
+    if not os.path.exists(os.path.join(HERE, "selection_runs.json")):
+        return None
+    runs = load("selection_runs.json")["runs"]
+    sail = [r for r in runs if r["method"].startswith("SAIL")]
+    gail = [r for r in runs if r["method"].startswith("GAIL")]
+    if not sail or not gail:
+        return None
+    kept = lambda rs: [r["selected_unseen"]["normalised_return"] for r in rs]  # noqa: E731
+    final = lambda rs: [r["final_unseen"]["normalised_return"] for r in rs]  # noqa: E731
+    by_seed = lambda rs: sorted(rs, key=seed_of)  # noqa: E731
+    sail, gail = by_seed(sail), by_seed(gail)
+    pairs = (("SAIL kept - GAIL kept", kept(sail), kept(gail), welch),
+             ("SAIL kept - GAIL final", kept(sail), final(gail), welch),
+             ("SAIL kept - SAIL final (paired by seed)", kept(sail), final(sail), paired),
+             ("GAIL kept - GAIL final (paired by seed)", kept(gail), final(gail), paired))
+    rows = [[label, f"{len(a)} / {len(b)}", test(a, b)] for label, a, b, test in pairs if len(a) > 1 and len(b) > 1]
+    return {"id": "selection_differences", "title": "Hopper-v5, one demonstration, kept and final policies: "
+            "differences of the normalised return on unseen episodes (95% interval over seeds: Welch between "
+            "methods, paired t within one)",
+            "columns": ["difference", "seeds", "mean difference [95% CI]"], "rows": rows,
+            "commands": [[r["command"] for r in runs]] * len(rows), "commit": SELECTION_COMMIT,
+            "row_commits": [SELECTION_COMMIT] * len(rows)}
+
+
 def at_frames(run: dict, frames: int) -> float | None:
     """The run's training evaluation (5 episodes) at exactly ``frames``, if it has one."""
     from plot_curves import curve_of
 
     return next((v for f, v in curve_of(run) if f == frames), None)
+
+
+def paired(a: list[float], b: list[float]) -> str:
+    """``mean(a - b)`` over pairs (the same seed) with a paired-t 95% interval."""
+    d = [x - y for x, y in zip(a, b, strict=True)]
+    m = sum(d) / len(d)
+    half = T975[len(d) - 1] * math.sqrt(sum((x - m) ** 2 for x in d) / (len(d) - 1)) / math.sqrt(len(d))
+    return f"{m:+.3f} [{m - half:+.3f}, {m + half:+.3f}]"
 
 
 def welch(a: list[float], b: list[float]) -> str:
@@ -327,6 +394,40 @@ def state_term_table() -> dict | None:
             "rows": rows, "commands": commands, "commit": V5_RUNS_COMMIT}
 
 
+#: ``state_term_fall.json``'s run and measurements: from a copy of this commit.
+FALL_COMMIT = "90dc902"
+
+
+def fall_table() -> dict | None:
+    """One Hopper-v5 SAIL run's checkpoints every 25 iterations around its falls: what moved the policy."""
+    if not os.path.exists(os.path.join(HERE, "state_term_fall.json")):
+        return None
+    data = load("state_term_fall.json")
+    name = data["demos"]
+    diagnose = ("python studies/mujoco/diagnose_state_term.py --demos hopper_1 --episodes 10 --return-episodes 5 "
+                "--out studies/mujoco/state_term_fall.json --runs RUN/snaps/ck_*.pt (copies of RUN/checkpoint.pt "
+                "as the run wrote it)")
+    rows, commands = [], []
+    for r in data["runs"]:
+        s = r["sets"][name]
+        prev = lambda k: f"{s[k]:.2f}" if k in s else "-"  # noqa: E731
+        far = sum(b["states"] for b in r["support"] if b["distance"][0] >= 1.0)
+        rows.append([f"{r['iteration']}", f"{r['frames'] / 1e3:.1f}k", f"{r['normalised_return']:.3f}",
+                     f"{r['noisy_episode_length']:.0f}", f"{far}", f"{s['state_norm']:.3g}", f"{s['cos_state_bc']:.2f}",
+                     prev("cos_state_previous"), prev("cos_step_previous_state"), prev("cos_step_previous_bc"),
+                     f"{r['distance_from_bc']:.4f}"])
+        commands.append([r["command"], diagnose])
+    return {"id": "fall", "title": "Hopper-v5, one demonstration, SAIL with replay, seed 2: checkpoints every 25 "
+            "iterations (12.8k frames) around its falls",
+            "columns": ["iteration", "frames", "normalised return (5 episodes, mean action)",
+                        "episode length, actions sampled (10 episodes)",
+                        "demonstrated states beyond 1 sd of the agent's (of 1000)", "|state term|",
+                        "cos(state term, BC gradient)", "cos(state term, the one before)",
+                        "cos(policy's move since the checkpoint before, state term there)",
+                        "cos(policy's move, BC gradient there)", "|theta - BC|"],
+            "rows": rows, "commands": commands, "commit": FALL_COMMIT}
+
+
 def write_json(name: str, obj) -> None:
     with open(os.path.join(HERE, name), "w") as fh:
         json.dump(obj, fh, indent=1)
@@ -398,7 +499,9 @@ def main(argv=None) -> int:
     p.add_argument("--table", default=None, help="print only this table, without its title")
     args = p.parse_args(argv)
     tables = [t for t in (v4_table(), v4_difference_table(), v5_table(), bc_tuning_table(), equal_frames_table(),
-                          walker2d_table(), walker2d_difference_table(), halfcheetah_table(), state_term_table(), likelihood_table(), perturb_table())
+                          selection_table(), selection_difference_table(), walker2d_table(),
+                          selection_table("selection_walker2d_runs.json", "selection_walker2d", "Walker2d-v5"), walker2d_difference_table(),
+                          halfcheetah_table(), state_term_table(), fall_table(), likelihood_table(), perturb_table())
               if t is not None]
     for t in tables:
         if args.table is None:
