@@ -29,23 +29,9 @@ import sys
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 ROOT = os.path.dirname(os.path.dirname(HERE))
-if ROOT not in sys.path:
-    sys.path.insert(0, ROOT)
-
-SKIP = ("hydra.run.dir", "trainer.progress", "resume=")
-
-
-def command(run: str) -> str:
-    """The run's ``sail`` command line (its Hydra overrides), with the policy rate it used."""
-    from omegaconf import OmegaConf
-
-    overrides = [str(o) for o in OmegaConf.load(os.path.join(run, ".hydra", "overrides.yaml"))
-                 if not str(o).startswith(SKIP)]
-    rate = OmegaConf.load(os.path.join(run, ".hydra", "config.yaml")).algo.get("policy_lr")
-    if rate is not None and not any(o.startswith("algo.policy_lr=") for o in overrides):
-        overrides.append(f"algo.policy_lr={rate:g}")
-    return " ".join(["sail", *overrides])
-
+for path in (ROOT, HERE):
+    if path not in sys.path:
+        sys.path.insert(0, path)
 
 def scalars(run: str, name: str) -> list[list[float]]:
     path = os.path.join(run, "logs", "scalars", "eval", f"{name}.csv")
@@ -132,6 +118,7 @@ def main(argv=None) -> int:
     import torch
 
     torch.set_num_threads(1)
+    from diagnose_state_term import run_command
     from torchrl_sail.utils.io import atomic_json_dump
 
     rows = []
@@ -142,7 +129,7 @@ def main(argv=None) -> int:
         if sel is None:
             raise SystemExit(f"{run}: no 'selection' in results.json (a run without trainer.select_by)")
         algo = "sail" if res["algo"].startswith("sail") else res["algo"]
-        row = {"method": label, "implementation": "torchrl-sail", "command": command(run),
+        row = {"method": label, "implementation": "torchrl-sail", "command": run_command(run),
                "frames": res["timings"]["frames"], "selection": sel,
                "final_unseen": evaluate(os.path.join(run, f"{algo}_policy.pt"), args.episodes, args.eval_seed),
                "selected_unseen": evaluate(os.path.join(run, f"{algo}_selected_policy.pt"), args.episodes,

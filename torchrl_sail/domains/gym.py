@@ -28,7 +28,8 @@ from .base import Domain
 
 log = logging.getLogger(__name__)
 
-__all__ = ["GymDomain", "GymPolicyError", "deterministic_episodes", "evaluate_return", "return_statistics", "load_gym_policy", "save_gym_policy", "plot_curve"]
+__all__ = ["GymDomain", "GymPolicyError", "deterministic_episodes", "evaluate_return", "return_statistics",
+           "load_gym_policy", "save_gym_policy", "plot_curve"]
 
 POLICY_FORMAT = "torchrl_sail.gym_policy/1"
 #: Student's t 97.5% quantiles by degrees of freedom (the normal's 1.96 beyond the table).
