@@ -1,8 +1,6 @@
 """Reward-free policy selection: DemoStateDistance (how far a policy's states are from the demonstrated
 ones), PolicySelectionHook (keep the policy of the evaluation with the lowest such number) and
 trainer.select_by on a gym run."""
-import contextlib
-import io
 import math
 
 import pytest
@@ -12,7 +10,6 @@ from test_gym_domain import gym_app
 from torchrl_sail.app import compose_config, run_app
 from torchrl_sail.config import ConfigError, load_config
 from torchrl_sail.data import DemoStateDistance
-from torchrl_sail.demos import main as record_main
 from torchrl_sail.domains.gym import load_gym_policy
 from torchrl_sail.trainer import CheckpointError, EvaluationHook, PolicySelectionHook
 
@@ -152,19 +149,10 @@ def test_selection_fails_loudly_on_a_missing_or_nan_number():
 
 
 # ------------------------------------------------------------ trainer.select_by
-@pytest.fixture(scope="module")
-def pendulum_demos(tmp_path_factory):
-    path = tmp_path_factory.mktemp("demos") / "pendulum"
-    with contextlib.redirect_stdout(io.StringIO()):
-        record_main(["--env", "Pendulum-v1", "--expert", "torchrl_sail.demos:pendulum_swingup", "--episodes", "2",
-                     "--out", str(path)])
-    return path
-
-
 @pytest.mark.slow
 @pytest.mark.parametrize("algo", ["sail_reuse", "gail"])
-def test_select_by_state_distance_saves_and_evaluates_the_selected_policy(algo, pendulum_demos, tmp_path):
-    res = gym_app(tmp_path, f"algo={algo}", f"demos.path={pendulum_demos}", "trainer.iterations=4",
+def test_select_by_state_distance_saves_and_evaluates_the_selected_policy(algo, swingup_demos, tmp_path):
+    res = gym_app(tmp_path, f"algo={algo}", f"demos.path={swingup_demos}", "trainer.iterations=4",
                   "trainer.eval_interval=1", "eval.episodes=2", "domain.bc_epochs=5",
                   "trainer.select_by=state_distance")
     name = "sail" if algo.startswith("sail") else algo
@@ -192,7 +180,7 @@ def test_select_by_is_refused_where_nothing_reports_it(tmp_path):
         load_config(compose_config(["domain=gym", "algo=sail_reuse", "trainer.select_by=return_mean"]))
 
 
-def test_select_by_needs_training_evaluations(pendulum_demos, tmp_path):
+def test_select_by_needs_training_evaluations(swingup_demos, tmp_path):
     with pytest.raises(ConfigError, match="needs trainer.eval_interval > 0, not 0"):
-        gym_app(tmp_path, "algo=sail_reuse", f"demos.path={pendulum_demos}", "trainer.eval_interval=0",
+        gym_app(tmp_path, "algo=sail_reuse", f"demos.path={swingup_demos}", "trainer.eval_interval=0",
                 "trainer.select_by=state_distance")

@@ -241,20 +241,46 @@ class _SAILBase(Algorithm):
         self.read_devices()
         actor = d.sail_start(demos, supervised).to(self.device)
         demos = demos.to(self.device)
+        support_radius, support_decay = self._support_options()
         if self.split_half() != "off":
-            if o.trust_radius is not None:
-                raise ConfigError("algo.trust_radius is not available with algo.split_half (set one of them)")
+            for name in ("trust_radius", "state_support"):
+                if getattr(o, name) is not None:
+                    raise ConfigError(f"algo.{name} is not available with algo.split_half (set one of them)")
             self._train_split_half(actor, demos, results)
             return
         f, td_loss, mu, td = self._estimator(actor)
         objective = SAILLoss(actor, f, state_dist_mean=mu, state_coef=float(o.state_coef),
                                   prior_weight=float(o.prior_weight))
+        support = self._demo_support(demos, objective, support_radius, support_decay)
         policy_opt = self.policy_optimizer(objective.parameters())
         trust = None if o.trust_radius is None else ParameterTrustRegion(objective.parameters(), float(o.trust_radius))
         source = self.make_source(actor, td_loss)
         step = SAILStep(td, objective, policy_opt, demos, grad_net=f, demo_batch_size=o.demo_batch_size,
-                        generator=torch.Generator().manual_seed(self.seed), trust_region=trust)
+                        generator=torch.Generator().manual_seed(self.seed), trust_region=trust,
+                        demo_support=support)
         self._run_with_diagnostics(source, step, actor, f, mu, demos, results)
+
+    def _support_options(self) -> tuple[float | None, float]:
+        """``algo.state_support`` and its decay, checked: the decay set without the radius is an error."""
+        o = self.opts
+        radius, decay = o.state_support, float(o.state_support_decay)
+        if radius is None and decay != 0.99:
+            raise ConfigError(f"algo.state_support_decay={decay:g} is read only with algo.state_support set; "
+                              "set that too, or leave the decay at 0.99")
+        if radius is not None and self.domain.tabular:
+            raise ConfigError("algo.state_support weighs demonstrated states by their distance to the agent's, "
+                              "which a tabular domain's state indices do not have: leave it null there")
+        return (None if radius is None else float(radius)), decay
+
+    def _demo_support(self, demos, objective, radius: float | None, decay: float):
+        """The :class:`~torchrl_sail.updaters.DemoStateSupport` of ``radius`` (None when unset), with the
+        objective's ``state_weight`` key set to where the step writes its weights."""
+        from .updaters import DemoStateSupport
+
+        if radius is None:
+            return None
+        objective.set_keys(state_weight="state_support_weight")
+        return DemoStateSupport(demos, radius=radius, decay=decay, observation_key=objective.grad_net.in_keys[0])
 
     def policy_optimizer(self, params) -> torch.optim.Optimizer:
         """The policy's optimiser over ``params``: ``algo.policy_optimizer`` at ``algo.policy_lr``."""

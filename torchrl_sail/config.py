@@ -351,6 +351,13 @@ class SailCommon(Options):
     demo_batch_size: Optional[int] = _opt(None, ge=1, doc="demonstrated pairs per policy step (null: all)")
     state_coef: float = 1.0
     prior_weight: float = _opt(0.0, ge=0.0)
+    state_support: Optional[float] = _opt(None, gt=0.0, doc="neural domains: weight each demonstrated state's part of "
+                                                            "the state term by how near the agent's sampled states "
+                                                            "come to it, a kernel of this width in demonstration std "
+                                                            "units (DemoStateSupport; null: every state weighs 1, "
+                                                            "the paper)")
+    state_support_decay: float = _opt(0.99, ge=0.0, lt=1.0, doc="the running average of those weights (read with "
+                                                                 "state_support)")
     trust_radius: Optional[float] = _opt(None, gt=0.0, doc="the policy is projected back within this L2 distance "
                                                            "of its start after each step (null: unbounded, the paper)")
     mu_mode: str = _opt("batch", choices=("batch", "ema"))

@@ -74,7 +74,9 @@ class DemoStateDistance:
             raise ValueError(f"{name} holds NaN or infinite values")
         return states.detach().to("cpu", torch.float64)
 
-    def __call__(self, states: torch.Tensor) -> dict[str, float]:
+    def nearest(self, states: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Each demonstrated state's distance to the nearest of ``states`` (``[N]``), and each of ``states``'s
+        to the nearest demonstrated state (``[M]``), float64 on the CPU, in the demonstrations' std units."""
         states = self._check(states, "states", self.demo_states.shape[1]) / self.scale
         to_policy = torch.empty(self.demo_states.shape[0], dtype=torch.float64)
         to_demos = torch.full((states.shape[0],), float("inf"), dtype=torch.float64)
@@ -82,6 +84,10 @@ class DemoStateDistance:
             d = torch.cdist(self.demo_states[lo:lo + self.chunk], states)
             to_policy[lo:lo + self.chunk] = d.min(1).values
             to_demos = torch.minimum(to_demos, d.min(0).values)
+        return to_policy, to_demos
+
+    def __call__(self, states: torch.Tensor) -> dict[str, float]:
+        to_policy, to_demos = self.nearest(states)
         coverage, fidelity = float(to_policy.mean()), float(to_demos.mean())
         return {"state_distance": coverage + fidelity, "demo_coverage": coverage, "demo_fidelity": fidelity}
 

@@ -41,6 +41,12 @@ class SAILLoss(LossModule):
     ``set_keys(state_dist_mean=key)``, an entry of the input (``[*B, |theta|]``,
     averaged over the batch). ``forward`` never writes it.
 
+    After ``set_keys(state_weight=key)``, each demonstrated state's part of the state term is scaled by
+    that entry (``[*B]``, finite, >= 0): ``mean_D[ w(s) (f_w(s) - mu) ]``, e.g. the weights of a
+    :class:`~torchrl_sail.updaters.DemoStateSupport`, which restrict the term to the demonstrated states
+    the agent's own states come near (where ``f_w`` is fitted rather than extrapolated). Unset (the
+    default), every state weighs 1, the paper's term.
+
     ``mean_D f_w(s)`` is the mean of ``f_w``'s rows, or, for a tabular ``f`` (and any
     ``grad_net`` module with a ``weighted_mean(observation)`` method), that method's.
     ``f_w`` is registered as a functional module (``grad_net_params``) and read
@@ -89,11 +95,14 @@ class SAILLoss(LossModule):
             state_dist_grad (NestedKey): output key of ``grad_net``. Default ``"state_dist_grad"``.
             state_dist_mean (NestedKey, optional): ``mu`` as an input entry. Default ``None``
                 (the loss's ``mu``).
+            state_weight (NestedKey, optional): a weight per demonstrated state of the state term.
+                Default ``None`` (every state weighs 1).
         """
 
         action: NestedKey = "action"
         state_dist_grad: NestedKey = "state_dist_grad"
         state_dist_mean: NestedKey | None = None
+        state_weight: NestedKey | None = None
 
     tensor_keys: _AcceptedKeys
     default_keys = _AcceptedKeys
@@ -171,8 +180,9 @@ class SAILLoss(LossModule):
 
     def _set_in_keys(self) -> None:
         keys = [*self.actor_network.in_keys, self.tensor_keys.action, *self.grad_net.in_keys]
-        if self.tensor_keys.state_dist_mean is not None:
-            keys.append(self.tensor_keys.state_dist_mean)
+        for key in (self.tensor_keys.state_dist_mean, self.tensor_keys.state_weight):
+            if key is not None:
+                keys.append(key)
         self._in_keys = list(dict.fromkeys(keys))
 
     @property
@@ -217,6 +227,20 @@ class SAILLoss(LossModule):
                              f"{[*demos.batch_size, self.num_params]}")
         return mu.detach()
 
+    def _state_weight(self, demos: TensorDictBase) -> torch.Tensor | None:
+        """The input's weight per demonstrated state, ``[N]`` (None: the key is unset)."""
+        key = self.tensor_keys.state_weight
+        if key is None:
+            return None
+        owner = type(self).__name__
+        w = require_key(demos, key, owner)
+        if w.shape != demos.batch_size:
+            raise ValueError(f"{owner}: {key!r} has shape {list(w.shape)}, expected {list(demos.batch_size)} "
+                             "(one weight per demonstrated state)")
+        if not torch.isfinite(w).all() or (w < 0).any():
+            raise ValueError(f"{owner}: {key!r} holds a NaN, infinite or negative weight")
+        return w.detach()
+
     # -------------------------------------------------------------- forward
     def _theta(self) -> list[torch.Tensor]:
         return [self.actor_network_params.get(tuple(n.split("."))) for n in self._param_names]
@@ -232,6 +256,7 @@ class SAILLoss(LossModule):
         for k in (*self.actor_network.in_keys, *self.grad_net.in_keys):
             require_key(demos, k, owner)
         mu = self._mu(demos)
+        weight = self._state_weight(demos)
         with self.actor_network_params.to_module(self.actor_network, preserve_module_state=False):
             dist = self.actor_network.get_dist(demos.copy())
             log_prob = dist.log_prob(action)
@@ -240,8 +265,12 @@ class SAILLoss(LossModule):
         theta = self._theta()
         n = demos.batch_size.numel()
         with self.grad_net_params.to_module(self.grad_net, preserve_module_state=False):
-            if self.reduction == "none":
+            if self.reduction == "none" or weight is not None:
                 direction = self._f_rows(demos) - mu  # [N, |theta|]
+                if weight is not None:
+                    direction = direction * weight.to(direction.dtype).unsqueeze(-1)
+                if self.reduction != "none":
+                    direction = direction.sum(0) if self.reduction == "sum" else direction.mean(0)
             else:
                 f_demo = self._f_mean(demos)
                 mu = mu if mu.ndim == 1 else mu.mean(0)

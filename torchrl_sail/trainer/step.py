@@ -35,11 +35,16 @@ class SAILStep:
         trust_region (ParameterTrustRegion, optional): projects the policy back within its
             radius of the start after every policy step (the step then also reports
             ``policy_drift``, the distance before projection). None: unbounded (the paper).
+        demo_support (DemoStateSupport, optional): restricts the state term to the demonstrated states
+            the agent reaches: updated on the states :meth:`refresh_mu_from` reads, its weights written
+            into each demonstration batch under the objective's ``state_weight`` key (which must be
+            set); the policy step then also reports ``support_mass``, the mean weight. None: every
+            demonstrated state weighs 1 (the paper).
     """
 
     def __init__(self, td_updater, objective: SAILLoss, policy_optimizer: torch.optim.Optimizer,
                  demonstrations: TensorDictBase, *, grad_net=None, demo_batch_size: int | None = None,
-                 generator: torch.Generator | None = None, trust_region=None) -> None:
+                 generator: torch.Generator | None = None, trust_region=None, demo_support=None) -> None:
         if demonstrations.batch_size.numel() == 0:
             raise ValueError("SAILStep: the demonstrations are empty")
         from .._validation import require_finite, require_key
@@ -61,6 +66,14 @@ class SAILStep:
         self.demo_batch_size = demo_batch_size
         self.generator = generator if generator is not None else torch.Generator().manual_seed(0)
         self.trust_region = trust_region
+        if demo_support is not None:
+            if objective.tensor_keys.state_weight is None:
+                raise ValueError("SAILStep: a demo_support needs the objective's state_weight key set "
+                                 "(objective.set_keys(state_weight=...)), where its weights are written")
+            if demo_support.weights.shape[0] != self.demonstrations.batch_size.numel():
+                raise ValueError(f"SAILStep: demo_support has {demo_support.weights.shape[0]} weights for "
+                                 f"{self.demonstrations.batch_size.numel()} demonstrated pairs")
+        self.demo_support = demo_support
 
     # ------------------------------------------------------------- line 5
     def td_step(self, transitions: TensorDictBase) -> dict:
@@ -83,15 +96,20 @@ class SAILStep:
         """:meth:`refresh_mu` on the states (and weights) of an iteration's parts."""
         if not parts:
             raise ValueError("SAILStep: an iteration yielded no parts to estimate mu from")
-        return self.refresh_mu(*_states_and_weights(parts))
+        states, weights = _states_and_weights(parts)
+        if self.demo_support is not None:
+            self.demo_support.update(states)
+        return self.refresh_mu(states, weights)
 
     # ------------------------------------------------------------- line 7
     def demo_batch(self) -> TensorDictBase:
         n, total = self.demo_batch_size, self.demonstrations.batch_size.numel()
-        if n is None or n >= total:
-            return self.demonstrations
-        idx = torch.randint(total, (n,), generator=self.generator)
-        return self.demonstrations[idx.to(self.demonstrations.device)]
+        idx = None if n is None or n >= total else torch.randint(total, (n,), generator=self.generator)
+        batch = self.demonstrations if idx is None else self.demonstrations[idx.to(self.demonstrations.device)]
+        if self.demo_support is not None:
+            batch = batch.clone(False) if idx is None else batch
+            batch.set(self.objective.tensor_keys.state_weight, self.demo_support(idx).to(self.demonstrations.device))
+        return batch
 
     def policy_step(self) -> dict:
         return self._step_on(self.demo_batch())
@@ -103,6 +121,8 @@ class SAILStep:
         total.backward()
         self.policy_optimizer.step()
         out = {k: v.detach() for k, v in losses.items()}
+        if self.demo_support is not None:
+            out["support_mass"] = self.demo_support().mean()
         if self.trust_region is not None:
             out["policy_drift"] = self.trust_region.project_()
         return out
@@ -117,6 +137,7 @@ class SAILStep:
             "policy_optimizer": self.policy_optimizer.state_dict(),
             "generator": self.generator.get_state(),
             "trust_region": None if self.trust_region is None else self.trust_region.state_dict(),
+            "demo_support": None if self.demo_support is None else self.demo_support.state_dict(),
         }
 
     def load_state_dict(self, state: dict) -> None:
@@ -133,6 +154,12 @@ class SAILStep:
                              f"trust region and this step has {'one' if saved is None else 'none'}")
         if saved is not None:
             self.trust_region.load_state_dict(saved)
+        saved = state.get("demo_support")
+        if (saved is None) != (self.demo_support is None):
+            raise ValueError(f"SAILStep: the checkpoint was written {'without' if saved is None else 'with'} a "
+                             f"demo_support and this step has {'one' if saved is None else 'none'}")
+        if saved is not None:
+            self.demo_support.load_state_dict(saved)
 
 
 def policy_state(objective) -> dict:

@@ -11,6 +11,7 @@ from .minibatch_td import MinibatchTD
 from .mlp_semi_gradient import FusedTDLoss
 from .state_dist_mean import StateDistMean
 from .tabular_td import SequentialTabularTD
+from .demo_support import DemoStateSupport
 from .trust_region import ParameterTrustRegion
 
-__all__ = ["FlatMLPTD", "FusedTDLoss", "flat_mlp_support", "make_minibatch_td", "MinibatchTD", "ParameterTrustRegion", "SequentialTabularTD", "StateDistMean", "TDDivergenceError"]
+__all__ = ["DemoStateSupport", "FlatMLPTD", "FusedTDLoss", "flat_mlp_support", "make_minibatch_td", "MinibatchTD", "ParameterTrustRegion", "SequentialTabularTD", "StateDistMean", "TDDivergenceError"]

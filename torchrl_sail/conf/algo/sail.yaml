@@ -14,6 +14,8 @@ algo:
   state_coef: 1.0            # weight of the state term
   prior_weight: 0.0          # Gaussian prior precision (weight decay)
   trust_radius: null         # the policy stays within this L2 distance of its start (null: unbounded, the paper)
+  state_support: null        # neural: weight the state term per demonstrated state by how near the agent comes to it (kernel width in demo std units; null: the paper)
+  state_support_decay: 0.99  # running average of those weights (read with state_support)
   mu_mode: batch             # batch | ema
   mu_decay: 0.99
   device: cpu                # policy, f_w, mu, scores, TD and policy steps: cpu | cuda[:N]

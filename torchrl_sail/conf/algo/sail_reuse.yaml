@@ -23,6 +23,8 @@ algo:
   prior_weight: 0.0
   behavior_epsilon: 0.0      # tabular: collect with (1 - eps) pi + eps uniform (0: pi itself, the paper)
   trust_radius: null         # the policy stays within this L2 distance of its start (null: unbounded, the paper)
+  state_support: null        # neural: weight the state term per demonstrated state by how near the agent comes to it (kernel width in demo std units; null: the paper)
+  state_support_decay: 0.99  # running average of those weights (read with state_support)
   mu_mode: batch
   mu_decay: 0.99
   device: cpu                # policy, f_w, mu, scores, TD and policy steps: cpu | cuda[:N]

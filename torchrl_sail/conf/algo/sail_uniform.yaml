@@ -22,6 +22,8 @@ algo:
   state_coef: 1.0
   prior_weight: 0.0
   trust_radius: null         # the policy stays within this L2 distance of its start (null: unbounded, the paper)
+  state_support: null        # neural: weight the state term per demonstrated state by how near the agent comes to it (kernel width in demo std units; null: the paper)
+  state_support_decay: 0.99  # running average of those weights (read with state_support)
   mu_mode: batch
   mu_decay: 0.99
   split_half: shrink        # shrink (default) | average | off (the paper): two f_w on even / odd episodes; shrink scales
