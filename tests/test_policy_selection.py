@@ -184,3 +184,17 @@ def test_select_by_needs_training_evaluations(swingup_demos, tmp_path):
     with pytest.raises(ConfigError, match="needs trainer.eval_interval > 0, not 0"):
         gym_app(tmp_path, "algo=sail_reuse", f"demos.path={swingup_demos}", "trainer.eval_interval=0",
                 "trainer.select_by=state_distance")
+
+
+@pytest.mark.slow
+def test_eval_episodes_sets_the_training_evaluations_episodes(swingup_demos, tmp_path):
+    res = gym_app(tmp_path, "algo=sail_reuse", f"demos.path={swingup_demos}", "trainer.iterations=2",
+                  "trainer.eval_interval=1", "eval.episodes=2", "domain.bc_epochs=5", "trainer.eval_episodes=3")
+    assert [h["episodes_evaluated"] for h in res["history"]] == [3, 3, 3]
+    assert res["policies"]["sail"]["episodes"] == 2  # the final evaluation keeps eval.episodes
+
+
+def test_eval_episodes_is_refused_where_nothing_reads_it(tmp_path):
+    with pytest.raises(ConfigError, match="domain=racetrack's training evaluation has its own episodes"):
+        run_app(compose_config(["domain=racetrack_quick", "algo=sail", "trainer.progress=false", "logger.backend=none",
+                                "trainer.eval_episodes=10"]), str(tmp_path / "a"))

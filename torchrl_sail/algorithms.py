@@ -177,9 +177,16 @@ class Algorithm:
                  sel["iteration"], sel["frames"], selection.key, sel[selection.key])
 
     def check_selection(self) -> None:
-        """``trainer.select_by`` needs training evaluations that report it: a ConfigError otherwise, before any
-        training."""
+        """``trainer.select_by`` needs training evaluations that report it, and ``trainer.eval_episodes`` a domain
+        whose training evaluation reads it: a ConfigError otherwise, before any training."""
         tr, d = self.cfg.trainer, self.domain
+        if tr.eval_episodes is not None:
+            if not self.has_training_evaluations:
+                raise ConfigError(f"trainer.eval_episodes={tr.eval_episodes}: algo={self.name} has no training "
+                                  "evaluations")
+            if not d.sets_training_eval_episodes:
+                raise ConfigError(f"trainer.eval_episodes={tr.eval_episodes}: domain={d.name}'s training evaluation "
+                                  "has its own episodes (set on the gym and mujoco domains only)")
         if tr.select_by is None:
             return
         if not self.has_training_evaluations:

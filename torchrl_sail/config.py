@@ -149,6 +149,8 @@ class TrainerOptions(Options):
                                     doc="also keep the policy of the training evaluation with the lowest of this "
                                         "reward-free number (gym and mujoco domains), saved and evaluated as "
                                         "<algo>_selected (null: none)")
+    eval_episodes: Optional[int] = _opt(None, ge=1, doc="episodes of each training evaluation (gym and mujoco; null: "
+                                                         "min(eval.episodes, 5)); what trainer.select_by chooses on")
     progress: bool = _opt(True, doc="progress bars")
     diagnose_interval: int = _opt(0, ge=0, doc="SAIL on a tabular domain: iterations between exact measurements of "
                                                "the state term and f_w against the restart chain's gradient "

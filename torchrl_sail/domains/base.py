@@ -46,6 +46,7 @@ class Domain:
         figure: file name of the figure :meth:`plot` draws (None: none).
         selection_metrics: the reward-free numbers :meth:`training_eval` reports that a run can keep its
             policy by (``trainer.select_by``; lower is better). None on a domain whose evaluation has none.
+        sets_training_eval_episodes: :meth:`training_eval` reads ``trainer.eval_episodes``.
     """
 
     name: ClassVar[str] = ""
@@ -53,6 +54,7 @@ class Domain:
     baseline_key: ClassVar[str] = "supervised"
     figure: ClassVar[str | None] = None
     selection_metrics: ClassVar[tuple[str, ...]] = ()
+    sets_training_eval_episodes: ClassVar[bool] = False
 
     def __init__(self, cfg: AppConfig, run_dir: str) -> None:
         self.cfg, self.run_dir = cfg, run_dir

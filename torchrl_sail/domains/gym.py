@@ -190,6 +190,7 @@ class GymDomain(Domain):
     #: ``domain.checkpoints`` entries, in the order ``mode=eval`` evaluates them.
     policy_names = ("bc", "sail", "sail_reuse", "gail", "sqil")
     selection_metrics = ("state_distance", "demo_coverage", "demo_fidelity")
+    sets_training_eval_episodes = True
 
     def __init__(self, cfg, run_dir: str) -> None:
         super().__init__(cfg, run_dir)
@@ -309,11 +310,12 @@ class GymDomain(Domain):
                                   **devices)
 
     def training_eval(self, actor, *, name: str = "sail"):
-        """The mean return of a few deterministic episodes and, with the demonstrations read, how far their
+        """The mean return of ``trainer.eval_episodes`` deterministic episodes (null: a few) and, with the demonstrations read, how far their
         states are from the demonstrated ones, averaged over the episodes
         (:meth:`~torchrl_sail.data.DemoStateDistance.over_episodes`: reward-free, what
         ``trainer.select_by=state_distance`` selects by)."""
-        n = min(int(self.cfg.eval.episodes), TRAIN_EVAL_EPISODES)
+        chosen = self.cfg.trainer.eval_episodes
+        n = min(int(self.cfg.eval.episodes), TRAIN_EVAL_EPISODES) if chosen is None else int(chosen)
         measure = self._state_distance
 
         def fn(iteration: int) -> dict:

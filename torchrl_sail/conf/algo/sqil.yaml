@@ -24,3 +24,4 @@ trainer:
   log_interval: 10
   checkpoint_interval: 100
   select_by: null           # state_distance: also keep the policy of the training evaluation whose states are nearest the demonstrations (gym, mujoco)
+  eval_episodes: null       # episodes of each training evaluation (gym, mujoco; null: min(eval.episodes, 5))
