@@ -1,9 +1,9 @@
 """Record of runs with ``trainer.select_by``: their final and their kept policies, evaluated on unseen episodes.
 
-A run with ``trainer.select_by=state_distance`` keeps the policy whose training evaluation (5 episodes at
-the training seed + 10000) came nearest the demonstrated states, and writes it as
+A run with ``trainer.select_by=state_distance`` keeps the policy whose training evaluation (``trainer.eval_episodes``
+episodes, 5 by default, at the training seed + 10000) came nearest the demonstrated states, and writes it as
 ``<algo>_selected_policy.pt``. Its ``results.json`` evaluates it on the final evaluation's episodes, which
-by default start with those five. This script evaluates the final and the kept policy of each run on
+by default start with those. This script evaluates the final and the kept policy of each run on
 other episodes (``--episodes`` at ``--eval-seed`` + k, the mean action, the package's own evaluation) and
 writes one JSON record with, per run: the command, both evaluations, which evaluation was kept, and the
 training evaluations' normalised return and state distance.
@@ -84,7 +84,7 @@ def plot(record: str, path: str, title: str) -> None:
             kept = next((v for it, v in pts if it == run["selection"]["iteration"]), None)
             if kept is not None:
                 ax.plot([run["selection"]["frames"] / 1e3], [kept], "o", mfc="none", color=colour, ms=8)
-    top.set_ylabel("normalised return (5 episodes)")
+    top.set_ylabel("normalised return (training evaluations)")
     bottom.set_ylabel("state distance (reward-free)")
     bottom.set_xlabel("environment frames (thousands)")
     top.legend(fontsize=7, loc="lower right")
@@ -135,7 +135,8 @@ def main(argv=None) -> int:
                "selected_unseen": evaluate(os.path.join(run, f"{algo}_selected_policy.pt"), args.episodes,
                                            args.eval_seed),
                "final": res["policies"][algo], "selected": res["policies"][f"{algo}_selected"],
-               "training_evaluations": {"every": "trainer.eval_interval iterations, 5 episodes",
+               "training_evaluations": {"every": f"trainer.eval_interval iterations, "
+                                                 f"{res['history'][0]['episodes_evaluated']} episodes",
                                         "iteration_normalised_return": scalars(run, "normalised_return"),
                                         "iteration_state_distance": scalars(run, "state_distance")}}
         if args.commit:

@@ -31,6 +31,9 @@ class DemoStateDistance:
     Args:
         demo_states: ``[N, D]`` float demonstrated states (observations), ``N >= 1``.
         chunk: rows of the distance matrix computed at once (bounds the memory to ``chunk x M`` floats).
+        dtype: the precision the distances are computed in (float64 by default: a number to compare runs
+            by; float32 is about four times faster, for a per-iteration use).
+        device: where they are computed (the CPU by default); states given on another device are moved.
 
     Calling it with ``[M, D]`` states returns ``{"state_distance", "demo_coverage", "demo_fidelity"}``
     as floats (see the module docstring). A coordinate the demonstrations never vary is measured in
@@ -50,17 +53,19 @@ class DemoStateDistance:
         True
     """
 
-    def __init__(self, demo_states: torch.Tensor, *, chunk: int = 4096) -> None:
+    def __init__(self, demo_states: torch.Tensor, *, chunk: int = 4096, dtype: torch.dtype = torch.float64,
+                 device: torch.device | str | None = "cpu") -> None:
+        self.dtype, self.device = dtype, torch.device("cpu" if device is None else device)
         demo_states = self._check(demo_states, "demo_states")
         if chunk < 1:
             raise ValueError(f"chunk must be >= 1, got {chunk}")
-        std = demo_states.std(0, unbiased=False) if demo_states.shape[0] > 1 else torch.zeros(demo_states.shape[1])
+        std = (demo_states.std(0, unbiased=False) if demo_states.shape[0] > 1
+               else torch.zeros_like(demo_states[0]))
         self.scale = torch.where(std > 1e-8, std, torch.ones_like(std))
         self.demo_states = demo_states / self.scale
         self.chunk = int(chunk)
 
-    @staticmethod
-    def _check(states, name: str, dim: int | None = None) -> torch.Tensor:
+    def _check(self, states, name: str, dim: int | None = None) -> torch.Tensor:
         if not isinstance(states, torch.Tensor) or not states.is_floating_point():
             raise TypeError(f"{name} must be a float tensor, got {type(states).__name__}"
                             + (f" of {states.dtype}" if isinstance(states, torch.Tensor) else ""))
@@ -72,18 +77,20 @@ class DemoStateDistance:
             raise ValueError(f"{name} has {states.shape[1]} coordinates, the demonstrated states {dim}")
         if not torch.isfinite(states).all():
             raise ValueError(f"{name} holds NaN or infinite values")
-        return states.detach().to("cpu", torch.float64)
+        return states.detach().to(self.device, self.dtype)
 
-    def nearest(self, states: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    def nearest(self, states: torch.Tensor, *, both: bool = True) -> tuple[torch.Tensor, torch.Tensor | None]:
         """Each demonstrated state's distance to the nearest of ``states`` (``[N]``), and each of ``states``'s
-        to the nearest demonstrated state (``[M]``), float64 on the CPU, in the demonstrations' std units."""
+        to the nearest demonstrated state (``[M]``; None with ``both=False``, which saves its reduction), in
+        the demonstrations' std units (``dtype``, on ``device``)."""
         states = self._check(states, "states", self.demo_states.shape[1]) / self.scale
-        to_policy = torch.empty(self.demo_states.shape[0], dtype=torch.float64)
-        to_demos = torch.full((states.shape[0],), float("inf"), dtype=torch.float64)
+        to_policy = torch.empty(self.demo_states.shape[0], dtype=self.dtype, device=self.device)
+        to_demos = torch.full((states.shape[0],), float("inf"), dtype=self.dtype, device=self.device) if both else None
         for lo in range(0, self.demo_states.shape[0], self.chunk):
             d = torch.cdist(self.demo_states[lo:lo + self.chunk], states)
             to_policy[lo:lo + self.chunk] = d.min(1).values
-            to_demos = torch.minimum(to_demos, d.min(0).values)
+            if both:
+                to_demos = torch.minimum(to_demos, d.min(0).values)
         return to_policy, to_demos
 
     def __call__(self, states: torch.Tensor) -> dict[str, float]:
