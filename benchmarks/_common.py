@@ -63,3 +63,36 @@ def machine_line() -> str:
 
     model = sh("lscpu | grep -m1 'Model name'").split(":", 1)[-1].strip() or platform.processor()
     return f"machine: {model}, {os.cpu_count()} cores; uptime: {sh('uptime')}"
+
+
+def quick_args():
+    """``--quick`` and ``--threads N`` (default 1) parsed, the torch threads set, the machine line printed."""
+    import argparse
+
+    import torch
+
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--quick", action="store_true")
+    ap.add_argument("--threads", type=int, default=1)
+    args = ap.parse_args()
+    torch.set_num_threads(args.threads)
+    print(machine_line())
+    return args
+
+
+def print_share(label: str, med: dict[str, float], name: str, whole: str, reference: str = "plain torch") -> None:
+    """One line: variant ``name``'s time per item (of the medians ``med``) as a fraction of ``whole``'s."""
+    part_s, whole_s = 1 / med[name], 1 / med[whole]
+    print(f"{label}: {part_s * 1e3:.1f} ms per iteration = {part_s / whole_s:.2f} of the TD update's "
+          f"{whole_s * 1e3:.1f} ms ({reference}: {1e3 / med[reference]:.1f} ms)")
+
+
+def agree(what: str, ours, reference, tol: float) -> bool:
+    """Print the largest difference of two variants' results on the same input; False (and a note on stderr)
+    above ``tol``, where a benchmark stops before timing."""
+    diff = float((ours - reference).abs().max())
+    print(f"check: {what} differ by at most {diff:.2e}")
+    if diff > tol:
+        print("the variants disagree: stopping", file=sys.stderr)
+        return False
+    return True

@@ -22,12 +22,11 @@ Run: ``python benchmarks/bench_demo_support.py [--quick] [--threads N]``.
 """
 from __future__ import annotations
 
-import argparse
 import sys
 
 import _common  # noqa: F401  (puts the checkout on sys.path)
 import torch
-from _common import interleaved, machine_line, median, print_table
+from _common import agree, interleaved, machine_line, print_share, print_table, quick_args
 from tensordict import TensorDict
 
 from torchrl_sail.modules import make_gaussian_actor, make_mlp_grad_net
@@ -58,12 +57,7 @@ class PlainSupport:
 
 
 def main() -> int:
-    ap = argparse.ArgumentParser()
-    ap.add_argument("--quick", action="store_true")
-    ap.add_argument("--threads", type=int, default=1)
-    args = ap.parse_args()
-    torch.set_num_threads(args.threads)
-    print(machine_line())
+    args = quick_args()
     gen = torch.Generator().manual_seed(0)
     batches = [torch.randn(STATES, OBS, generator=gen) * 1.5 for _ in range(8)]
 
@@ -87,10 +81,8 @@ def main() -> int:
         plain = PlainSupport(demos)
         for b in batches[:2]:
             w_ours, w_plain = ours.update(TensorDict({"observation": b}, [STATES])), plain.update(b)
-        diff = float((w_ours - w_plain).abs().max())
-        print(f"\ncheck ({n_demo} demonstrated states): the two variants' weights differ by at most {diff:.2e}")
-        if diff > 1e-4:
-            print("the variants disagree: stopping", file=sys.stderr)
+        print()
+        if not agree(f"({n_demo} demonstrated states) the two variants' weights", w_ours, w_plain, 1e-4):
             return 1
         k = {"n": 0}
 
@@ -114,9 +106,7 @@ def main() -> int:
         rates = interleaved(variants, repeats=repeats)
         med = print_table(f"one iteration: {n_demo} demonstrated states against {STATES} sampled ones", rates,
                           reference="plain torch", unit="updates/s")
-        ours_s, td_s = 1 / med["DemoStateSupport.update"], 1 / med["TD update of the sample (FlatMLPTD)"]
-        print(f"support: {ours_s * 1e3:.1f} ms per iteration = {ours_s / td_s:.2f} of the TD update's "
-              f"{td_s * 1e3:.1f} ms (plain torch: {1e3 / med['plain torch']:.1f} ms)")
+        print_share("support", med, "DemoStateSupport.update", "TD update of the sample (FlatMLPTD)")
     print(machine_line())
     return 0
 

@@ -23,12 +23,11 @@ Run: ``python benchmarks/bench_segment_replay.py [--quick] [--threads N]``.
 """
 from __future__ import annotations
 
-import argparse
 import sys
 
 import _common  # noqa: F401  (puts the checkout on sys.path)
 import torch
-from _common import interleaved, machine_line, median, print_table
+from _common import agree, interleaved, machine_line, print_share, print_table, quick_args
 from tensordict import TensorDict
 
 from torchrl_sail.data import OffPolicyWeights, SegmentReplayBuffer
@@ -101,12 +100,7 @@ class PlainReplay:
 
 
 def main() -> int:
-    ap = argparse.ArgumentParser()
-    ap.add_argument("--quick", action="store_true")
-    ap.add_argument("--threads", type=int, default=1)
-    args = ap.parse_args()
-    torch.set_num_threads(args.threads)
-    print(machine_line())
+    args = quick_args()
     gen = torch.Generator().manual_seed(0)
     actor = make_gaussian_actor(OBS, ACT, hidden=(100,), std=STD)
     behaviour = make_gaussian_actor(OBS, ACT, hidden=(100,), std=STD)
@@ -125,10 +119,7 @@ def main() -> int:
     idx = torch.randint(len(ours), (rows,), generator=gen)
     w_ours = ours.transitions(ours.storage_rows(idx))[weigher.out_key]
     w_plain, _ = plain.sample(idx)
-    diff = float((w_ours - w_plain).abs().max())
-    print(f"check: the two variants' weights on the same rows differ by at most {diff:.2e}")
-    if diff > 1e-5:
-        print("the variants disagree: stopping", file=sys.stderr)
+    if not agree("the two variants' weights on the same rows", w_ours, w_plain, 1e-5):
         return 1
 
     k = {"n": 20}
@@ -166,10 +157,8 @@ def main() -> int:
                          "TD update of the sample (FlatMLPTD)": rounds(run_td)}, repeats=repeats)
     med = print_table(f"one iteration: store {N}x{T} frames, sample {rows} rows ({rows * T} transitions) with weights",
                       rates, reference="plain torch", unit="iterations/s")
-    replay_s = 1 / med["SegmentReplayBuffer + OffPolicyWeights"]
-    td_s = 1 / med["TD update of the sample (FlatMLPTD)"]
-    print(f"\nreplay side: {replay_s * 1e3:.1f} ms per iteration = {replay_s / td_s:.2f} of the TD update's "
-          f"{td_s * 1e3:.1f} ms (plain torch: {1e3 / median(rates['plain torch']):.1f} ms)")
+    print()
+    print_share("replay side", med, "SegmentReplayBuffer + OffPolicyWeights", "TD update of the sample (FlatMLPTD)")
     print(machine_line())
     return 0
 
