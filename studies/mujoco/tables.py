@@ -4,8 +4,8 @@
     python studies/mujoco/tables.py --write    # also write studies/mujoco/tables.json
 
 Each table is built from ``first_runs.json`` (Hopper-v4, one demonstration), ``hopper_v5_runs.json``
-(Hopper-v5), ``selection_runs.json`` and ``selection_walker2d_runs.json`` (``selection_record.py``'s: runs with
-``trainer.select_by``),
+(Hopper-v5), ``selection_runs.json``, ``selection_walker2d_runs.json``, ``support_runs.json`` and
+``support_runs_1229k.json`` (``selection_record.py``'s: runs with ``trainer.select_by``),
 ``walker2d_v5_runs.json``, ``halfcheetah_v5_runs.json`` and the measurement records
 (``state_term.json``, ``state_term_fall.json``: ``diagnose_state_term.py``'s; ``likelihood_steps_*.json``, ``perturb_*.json``). A run
 recorded with a ``commit`` ran from that commit's code instead of its table's. Mean +- 95% CI over
@@ -249,7 +249,7 @@ SELECTION_COMMIT = "9ffeb44"
 
 
 def selection_table(record: str = "selection_runs.json", table_id: str = "selection",
-                    env: str = "Hopper-v5") -> dict | None:
+                    env: str = "Hopper-v5", commit: str = SELECTION_COMMIT, what: str = "") -> dict | None:
     """Runs with ``trainer.select_by=state_distance``: the final and the kept policy of each method on unseen
     episodes, and where each seed's kept policy came from."""
     if not os.path.exists(os.path.join(HERE, record)):
@@ -268,12 +268,11 @@ def selection_table(record: str = "selection_runs.json", table_id: str = "select
         commands += cmds
     order = sorted(range(len(rows)), key=lambda i: (0 if rows[i][0].startswith("SAIL") else 1, i))
     rows, commands = [rows[i] for i in order], [commands[i] for i in order]
-    return {"id": table_id, "title": f"{env}, one demonstration: the final policy and the policy kept by "
+    return {"id": table_id, "title": f"{env}, one demonstration{what}: the final policy and the policy kept by "
             "its state distance (trainer.select_by=state_distance), 20 unseen episodes each",
             "columns": ["method", "frames", "seed 0", "seed 1", "seed 2", "mean +- 95% CI over seeds",
                         "kept at, seeds 0 / 1 / 2"],
-            "rows": rows, "commands": commands, "commit": SELECTION_COMMIT,
-            "row_commits": [SELECTION_COMMIT] * len(rows)}
+            "rows": rows, "commands": commands, "commit": commit, "row_commits": [commit] * len(rows)}
 
 
 def selection_difference_table() -> dict | None:
@@ -299,6 +298,56 @@ def selection_difference_table() -> dict | None:
             "columns": ["difference", "seeds", "mean difference [95% CI]"], "rows": rows,
             "commands": [[r["command"] for r in runs]] * len(rows), "commit": SELECTION_COMMIT,
             "row_commits": [SELECTION_COMMIT] * len(rows)}
+
+
+#: ``support_runs.json`` / ``support_runs_1229k.json``: SAIL with ``algo.state_support=1`` (seeds 0 and 2, and
+#: seed 1's second half, from a copy of this commit; seed 1's first 1200 iterations from 84c4912's code).
+SUPPORT_COMMIT = "a895863"
+SUPPORT_RECORDS = (("support_runs.json", "614k"), ("support_runs_1229k.json", "1229k"))
+
+
+def support_tables() -> list[dict]:
+    """SAIL with the support-restricted state term: final and kept policies at each budget."""
+    return [t for t in (selection_table(rec, f"support_{budget}", "Hopper-v5", SUPPORT_COMMIT,
+                                        f", SAIL with the state term restricted to the reached demonstrated states "
+                                        f"(algo.state_support=1), {budget} frames")
+                        for rec, budget in SUPPORT_RECORDS) if t is not None]
+
+
+def support_difference_table() -> dict | None:
+    """The restricted term against the paper's (paired by seed: the same BC starts) and against GAIL."""
+    have = [rec for rec, _ in SUPPORT_RECORDS if os.path.exists(os.path.join(HERE, rec))]
+    if not have or not os.path.exists(os.path.join(HERE, "selection_runs.json")):
+        return None
+    by_seed = lambda rs: sorted(rs, key=seed_of)  # noqa: E731
+    base = load("selection_runs.json")["runs"]
+    sail = by_seed([r for r in base if r["method"].startswith("SAIL")])
+    gail = by_seed([r for r in base if r["method"].startswith("GAIL")])
+    kept = lambda rs: [r["selected_unseen"]["normalised_return"] for r in rs]  # noqa: E731
+    final = lambda rs: [r["final_unseen"]["normalised_return"] for r in rs]  # noqa: E731
+    rows, commands = [], []
+    for rec, budget in SUPPORT_RECORDS:
+        if rec not in have:
+            continue
+        sup = by_seed(load(rec)["runs"])
+        if [seed_of(r) for r in sup] != [seed_of(r) for r in sail]:
+            continue
+        pairs = ((f"restricted ({budget}) kept - the paper's term (614k) kept, paired by seed", kept(sup), kept(sail),
+                  paired),
+                 (f"restricted ({budget}) final - the paper's term (614k) final, paired by seed", final(sup),
+                  final(sail), paired),
+                 (f"restricted ({budget}) kept - GAIL (614k) kept", kept(sup), kept(gail), welch),
+                 (f"restricted ({budget}) kept - GAIL (614k) final", kept(sup), final(gail), welch))
+        for label, a, b, test in pairs:
+            rows.append([label, f"{len(a)} / {len(b)}", test(a, b)])
+            commands.append([r["command"] for r in sup] + [r["command"] for r in (sail if "paper" in label else gail)])
+    if not rows:
+        return None
+    return {"id": "support_differences", "title": "Hopper-v5, one demonstration: SAIL with the restricted state "
+            "term against SAIL with the paper's and against GAIL (normalised return on unseen episodes, 95% "
+            "interval over seeds: paired t between the two SAIL terms, Welch against GAIL)",
+            "columns": ["difference", "seeds", "mean difference [95% CI]"], "rows": rows, "commands": commands,
+            "commit": SUPPORT_COMMIT, "row_commits": [SUPPORT_COMMIT] * len(rows)}
 
 
 def at_frames(run: dict, frames: int) -> float | None:
@@ -501,6 +550,7 @@ def main(argv=None) -> int:
     tables = [t for t in (v4_table(), v4_difference_table(), v5_table(), bc_tuning_table(), equal_frames_table(),
                           selection_table(), selection_difference_table(), walker2d_table(),
                           selection_table("selection_walker2d_runs.json", "selection_walker2d", "Walker2d-v5"), walker2d_difference_table(),
+                          *support_tables(), support_difference_table(),
                           halfcheetah_table(), state_term_table(), fall_table(), likelihood_table(), perturb_table())
               if t is not None]
     for t in tables:
