@@ -5,7 +5,7 @@
 
 Each table is built from ``first_runs.json`` (Hopper-v4, one demonstration), ``hopper_v5_runs.json``
 (Hopper-v5), ``selection_runs.json``, ``selection_walker2d_runs.json``, ``support_runs.json`` and
-``support_runs_1229k.json`` (``selection_record.py``'s: runs with ``trainer.select_by``),
+``support_runs_1229k.json``, ``gail_runs_1229k.json`` (``selection_record.py``'s: runs with ``trainer.select_by``),
 ``walker2d_v5_runs.json``, ``halfcheetah_v5_runs.json`` and the measurement records
 (``state_term.json``, ``state_term_fall.json``: ``diagnose_state_term.py``'s; ``likelihood_steps_*.json``, ``perturb_*.json``). A run
 recorded with a ``commit`` ran from that commit's code instead of its table's. Mean +- 95% CI over
@@ -304,14 +304,18 @@ def selection_difference_table() -> dict | None:
 #: seed 1's second half, from a copy of this commit; seed 1's first 1200 iterations from 84c4912's code).
 SUPPORT_COMMIT = "a895863"
 SUPPORT_RECORDS = (("support_runs.json", "614k"), ("support_runs_1229k.json", "1229k"))
+#: GAIL with the choice at each budget: the runs of ``selection_runs.json`` and the same runs continued
+GAIL_RECORDS = {"614k": "selection_runs.json", "1229k": "gail_runs_1229k.json"}
 
 
 def support_tables() -> list[dict]:
     """SAIL with the support-restricted state term: final and kept policies at each budget."""
-    return [t for t in (selection_table(rec, f"support_{budget}", "Hopper-v5", SUPPORT_COMMIT,
-                                        f", SAIL with the state term restricted to the reached demonstrated states "
-                                        f"(algo.state_support=1), {budget} frames")
-                        for rec, budget in SUPPORT_RECORDS) if t is not None]
+    tables = [selection_table(rec, f"support_{budget}", "Hopper-v5", SUPPORT_COMMIT,
+                              f", SAIL with the state term restricted to the reached demonstrated states "
+                              f"(algo.state_support=1), {budget} frames") for rec, budget in SUPPORT_RECORDS]
+    tables.append(selection_table(GAIL_RECORDS["1229k"], "gail_1229k", "Hopper-v5", SUPPORT_COMMIT,
+                                  ", GAIL (the runs of the choice's table continued), 1229k frames"))
+    return [t for t in tables if t is not None]
 
 
 def support_difference_table() -> dict | None:
@@ -322,7 +326,6 @@ def support_difference_table() -> dict | None:
     by_seed = lambda rs: sorted(rs, key=seed_of)  # noqa: E731
     base = load("selection_runs.json")["runs"]
     sail = by_seed([r for r in base if r["method"].startswith("SAIL")])
-    gail = by_seed([r for r in base if r["method"].startswith("GAIL")])
     kept = lambda rs: [r["selected_unseen"]["normalised_return"] for r in rs]  # noqa: E731
     final = lambda rs: [r["final_unseen"]["normalised_return"] for r in rs]  # noqa: E731
     rows, commands = [], []
@@ -332,12 +335,16 @@ def support_difference_table() -> dict | None:
         sup = by_seed(load(rec)["runs"])
         if [seed_of(r) for r in sup] != [seed_of(r) for r in sail]:
             continue
-        pairs = ((f"restricted ({budget}) kept - the paper's term (614k) kept, paired by seed", kept(sup), kept(sail),
-                  paired),
-                 (f"restricted ({budget}) final - the paper's term (614k) final, paired by seed", final(sup),
-                  final(sail), paired),
-                 (f"restricted ({budget}) kept - GAIL (614k) kept", kept(sup), kept(gail), welch),
-                 (f"restricted ({budget}) kept - GAIL (614k) final", kept(sup), final(gail), welch))
+        at = budget if os.path.exists(os.path.join(HERE, GAIL_RECORDS[budget])) else "614k"
+        gail = by_seed([r for r in load(GAIL_RECORDS[at])["runs"] if r["method"].startswith("GAIL")])
+        same = budget == "614k"  # the paper's term ran to 614k frames only
+        pairs = (((f"restricted ({budget}) kept - the paper's term ({budget}) kept, paired by seed", kept(sup),
+                   kept(sail), paired),
+                  (f"restricted ({budget}) final - the paper's term ({budget}) final, paired by seed", final(sup),
+                   final(sail), paired)) if same else ()) + (
+                 (f"restricted ({budget}) kept - GAIL ({at}) kept", kept(sup), kept(gail), welch),
+                 (f"restricted ({budget}) kept - GAIL ({at}) final", kept(sup), final(gail), welch),
+                 (f"restricted ({budget}) final - GAIL ({at}) final", final(sup), final(gail), welch))
         for label, a, b, test in pairs:
             rows.append([label, f"{len(a)} / {len(b)}", test(a, b)])
             commands.append([r["command"] for r in sup] + [r["command"] for r in (sail if "paper" in label else gail)])
