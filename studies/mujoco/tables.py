@@ -332,7 +332,7 @@ def support_difference_table() -> dict | None:
     for rec, budget in SUPPORT_RECORDS:
         if rec not in have:
             continue
-        sup = by_seed(load(rec)["runs"])
+        sup = by_seed([r for r in load(rec)["runs"] if method_of(r) == "SAIL with replay, state_support 1, 1 demo"])
         if [seed_of(r) for r in sup] != [seed_of(r) for r in sail]:
             continue
         at = budget if os.path.exists(os.path.join(HERE, GAIL_RECORDS[budget])) else "614k"
