@@ -310,8 +310,8 @@ class GymDomain(Domain):
                                   **devices)
 
     def training_eval(self, actor, *, name: str = "sail"):
-        """The mean return of ``trainer.eval_episodes`` deterministic episodes (null: a few) and, with the demonstrations read, how far their
-        states are from the demonstrated ones, averaged over the episodes
+        """The mean return of ``trainer.eval_episodes`` deterministic episodes (null: a few) and, with the
+        demonstrations read, how far their states are from the demonstrated ones, averaged over the episodes
         (:meth:`~torchrl_sail.data.DemoStateDistance.over_episodes`: reward-free, what
         ``trainer.select_by=state_distance`` selects by)."""
         chosen = self.cfg.trainer.eval_episodes

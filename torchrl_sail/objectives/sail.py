@@ -42,7 +42,8 @@ class SAILLoss(LossModule):
     averaged over the batch). ``forward`` never writes it.
 
     After ``set_keys(state_weight=key)``, each demonstrated state's part of the state term is scaled by
-    that entry (``[*B]``, finite, >= 0): ``mean_D[ w(s) (f_w(s) - mu) ]``, e.g. the weights of a
+    that entry (``[*B]``, finite, >= 0; on an accelerator checked asynchronously, so that the forward pass
+    still does not wait for it): ``mean_D[ w(s) (f_w(s) - mu) ]``, e.g. the weights of a
     :class:`~torchrl_sail.updaters.DemoStateSupport`, which restrict the term to the demonstrated states
     the agent's own states come near (where ``f_w`` is fitted rather than extrapolated). Unset (the
     default), every state weighs 1, the paper's term.
@@ -237,8 +238,13 @@ class SAILLoss(LossModule):
         if w.shape != demos.batch_size:
             raise ValueError(f"{owner}: {key!r} has shape {list(w.shape)}, expected {list(demos.batch_size)} "
                              "(one weight per demonstrated state)")
-        if not torch.isfinite(w).all() or (w < 0).any():
-            raise ValueError(f"{owner}: {key!r} holds a NaN, infinite or negative weight")
+        bad = f"{owner}: {key!r} holds a NaN, infinite or negative weight"
+        ok = (torch.isfinite(w) & (w >= 0)).all()
+        if w.device.type == "cpu":
+            if not ok:
+                raise ValueError(bad)
+        else:  # checked without waiting for the device: a bad weight fails at a later synchronisation
+            torch._assert_async(ok, bad)
         return w.detach()
 
     # -------------------------------------------------------------- forward
