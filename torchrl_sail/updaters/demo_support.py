@@ -3,9 +3,10 @@
 ``f_w`` is fitted by TD on the states the agent visits. At a demonstrated state far from all of them its
 value is an extrapolation, and on a MuJoCo task from one demonstration most demonstrated states are far
 (most of them more than one standard deviation from every state the sampled policy visits), their
-extrapolated rows as large as the fitted ones or larger. :class:`DemoStateSupport` keeps, for each demonstrated state, a weight
-in ``[0, 1]`` that says how close the agent's recent states came to it; :class:`~torchrl_sail.objectives.
-SAILLoss` reads it (``set_keys(state_weight=...)``) to average the state term over the reached part only.
+extrapolated rows as large as the fitted ones or larger. :class:`DemoStateSupport` keeps, for each
+demonstrated state, a weight in ``[0, 1]`` that says how close the agent's recent states came to it;
+:class:`~torchrl_sail.objectives.SAILLoss` reads it (``set_keys(state_weight=...)``) to average the state
+term over the reached part only.
 """
 from __future__ import annotations
 
