@@ -21,6 +21,7 @@ Examples:
 """
 from __future__ import annotations
 
+import dataclasses
 import logging
 import math
 import os
@@ -271,9 +272,10 @@ class _SAILBase(Algorithm):
         """``algo.state_support`` and its decay, checked: the decay set without the radius is an error."""
         o = self.opts
         radius, decay = o.state_support, float(o.state_support_decay)
-        if radius is None and decay != 0.99:
+        default = next(f.default for f in dataclasses.fields(o) if f.name == "state_support_decay")
+        if radius is None and decay != default:
             raise ConfigError(f"algo.state_support_decay={decay:g} is read only with algo.state_support set; "
-                              "set that too, or leave the decay at 0.99")
+                              f"set that too, or leave the decay at {default:g}")
         if radius is not None and self.domain.tabular:
             raise ConfigError("algo.state_support weighs demonstrated states by their distance to the agent's, "
                               "which a tabular domain's state indices do not have: leave it null there")
