@@ -325,6 +325,71 @@ def test_evaluation_hook_history_and_checkpoint_roundtrip(tmp_path):
     fresh.source.shutdown()
 
 
+def test_hook_states_are_saved_by_name_and_found_by_name(tmp_path):
+    """Each stateful hook's state is stored under its class name (a second one of a class under
+    "#2"), so a resume restores it wherever the hook sits in the list."""
+    from torchrl_sail.trainer import PolicySelectionHook
+
+    ev_a = EvaluationHook(lambda it: {"score": float(it), "state_distance": 10.0 - it}, interval=2)
+    ev_b = EvaluationHook(lambda it: {"score": -float(it)}, interval=3)
+    trainer, actor, _ = make_trainer(0, iterations=4, hooks=[ev_a, ev_b])
+    sel = PolicySelectionHook(ev_a, actor, key="state_distance")
+    trainer.hooks.append(sel)
+    trainer.train()
+    saved = trainer.state_dict()["hooks"]
+    assert set(saved) == {"EvaluationHook", "EvaluationHook#2", "PolicySelectionHook"}
+    assert saved["EvaluationHook#2"]["history"] == ev_b.history
+    # another order of the same hooks: each gets its own state back
+    ev_a2 = EvaluationHook(lambda it: {}, interval=2)
+    ev_b2 = EvaluationHook(lambda it: {}, interval=3)
+    fresh, actor2, _ = make_trainer(0, iterations=4, hooks=[ev_a2, ev_b2])
+    sel2 = PolicySelectionHook(ev_a2, actor2, key="state_distance")
+    fresh.hooks.insert(0, sel2)
+    fresh.load_state_dict(trainer.state_dict())
+    assert ev_a2.history == ev_a.history and ev_b2.history == ev_b.history
+    assert sel2.selected == sel.selected == {"iteration": 4, "frames": sel.selected["frames"],
+                                             "episodes": sel.selected["episodes"], "state_distance": 6.0}
+    trainer.source.shutdown()
+    fresh.source.shutdown()
+
+
+def test_resuming_with_other_stateful_hooks_is_refused_with_both_lists():
+    """A checkpoint written with a policy selection does not load into a run without one (nor the
+    reverse): the error names the hooks on each side instead of dropping a state unnoticed."""
+    from torchrl_sail.trainer import PolicySelectionHook
+
+    ev = EvaluationHook(lambda it: {"state_distance": 1.0}, interval=2)
+    trainer, actor, _ = make_trainer(0, iterations=2, hooks=[ev])
+    trainer.hooks.append(PolicySelectionHook(ev, actor, key="state_distance"))
+    trainer.train()
+    state = trainer.state_dict()
+    plain, _, _ = make_trainer(0, iterations=2, hooks=[EvaluationHook(lambda it: {}, interval=2)])
+    with pytest.raises(CheckpointError, match=r"\[EvaluationHook, PolicySelectionHook\] and this run has "
+                                              r"\[EvaluationHook\]"):
+        plain.load_state_dict(state)
+    none, _, _ = make_trainer(0, iterations=2)
+    with pytest.raises(CheckpointError, match=r"and this run has \[none\]"):
+        none.load_state_dict(state)
+    for t in (trainer, plain, none):
+        t.source.shutdown()
+
+
+def test_hook_states_of_an_older_checkpoint_load_by_position():
+    """Checkpoints written before the states were named hold a list, one entry per hook (None for a
+    hook without state): it still loads, by position."""
+    ev = EvaluationHook(lambda it: {"score": float(it)}, interval=1)
+    trainer, _, _ = make_trainer(0, iterations=2, hooks=[ev])
+    trainer.train()
+    state = trainer.state_dict()
+    state["hooks"] = [ev.state_dict(), None]
+    ev2 = EvaluationHook(lambda it: {}, interval=1)
+    fresh, _, _ = make_trainer(0, iterations=2, hooks=[ev2, CheckpointHook("unused.pt", 1)])
+    fresh.load_state_dict(state)
+    assert ev2.history == ev.history and len(ev2.history) == 3
+    trainer.source.shutdown()
+    fresh.source.shutdown()
+
+
 def test_divergence_stops_safely_and_keeps_the_last_good_checkpoint(tmp_path):
     path = str(tmp_path / "ck.pt")
 

@@ -8,6 +8,7 @@
 * :mod:`~torchrl_sail.trainer.loop`: :class:`SAILTrainer`, source -> step -> hooks;
 * :mod:`~torchrl_sail.trainer.rounds`: :class:`RoundTrainer`, collector -> updater -> hooks (GAIL, SQIL);
 * :mod:`~torchrl_sail.trainer.hooks`: evaluation, policy selection, logging, progress, checkpoints;
+* :mod:`~torchrl_sail.trainer.hook_states`: the hooks' states in a checkpoint, by name;
 * :mod:`~torchrl_sail.trainer.collector`: :class:`ResumableCollector`.
 """
 from .collector import ResumableCollector

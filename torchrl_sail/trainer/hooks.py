@@ -21,15 +21,12 @@ import torch
 
 from ..utils.io import (WriteError, atomic_torch_save, remove_stale_temporaries, unreadable_line,
                         whole_archive_problem)
+from .hook_states import CheckpointError
 from .loop import CHECKPOINT_FORMAT
 
 log = logging.getLogger("torchrl_sail")
 
 __all__ = ["EvaluationHook", "PolicySelectionHook", "LoggingHook", "ProgressHook", "CheckpointHook", "CheckpointError"]
-
-
-class CheckpointError(RuntimeError):
-    """A checkpoint cannot be read or does not match the run resuming from it."""
 
 
 def _scalar(value):

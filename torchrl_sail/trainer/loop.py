@@ -7,6 +7,7 @@ from dataclasses import asdict, dataclass
 
 import torch
 
+from .hook_states import hook_states, load_hook_states
 from .step import SAILStep
 
 __all__ = ["SAILTrainer", "TrainerState", "CHECKPOINT_FORMAT", "run_with_hooks"]
@@ -180,7 +181,7 @@ class SAILTrainer:
             "timings": dict(self.timings),
             "source": self.source.state_dict(),
             "step": self.step.state_dict(),
-            "hooks": [h.state_dict() if hasattr(h, "state_dict") else None for h in self.hooks],
+            "hooks": hook_states(self.hooks),
             "torch_rng": torch.get_rng_state(),
         }
 
@@ -189,7 +190,5 @@ class SAILTrainer:
         self.timings.update(state["timings"])
         self.step.load_state_dict(state["step"])
         self.source.load_state_dict(state["source"])
-        for hook, hs in zip(self.hooks, state["hooks"]):
-            if hs is not None and hasattr(hook, "load_state_dict"):
-                hook.load_state_dict(hs)
+        load_hook_states(self.hooks, state["hooks"])
         torch.set_rng_state(state["torch_rng"])

@@ -12,6 +12,7 @@ from dataclasses import asdict
 
 import torch
 
+from .hook_states import hook_states, load_hook_states
 from .loop import TrainerState, run_with_hooks
 from .sources import _flatten_workers
 
@@ -104,7 +105,7 @@ class RoundTrainer:
             "timings": dict(self.timings),
             "collector": coll,
             "updater": self.updater.state_dict(),
-            "hooks": [h.state_dict() if hasattr(h, "state_dict") else None for h in self.hooks],
+            "hooks": hook_states(self.hooks),
             "torch_rng": torch.get_rng_state(),
         }
 
@@ -114,8 +115,6 @@ class RoundTrainer:
         self.updater.load_state_dict(state["updater"])
         if state["collector"] is not None and hasattr(self.collector, "load_state_dict"):
             self.collector.load_state_dict(state["collector"])
-        for hook, hs in zip(self.hooks, state["hooks"]):
-            if hs is not None and hasattr(hook, "load_state_dict"):
-                hook.load_state_dict(hs)
+        load_hook_states(self.hooks, state["hooks"])
         torch.set_rng_state(state["torch_rng"])
         self._stream = None
