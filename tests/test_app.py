@@ -436,3 +436,20 @@ def test_the_loaders_name_a_file_that_is_not_a_tensor_file(tmp_path):
     with pytest.raises(CheckpointError) as err:
         CheckpointHook(str(bad), 1).load(None)
     assert str(err.value) == f"{bad} {NOT_A_TENSOR_FILE}"
+
+
+def test_policy_lr_decay_runs_through_the_app_and_is_refused_with_split_half(tmp_path):
+    """algo.policy_lr_decay decays the policy's rate once per policy step (the checkpoint's optimiser
+    holds policy_lr * decay**iterations); the split-half step has no such schedule and refuses it."""
+    overrides = ["domain=racetrack_quick", "algo=sail", "trainer.progress=false", "logger.backend=none",
+                 "trainer.iterations=3", "trainer.eval_interval=0", "trainer.checkpoint_interval=3",
+                 "algo.policy_lr_decay=0.5"]
+    cfg = compose_config(overrides)
+    run_app(cfg, str(tmp_path / "run"))
+    step = torch.load(tmp_path / "run" / "checkpoint.pt", weights_only=False)["step"]
+    lr = step["policy_optimizer"]["param_groups"][0]["lr"]
+    assert lr == pytest.approx(float(cfg.algo.policy_lr) * 0.5 ** 3)
+    assert step["policy_scheduler"]["last_epoch"] == 3
+    with pytest.raises(ConfigError, match="algo.policy_lr_decay is not available with algo.split_half"):
+        run_app(compose_config(["domain=racetrack_quick", "algo=sail_uniform", "trainer.progress=false",
+                                "logger.backend=none", "algo.policy_lr_decay=0.5"]), str(tmp_path / "other"))

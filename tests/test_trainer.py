@@ -29,7 +29,7 @@ def demos_for(S):
 
 
 def make_parts(*, lr=0.05, gamma=1.0, td_lr=0.1, td_lr_decay=1.0, mu_mode="batch", prior=0.1,
-               demo_batch_size=None, seed=0):
+               demo_batch_size=None, seed=0, policy_lr_decay=None):
     mdp = episodic_mdp()
     S, A = mdp.num_states, mdp.num_actions
     actor = make_tabular_actor(S, A, torch.randn(S, A, generator=torch.Generator().manual_seed(1)))
@@ -37,9 +37,11 @@ def make_parts(*, lr=0.05, gamma=1.0, td_lr=0.1, td_lr_decay=1.0, mu_mode="batch
     td_loss = StateDistGradLoss(f, actor, gamma=gamma)
     mu = StateDistMean(f, mode=mu_mode, decay=0.5)
     objective = SAILLoss(actor, f, state_dist_mean=mu, prior_weight=prior)
-    step = SAILStep(SequentialTabularTD(td_loss, lr=td_lr, lr_decay=td_lr_decay), objective,
-                    torch.optim.SGD(objective.parameters(), lr=lr), demos_for(S), grad_net=f,
-                    demo_batch_size=demo_batch_size, generator=torch.Generator().manual_seed(seed))
+    opt = torch.optim.SGD(objective.parameters(), lr=lr)
+    schedule = None if policy_lr_decay is None else torch.optim.lr_scheduler.ExponentialLR(opt, gamma=policy_lr_decay)
+    step = SAILStep(SequentialTabularTD(td_loss, lr=td_lr, lr_decay=td_lr_decay), objective, opt, demos_for(S),
+                    grad_net=f, demo_batch_size=demo_batch_size, generator=torch.Generator().manual_seed(seed),
+                    policy_scheduler=schedule)
     return mdp, actor, f, td_loss, step
 
 
@@ -227,6 +229,50 @@ def test_td_lr_decay_inside_the_loop():
     table = by_hand_td(table, linker(batches[1]), pi, A, 0.05)  # decayed once
     torch.testing.assert_close(f.module.table.detach(), table, atol=1e-6, rtol=1e-6)
     assert trainer.step.td_updater.lr == pytest.approx(0.025)
+
+
+def _trained_f(step, mdp, seed=3):
+    step.td_step(RestartLinker()(fixed_batch(mdp, seed=seed)))
+    step.end_td()
+    step.refresh_mu(fixed_batch(mdp, seed=seed)[..., 0].select("observation"))
+
+
+def test_policy_lr_decay_scales_each_policy_step():
+    """With a decaying schedule each policy step is SGD at lr * decay**k: the same parameters as
+    constant-rate steps whose rate is set by hand before each, and the step reports the rate it took."""
+    mdp, actor, _, _, step = make_parts(lr=0.2, policy_lr_decay=0.5)
+    mdp, actor_ref, _, _, ref = make_parts(lr=0.2)
+    for s in (step, ref):
+        _trained_f(s, mdp)
+    start, reported = logits_of(actor), []
+    for k in range(3):
+        reported.append(step.policy_step()["policy_lr"])
+        ref.policy_optimizer.param_groups[0]["lr"] = 0.2 * 0.5 ** k
+        assert "policy_lr" not in ref.policy_step()
+        torch.testing.assert_close(logits_of(actor), logits_of(actor_ref), atol=0, rtol=0)
+    assert reported == pytest.approx([0.2, 0.1, 0.05])
+    assert step.policy_optimizer.param_groups[0]["lr"] == pytest.approx(0.025)
+    assert not torch.equal(logits_of(actor), start)  # the steps moved the policy
+
+
+def test_policy_lr_schedule_is_checkpointed_and_a_mismatch_refused():
+    mdp, _, _, _, step = make_parts(lr=0.2, policy_lr_decay=0.5)
+    _trained_f(step, mdp)
+    step.policy_step()
+    step.policy_step()
+    state = step.state_dict()
+    _, _, _, _, fresh = make_parts(lr=0.2, policy_lr_decay=0.5)
+    fresh.load_state_dict(state)
+    assert fresh.policy_step()["policy_lr"] == pytest.approx(0.05)  # the third step's rate
+    _, _, _, _, constant = make_parts(lr=0.2)
+    with pytest.raises(ValueError, match="written with a policy learning-rate schedule and this step has none"):
+        constant.load_state_dict(state)
+    with pytest.raises(ValueError, match="written without a policy learning-rate schedule"):
+        fresh.load_state_dict(constant.state_dict())
+    other = torch.optim.SGD([torch.nn.Parameter(torch.zeros(1))], lr=0.1)
+    with pytest.raises(ValueError, match="schedules another optimiser"):
+        SAILStep(step.td_updater, step.objective, step.policy_optimizer, demos_for(mdp.num_states),
+                 policy_scheduler=torch.optim.lr_scheduler.ExponentialLR(other, gamma=0.5))
 
 
 def test_ema_mu_inside_the_loop():

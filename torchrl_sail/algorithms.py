@@ -254,6 +254,8 @@ class _SAILBase(Algorithm):
             for name in ("trust_radius", "state_support"):
                 if getattr(o, name) is not None:
                     raise ConfigError(f"algo.{name} is not available with algo.split_half (set one of them)")
+            if float(o.policy_lr_decay) != 1.0:
+                raise ConfigError("algo.policy_lr_decay is not available with algo.split_half (set one of them)")
             self._train_split_half(actor, demos, results)
             return
         f, td_loss, mu, td = self._estimator(actor)
@@ -265,7 +267,7 @@ class _SAILBase(Algorithm):
         source = self.make_source(actor, td_loss)
         step = SAILStep(td, objective, policy_opt, demos, grad_net=f, demo_batch_size=o.demo_batch_size,
                         generator=torch.Generator().manual_seed(self.seed), trust_region=trust,
-                        demo_support=support)
+                        demo_support=support, policy_scheduler=self.policy_scheduler(policy_opt))
         self._run_with_diagnostics(source, step, actor, f, mu, demos, results)
 
     def _support_options(self) -> tuple[float | None, float]:
@@ -295,6 +297,11 @@ class _SAILBase(Algorithm):
         """The policy's optimiser over ``params``: ``algo.policy_optimizer`` at ``algo.policy_lr``."""
         kind, lr = str(self.opts.policy_optimizer), float(self.opts.policy_lr)
         return torch.optim.SGD(params, lr=lr) if kind == "sgd" else torch.optim.RMSprop(params, lr=lr)
+
+    def policy_scheduler(self, optimizer: torch.optim.Optimizer):
+        """``algo.policy_lr_decay`` as a scheduler of ``optimizer`` (None at 1: a constant rate)."""
+        decay = float(self.opts.policy_lr_decay)
+        return None if decay == 1.0 else torch.optim.lr_scheduler.ExponentialLR(optimizer, gamma=decay)
 
     def split_half(self) -> str:
         """``"off"``, or how two half-data estimates of ``f_w`` are used (:class:`SplitHalfSAILStep`)."""

@@ -347,6 +347,8 @@ class SailCommon(Options):
     td_cuda_graph: Optional[bool] = _opt(None, doc="neural f_w on algo.device=cuda: replay FlatMLPTD's step as a "
                                                    "CUDA graph (CapturedStep)")
     policy_lr: float = _opt(0.01, gt=0.0, doc="the policy's learning rate (algo.policy_optimizer's)")
+    policy_lr_decay: float = _opt(1.0, gt=0.0, le=1.0, doc="multiply policy_lr by this after every policy step "
+                                                             "(1: a constant rate, the paper)")
     policy_optimizer: str = _opt("rmsprop", choices=("rmsprop", "sgd"),
                                  doc="the policy's optimiser: rmsprop (the paper's; its step has about the size "
                                      "policy_lr whatever the gradient's) | sgd (the step scales with the gradient)")

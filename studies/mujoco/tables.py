@@ -425,6 +425,77 @@ def equal_frames_table() -> dict | None:
             "rows": rows, "commands": commands, "commit": V5_RUNS_COMMIT}
 
 
+#: The grid at equal frames, Hopper-v5: (row label, [(record, method in it), ...]). For each seed and budget
+#: the first source with a training evaluation there gives the value; BC's final evaluation fills every budget.
+GRID = (
+    ("BC (ours), 1 demo", [("hopper_v5_runs.json", "BC (ours), 1 demo")]),
+    ("BC (ours, weight decay 1e-3, hold-out 0.1, patience 30), 1 demo",
+     [("hopper_v5_runs.json", "BC (ours, weight decay 1e-3, hold-out 0.1, patience 30), 1 demo")]),
+    ("SAIL, on-policy (algo=sail), 1 demo", [("onpolicy_runs.json", "SAIL, on-policy, 1 demo")]),
+    ("SAIL with replay (algo=sail_reuse), 1 demo", [("hopper_v5_runs.json", "SAIL with replay, policy_lr 1e-6, 1 demo"),
+                                                   ("selection_runs.json", "SAIL with replay, 1 demo")]),
+    ("SAIL with replay, restricted state term (algo.state_support=1), 1 demo",
+     [("support_runs_1229k.json", "SAIL with replay, state_support 1, 1 demo")]),
+    ("GAIL (ours, survival reward, from BC), 1 demo", [("gail_runs_1229k.json", "GAIL (ours, survival reward, from BC), 1 demo")]),
+    ("BC (ours), 4 demos", [("hopper_v5_runs.json", "BC (ours), 4 demos")]),
+    ("SAIL with replay (algo=sail_reuse), 4 demos", [("hopper_v5_runs.json", "SAIL with replay, policy_lr 1e-6, 4 demos")]),
+    ("GAIL (ours, survival reward, from BC), 4 demos", [("hopper_v5_runs.json", "GAIL (ours, survival reward, from BC), 4 demos")]),
+)
+GRID_BUDGETS = (307_200, 614_400, 1_024_000)
+GRID_COMMIT = "fff09a6"
+
+
+def grid_table() -> dict | None:
+    """Every Hopper-v5 method at 307k, 614k and 1024k frames (training evaluations) and each run's own best."""
+    from plot_curves import curve_of
+
+    records = {}
+    rows, commands = [], []
+    for label, sources in GRID:
+        runs = []
+        for record, method in sources:
+            if record not in records:
+                records[record] = load(record)["runs"] if os.path.exists(os.path.join(HERE, record)) else []
+            runs.append({seed_of(r): r for r in records[record] if method_of(r) == method})
+        seeds = sorted({k for by_seed in runs for k in by_seed})
+        if not seeds:
+            continue
+        cells, used = [], set()
+        for budget in GRID_BUDGETS:
+            got = {}
+            for seed in seeds:
+                for by_seed in runs:
+                    run = by_seed.get(seed)
+                    if run is None:
+                        continue
+                    if not curve_of(run) and run.get("final") is not None:  # BC: no training, one value
+                        got[seed] = run["final"]["normalised_return"]
+                    else:
+                        got[seed] = at_frames(run, budget)
+                    if got[seed] is not None:
+                        used.add(run["command"])
+                        break
+            got = {k: v for k, v in got.items() if v is not None}
+            per = " / ".join(f"{got[k]:.3f}" if k in got else "-" for k in (0, 1, 2))
+            cells.append(f"{per}: {mean_ci(list(got.values()))}" if got else "")
+        best = {}
+        for seed in seeds:
+            curves = [curve_of(by_seed[seed]) for by_seed in runs if seed in by_seed]
+            points = [c for curve in curves for c in curve[1:] if c[0] <= max(GRID_BUDGETS)]
+            if points:
+                best[seed] = max(v for _, v in points)
+        per = " / ".join(f"{best[k]:.3f}" if k in best else "-" for k in (0, 1, 2))
+        rows.append([label, *cells, f"{per}: {mean_ci(list(best.values()))}" if best else "-"])
+        commands.append(sorted(used))
+    if not rows:
+        return None
+    return {"id": "grid", "title": "Hopper-v5, every method at equal frames: training evaluations (5 episodes; "
+            "10 for the on-policy and restricted-term runs; BC: its final evaluation, 20 episodes), seeds 0 / 1 / 2, then "
+            "mean +- 95% CI over seeds",
+            "columns": ["method", *[f"{b / 1e3:.0f}k frames" for b in GRID_BUDGETS], "own best up to 1024k frames"],
+            "rows": rows, "commands": commands, "commit": GRID_COMMIT}
+
+
 def state_term_table() -> dict | None:
     if not os.path.exists(os.path.join(HERE, "state_term.json")):
         return None
@@ -554,7 +625,7 @@ def main(argv=None) -> int:
     p.add_argument("--write", action="store_true", help="write studies/mujoco/tables.json and manifest.json")
     p.add_argument("--table", default=None, help="print only this table, without its title")
     args = p.parse_args(argv)
-    tables = [t for t in (v4_table(), v4_difference_table(), v5_table(), bc_tuning_table(), equal_frames_table(),
+    tables = [t for t in (v4_table(), v4_difference_table(), v5_table(), bc_tuning_table(), equal_frames_table(), grid_table(),
                           selection_table(), selection_difference_table(), walker2d_table(),
                           selection_table("selection_walker2d_runs.json", "selection_walker2d", "Walker2d-v5"), walker2d_difference_table(),
                           *support_tables(), support_difference_table(),

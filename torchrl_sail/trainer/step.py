@@ -35,6 +35,9 @@ class SAILStep:
         trust_region (ParameterTrustRegion, optional): projects the policy back within its
             radius of the start after every policy step (the step then also reports
             ``policy_drift``, the distance before projection). None: unbounded (the paper).
+        policy_scheduler (torch.optim.lr_scheduler.LRScheduler, optional): stepped after every policy step
+            (the step then also reports ``policy_lr``, the rate of the step it took) and checkpointed with the
+            step. None: the optimiser's rate stays as it is.
         demo_support (DemoStateSupport, optional): restricts the state term to the demonstrated states
             the agent reaches: updated on the states :meth:`refresh_mu_from` reads, its weights written
             into each demonstration batch under the objective's ``state_weight`` key (which must be
@@ -44,7 +47,8 @@ class SAILStep:
 
     def __init__(self, td_updater, objective: SAILLoss, policy_optimizer: torch.optim.Optimizer,
                  demonstrations: TensorDictBase, *, grad_net=None, demo_batch_size: int | None = None,
-                 generator: torch.Generator | None = None, trust_region=None, demo_support=None) -> None:
+                 generator: torch.Generator | None = None, trust_region=None, demo_support=None,
+                 policy_scheduler=None) -> None:
         if demonstrations.batch_size.numel() == 0:
             raise ValueError("SAILStep: the demonstrations are empty")
         from .._validation import require_finite, require_key
@@ -74,6 +78,9 @@ class SAILStep:
                 raise ValueError(f"SAILStep: demo_support has {demo_support.weights.shape[0]} weights for "
                                  f"{self.demonstrations.batch_size.numel()} demonstrated pairs")
         self.demo_support = demo_support
+        if policy_scheduler is not None and policy_scheduler.optimizer is not policy_optimizer:
+            raise ValueError("SAILStep: policy_scheduler schedules another optimiser than policy_optimizer")
+        self.policy_scheduler = policy_scheduler
 
     # ------------------------------------------------------------- line 5
     def td_step(self, transitions: TensorDictBase) -> dict:
@@ -121,6 +128,9 @@ class SAILStep:
         total.backward()
         self.policy_optimizer.step()
         out = {k: v.detach() for k, v in losses.items()}
+        if self.policy_scheduler is not None:
+            out["policy_lr"] = self.policy_optimizer.param_groups[0]["lr"]
+            self.policy_scheduler.step()
         if self.demo_support is not None:
             out["support_mass"] = self.demo_support().mean()
         if self.trust_region is not None:
@@ -138,6 +148,7 @@ class SAILStep:
             "generator": self.generator.get_state(),
             "trust_region": None if self.trust_region is None else self.trust_region.state_dict(),
             "demo_support": None if self.demo_support is None else self.demo_support.state_dict(),
+            "policy_scheduler": None if self.policy_scheduler is None else self.policy_scheduler.state_dict(),
         }
 
     def load_state_dict(self, state: dict) -> None:
@@ -160,6 +171,12 @@ class SAILStep:
                              f"demo_support and this step has {'one' if saved is None else 'none'}")
         if saved is not None:
             self.demo_support.load_state_dict(saved)
+        saved = state.get("policy_scheduler")
+        if (saved is None) != (self.policy_scheduler is None):
+            raise ValueError(f"SAILStep: the checkpoint was written {'without' if saved is None else 'with'} a "
+                             f"policy learning-rate schedule and this step has {'one' if saved is None else 'none'}")
+        if saved is not None:
+            self.policy_scheduler.load_state_dict(saved)
 
 
 def policy_state(objective) -> dict:

@@ -7,6 +7,7 @@ algo:
   td_lr: 0.1                 # f_w's learning rate (tabular f: SGD per transition)
   td_lr_decay: 1.0           # multiply td_lr by this every iteration
   policy_lr: 0.01            # the policy's step size (RMSprop: about the step per parameter)
+  policy_lr_decay: 1.0       # multiply policy_lr by this after every policy step (1: constant, the paper)
   policy_optimizer: rmsprop  # rmsprop (the paper) | sgd
   policy_start_episodes: 0   # the policy moves once this many episodes were collected
   demo_batch_size: null      # demonstrated pairs per policy step (null: all of them)

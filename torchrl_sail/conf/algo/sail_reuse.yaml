@@ -16,6 +16,7 @@ algo:
   td_lr: 0.1
   td_lr_decay: 1.0
   policy_lr: 0.01
+  policy_lr_decay: 1.0       # multiply policy_lr by this after every policy step (1: constant, the paper)
   policy_optimizer: rmsprop  # rmsprop (the paper) | sgd
   policy_start_episodes: 0
   demo_batch_size: null

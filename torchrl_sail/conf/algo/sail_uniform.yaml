@@ -17,6 +17,7 @@ algo:
   td_lr: 0.1
   td_lr_decay: 0.995
   policy_lr: 0.01
+  policy_lr_decay: 1.0       # multiply policy_lr by this after every policy step (1: constant, the paper)
   policy_optimizer: rmsprop  # rmsprop (the paper) | sgd
   demo_batch_size: null
   state_coef: 1.0
