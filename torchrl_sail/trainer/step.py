@@ -159,24 +159,19 @@ class SAILStep:
         self.td_updater.load_state_dict(state["td_updater"])
         self.policy_optimizer.load_state_dict(state["policy_optimizer"])
         self.generator.set_state(state["generator"])
-        saved = state["trust_region"]
-        if (saved is None) != (self.trust_region is None):
-            raise ValueError(f"SAILStep: the checkpoint was written {'without' if saved is None else 'with'} a "
-                             f"trust region and this step has {'one' if saved is None else 'none'}")
-        if saved is not None:
-            self.trust_region.load_state_dict(saved)
-        saved = state.get("demo_support")
-        if (saved is None) != (self.demo_support is None):
-            raise ValueError(f"SAILStep: the checkpoint was written {'without' if saved is None else 'with'} a "
-                             f"demo_support and this step has {'one' if saved is None else 'none'}")
-        if saved is not None:
-            self.demo_support.load_state_dict(saved)
-        saved = state.get("policy_scheduler")
-        if (saved is None) != (self.policy_scheduler is None):
-            raise ValueError(f"SAILStep: the checkpoint was written {'without' if saved is None else 'with'} a "
-                             f"policy learning-rate schedule and this step has {'one' if saved is None else 'none'}")
-        if saved is not None:
-            self.policy_scheduler.load_state_dict(saved)
+        _load_optional(self.trust_region, state["trust_region"], "a trust region")
+        _load_optional(self.demo_support, state.get("demo_support"), "a demo_support")
+        _load_optional(self.policy_scheduler, state.get("policy_scheduler"), "a policy learning-rate schedule")
+
+
+def _load_optional(part, saved, what: str) -> None:
+    """Load an optional part's saved state; a checkpoint with the part and a step without it (or the
+    reverse) is an error that says which."""
+    if (saved is None) != (part is None):
+        raise ValueError(f"SAILStep: the checkpoint was written {'without' if saved is None else 'with'} {what} "
+                         f"and this step has {'one' if saved is None else 'none'}")
+    if saved is not None:
+        part.load_state_dict(saved)
 
 
 def policy_state(objective) -> dict:
