@@ -357,6 +357,45 @@ def support_difference_table() -> dict | None:
             "commit": SUPPORT_COMMIT, "row_commits": [SUPPORT_COMMIT] * len(rows)}
 
 
+DECAY_COMMIT = "d2cb192"
+DECAY_RECORDS = (("decay_runs.json", "1229k"), ("decay_runs_1843k.json", "1843k"))
+
+
+def decay_tables() -> list[dict]:
+    """The restricted term with a decaying policy rate: final and kept policies at each budget."""
+    tables = [selection_table(rec, f"decay_{budget}", "Hopper-v5", DECAY_COMMIT,
+                              f", SAIL with the restricted state term and a decaying policy rate "
+                              f"(algo.policy_lr_decay=0.9993), {budget} frames") for rec, budget in DECAY_RECORDS]
+    return [t for t in tables if t is not None]
+
+
+def decay_difference_table() -> dict | None:
+    """The decaying rate against the constant one (paired by seed: the same BC starts) and against GAIL, 1229k."""
+    need = ("decay_runs.json", "support_runs_1229k.json", GAIL_RECORDS["1229k"])
+    if not all(os.path.exists(os.path.join(HERE, rec)) for rec in need):
+        return None
+    by_seed = lambda rs: sorted(rs, key=seed_of)  # noqa: E731
+    dec = by_seed([r for r in load("decay_runs.json")["runs"] if method_of(r) == DECAY_METHOD])
+    sup = by_seed([r for r in load("support_runs_1229k.json")["runs"]
+                   if method_of(r) == "SAIL with replay, state_support 1, 1 demo"])
+    gail = by_seed([r for r in load(GAIL_RECORDS["1229k"])["runs"] if r["method"].startswith("GAIL")])
+    if [seed_of(r) for r in dec] != [seed_of(r) for r in sup]:
+        return None
+    kept = lambda rs: [r["selected_unseen"]["normalised_return"] for r in rs]  # noqa: E731
+    final = lambda rs: [r["final_unseen"]["normalised_return"] for r in rs]  # noqa: E731
+    pairs = (("decaying rate kept - constant rate kept (1229k), paired by seed", kept(dec), kept(sup), paired, sup),
+             ("decaying rate final - constant rate final (1229k), paired by seed", final(dec), final(sup), paired, sup),
+             ("decaying rate kept - GAIL kept (1229k)", kept(dec), kept(gail), welch, gail),
+             ("decaying rate final - GAIL final (1229k)", final(dec), final(gail), welch, gail))
+    rows = [[label, f"{len(a)} / {len(b)}", test(a, b)] for label, a, b, test, _ in pairs]
+    commands = [[r["command"] for r in dec] + [r["command"] for r in other] for *_, other in pairs]
+    return {"id": "decay_differences", "title": "Hopper-v5, one demonstration, 1229k frames: the restricted term "
+            "with a decaying policy rate against the constant rate and against GAIL (normalised return on unseen "
+            "episodes, 95% interval over seeds: paired t between the two rates, Welch against GAIL)",
+            "columns": ["difference", "seeds", "mean difference [95% CI]"], "rows": rows, "commands": commands,
+            "commit": DECAY_COMMIT, "row_commits": [DECAY_COMMIT] * len(rows)}
+
+
 def at_frames(run: dict, frames: int) -> float | None:
     """The run's training evaluation (5 episodes) at exactly ``frames``, if it has one."""
     from plot_curves import curve_of
@@ -425,21 +464,28 @@ def equal_frames_table() -> dict | None:
             "rows": rows, "commands": commands, "commit": V5_RUNS_COMMIT}
 
 
+DECAY_METHOD = "SAIL with replay, state_support 1, policy_lr_decay 0.9993, 1 demo"
+
 #: The grid at equal frames, Hopper-v5: (row label, [(record, method in it), ...]). For each seed and budget
 #: the first source with a training evaluation there gives the value; BC's final evaluation fills every budget.
 GRID = (
     ("BC (ours), 1 demo", [("hopper_v5_runs.json", "BC (ours), 1 demo")]),
     ("BC (ours, weight decay 1e-3, hold-out 0.1, patience 30), 1 demo",
      [("hopper_v5_runs.json", "BC (ours, weight decay 1e-3, hold-out 0.1, patience 30), 1 demo")]),
-    ("SAIL, on-policy (algo=sail), 1 demo", [("onpolicy_runs.json", "SAIL, on-policy, 1 demo")]),
+    ("SAIL, on-policy (algo=sail), 1 demo", [("onpolicy_runs_1024k.json", "SAIL, on-policy, 1 demo"),
+                                             ("onpolicy_runs.json", "SAIL, on-policy, 1 demo")]),
     ("SAIL with replay (algo=sail_reuse), 1 demo", [("hopper_v5_runs.json", "SAIL with replay, policy_lr 1e-6, 1 demo"),
                                                    ("selection_runs.json", "SAIL with replay, 1 demo")]),
     ("SAIL with replay, restricted state term (algo.state_support=1), 1 demo",
      [("support_runs_1229k.json", "SAIL with replay, state_support 1, 1 demo")]),
+    ("SAIL with replay, restricted state term, decaying policy rate (algo.policy_lr_decay=0.9993), 1 demo",
+     [("decay_runs.json", DECAY_METHOD)]),
     ("GAIL (ours, survival reward, from BC), 1 demo", [("gail_runs_1229k.json", "GAIL (ours, survival reward, from BC), 1 demo")]),
     ("BC (ours), 4 demos", [("hopper_v5_runs.json", "BC (ours), 4 demos")]),
-    ("SAIL with replay (algo=sail_reuse), 4 demos", [("hopper_v5_runs.json", "SAIL with replay, policy_lr 1e-6, 4 demos")]),
-    ("GAIL (ours, survival reward, from BC), 4 demos", [("hopper_v5_runs.json", "GAIL (ours, survival reward, from BC), 4 demos")]),
+    ("SAIL with replay (algo=sail_reuse), 4 demos", [("hopper_v5_4demo_runs.json", "SAIL with replay, policy_lr 1e-6, 4 demos"),
+                                                    ("hopper_v5_runs.json", "SAIL with replay, policy_lr 1e-6, 4 demos")]),
+    ("GAIL (ours, survival reward, from BC), 4 demos", [("hopper_v5_4demo_runs.json", "GAIL (ours, survival reward, from BC), 4 demos"),
+                                                       ("hopper_v5_runs.json", "GAIL (ours, survival reward, from BC), 4 demos")]),
 )
 GRID_BUDGETS = (307_200, 614_400, 1_024_000)
 GRID_COMMIT = "fff09a6"
@@ -492,7 +538,8 @@ def grid_table() -> dict | None:
     return {"id": "grid", "title": "Hopper-v5, every method at equal frames: training evaluations (5 episodes; "
             "10 for the on-policy and restricted-term runs; BC: its final evaluation, 20 episodes), seeds 0 / 1 / 2, then "
             "mean +- 95% CI over seeds",
-            "columns": ["method", *[f"{b / 1e3:.0f}k frames" for b in GRID_BUDGETS], "own best up to 1024k frames"],
+            "columns": ["method", *[f"{b / 1e3:.0f}k frames" for b in GRID_BUDGETS],
+                        "own best up to 1024k frames (or the run's end)"],
             "rows": rows, "commands": commands, "commit": GRID_COMMIT}
 
 
@@ -628,7 +675,9 @@ def main(argv=None) -> int:
     tables = [t for t in (v4_table(), v4_difference_table(), v5_table(), bc_tuning_table(), equal_frames_table(), grid_table(),
                           selection_table(), selection_difference_table(), walker2d_table(),
                           selection_table("selection_walker2d_runs.json", "selection_walker2d", "Walker2d-v5"), walker2d_difference_table(),
-                          *support_tables(), support_difference_table(),
+                          *support_tables(), support_difference_table(), *decay_tables(), decay_difference_table(),
+                          selection_table("onpolicy_runs_1024k.json", "onpolicy_1024k", "Hopper-v5", DECAY_COMMIT,
+                                          ", on-policy SAIL (algo=sail, the preset), 1024k frames"),
                           halfcheetah_table(), state_term_table(), fall_table(), likelihood_table(), perturb_table())
               if t is not None]
     for t in tables:
