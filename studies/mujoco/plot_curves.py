@@ -17,8 +17,8 @@ import re
 import sys
 
 #: Frames per training iteration of each algorithm on the ``mujoco`` preset (num_envs x steps_per_batch
-#: for SAIL; PPO rounds of 2048 frames for GAIL).
-FRAMES_PER_ITERATION = {"sail_reuse": 512, "sail": 512, "gail": 2048, "sqil": 512}
+#: for SAIL; PPO rounds of 2048 frames for GAIL; SQIL's rounds of 64 frames).
+FRAMES_PER_ITERATION = {"sail_reuse": 512, "sail": 512, "gail": 2048, "sqil": 64}
 #: Two-sided 97.5% Student-t quantiles by degrees of freedom.
 T975 = {1: 12.706, 2: 4.303, 3: 3.182, 4: 2.776, 5: 2.571, 6: 2.447, 7: 2.365, 8: 2.306, 9: 2.262, 10: 2.228}
 

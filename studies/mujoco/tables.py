@@ -244,6 +244,35 @@ def halfcheetah_table() -> dict | None:
                        OTHER_ENVS_COMMIT)
 
 
+#: The four-demonstration runs continued to 1024k frames and our SQIL's runs: the commit of their last sitting
+#: (each run's own commit is in its record).
+LATE_COMMIT = "431ebea"
+FOUR_DEMO_METHODS = ("SAIL with replay, policy_lr 1e-6, 4 demos", "GAIL (ours, survival reward, from BC), 4 demos")
+
+
+def four_demo_table() -> dict | None:
+    """Hopper-v5 from four demonstrations: the final policies of the runs continued to 1024k frames."""
+    return final_table("hopper_v5_4demo_runs.json", "hopper_v5_4demo_1024k",
+                       "Hopper-v5, four demonstrations, final policies at 1024k frames", LATE_COMMIT,
+                       keep=lambda run: (run.get("final") or {}).get("frames") == 1_024_000)
+
+
+def four_demo_difference_table() -> dict | None:
+    if not os.path.exists(os.path.join(HERE, "hopper_v5_4demo_runs.json")):
+        return None
+    runs = [r for r in load("hopper_v5_4demo_runs.json")["runs"] if (r.get("final") or {}).get("frames") == 1_024_000]
+    return difference_table(runs, (("SAIL with replay - GAIL (ours), both from BC", *FOUR_DEMO_METHODS),),
+                            lambda run: run["final"]["normalised_return"], "hopper_v5_4demo_differences",
+                            "Hopper-v5, four demonstrations, 1024k frames: difference of the final policies' "
+                            "normalised return (Welch 95% interval over seeds)", LATE_COMMIT)
+
+
+def sqil_table() -> dict | None:
+    """Our SQIL on Hopper-v5 from one demonstration at one SAC step per 8 frames."""
+    return final_table("sqil_runs.json", "sqil_hopper_v5", "Hopper-v5, one demonstration, our SQIL at one SAC "
+                       "step per 8 frames: final policies", LATE_COMMIT)
+
+
 #: ``selection_runs.json``'s runs: from a copy of this commit (``trainer.select_by`` and the state distance).
 SELECTION_COMMIT = "9ffeb44"
 
@@ -481,6 +510,7 @@ GRID = (
     ("SAIL with replay, restricted state term, decaying policy rate (algo.policy_lr_decay=0.9993), 1 demo",
      [("decay_runs.json", DECAY_METHOD)]),
     ("GAIL (ours, survival reward, from BC), 1 demo", [("gail_runs_1229k.json", "GAIL (ours, survival reward, from BC), 1 demo")]),
+    ("SQIL (ours, one SAC step per 8 frames), 1 demo", [("sqil_runs.json", "SQIL (ours, one SAC step per 8 frames), 1 demo")]),
     ("BC (ours), 4 demos", [("hopper_v5_runs.json", "BC (ours), 4 demos")]),
     ("SAIL with replay (algo=sail_reuse), 4 demos", [("hopper_v5_4demo_runs.json", "SAIL with replay, policy_lr 1e-6, 4 demos"),
                                                     ("hopper_v5_runs.json", "SAIL with replay, policy_lr 1e-6, 4 demos")]),
@@ -678,6 +708,7 @@ def main(argv=None) -> int:
                           *support_tables(), support_difference_table(), *decay_tables(), decay_difference_table(),
                           selection_table("onpolicy_runs_1024k.json", "onpolicy_1024k", "Hopper-v5", DECAY_COMMIT,
                                           ", on-policy SAIL (algo=sail, the preset), 1024k frames"),
+                          four_demo_table(), four_demo_difference_table(), sqil_table(),
                           halfcheetah_table(), state_term_table(), fall_table(), likelihood_table(), perturb_table())
               if t is not None]
     for t in tables:
