@@ -2,7 +2,8 @@
 
 Reads a record written for this study (``first_runs.json``: one entry per run, its ``method`` ending in
 ``, seed N``) and draws, per method, the mean over seeds of the training evaluations (or of the policy
-snapshots of the outside implementation) with a Student-t 95% band, at the frames every seed reached::
+snapshots of the outside implementation) with a Student-t 95% band, at the frames every seed reached
+(several records: their runs drawn together)::
 
     python studies/mujoco/plot_curves.py studies/mujoco/first_runs.json docs/studies/img/mujoco_hopper_v4.png
 
@@ -64,7 +65,7 @@ def band(curves: list[list[tuple[int, float]]]):
 
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("record")
+    p.add_argument("record", nargs="+", help="one or more records; their runs are drawn together")
     p.add_argument("out")
     p.add_argument("--title", default="Hopper-v4, one demonstration")
     p.add_argument("--only", default=None, help="draw only the methods this regular expression finds")
@@ -75,7 +76,7 @@ def main(argv=None) -> int:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    runs = json.load(open(args.record))["runs"]
+    runs = [run for record in args.record for run in json.load(open(record))["runs"]]
     fig, ax = plt.subplots(figsize=(8, 5.5))
     for name, curves in sorted(grouped(runs, args.per_seed).items()):
         if args.only and not re.search(args.only, name):
