@@ -1,12 +1,14 @@
 # @package _global_
-# SQIL on a MuJoCo env: a starting point, not tuned. 64 frames and 64 SAC steps per round
-# (one SAC step per frame).
+# SQIL on a MuJoCo env: 64 frames and 8 SAC steps per round (one SAC step per 8 frames). One step
+# per frame costs eight times as much (about 12 hours per 1M frames on 2 cores); at one per 8,
+# Hopper-v5 from one demonstration reached the expert within 100k frames on every seed of the
+# MuJoCo study (docs/studies/mujoco.md).
 domain:
   num_envs: 4
   steps_per_batch: 16         # 64 frames per round
   qvalue_hidden: [256, 256]
 algo:
-  updates_per_round: 64
+  updates_per_round: 8
   alpha_init: 0.1
   buffer_capacity: 1000000
 trainer:
