@@ -269,9 +269,9 @@ def four_demo_difference_table() -> dict | None:
 
 def four_demo_extra_table() -> dict | None:
     """Hopper-v5 from four demonstrations: tuned BC, on-policy SAIL and SQIL (final policies)."""
-    return final_table("hopper_v5_4demo_extra_runs.json", "hopper_v5_4demo_extra",
+    return final_table("hopper_v5_4demo_runs.json", "hopper_v5_4demo_extra",
                        "Hopper-v5, four demonstrations: tuned BC, on-policy SAIL and our SQIL, final policies",
-                       LATE_COMMIT)
+                       LATE_COMMIT, keep=lambda run: method_of(run) not in FOUR_DEMO_METHODS)
 
 
 def sqil_table() -> dict | None:
@@ -520,10 +520,10 @@ GRID = (
     ("SQIL (ours, one SAC step per 8 frames), 1 demo", [("sqil_runs.json", "SQIL (ours, one SAC step per 8 frames), 1 demo")]),
     ("BC (ours), 4 demos", [("hopper_v5_runs.json", "BC (ours), 4 demos")]),
     ("BC (ours, weight decay 1e-3, hold-out 0.1, patience 30), 4 demos",
-     [("hopper_v5_4demo_extra_runs.json", "BC (ours, weight decay 1e-3, hold-out 0.1, patience 30), 4 demos")]),
-    ("SAIL, on-policy (algo=sail), 4 demos", [("hopper_v5_4demo_extra_runs.json", "SAIL, on-policy, 4 demos")]),
+     [("hopper_v5_4demo_runs.json", "BC (ours, weight decay 1e-3, hold-out 0.1, patience 30), 4 demos")]),
+    ("SAIL, on-policy (algo=sail), 4 demos", [("hopper_v5_4demo_runs.json", "SAIL, on-policy, 4 demos")]),
     ("SQIL (ours, one SAC step per 8 frames), 4 demos",
-     [("hopper_v5_4demo_extra_runs.json", "SQIL (ours, one SAC step per 8 frames), 4 demos")]),
+     [("hopper_v5_4demo_runs.json", "SQIL (ours, one SAC step per 8 frames), 4 demos")]),
     ("SAIL with replay (algo=sail_reuse), 4 demos", [("hopper_v5_4demo_runs.json", "SAIL with replay, policy_lr 1e-6, 4 demos"),
                                                     ("hopper_v5_runs.json", "SAIL with replay, policy_lr 1e-6, 4 demos")]),
     ("GAIL (ours, survival reward, from BC), 4 demos", [("hopper_v5_4demo_runs.json", "GAIL (ours, survival reward, from BC), 4 demos"),
@@ -721,8 +721,6 @@ def main(argv=None) -> int:
                           selection_table("onpolicy_runs_1024k.json", "onpolicy_1024k", "Hopper-v5", DECAY_COMMIT,
                                           ", on-policy SAIL (algo=sail, the preset), 1024k frames"),
                           four_demo_table(), four_demo_difference_table(), four_demo_extra_table(), sqil_table(),
-                          selection_table("decay_walker2d_runs.json", "decay_walker2d", "Walker2d-v5", LATE_COMMIT,
-                                          ", SAIL with the restricted state term and a decaying policy rate, 307k frames"),
                           halfcheetah_table(), state_term_table(), fall_table(), likelihood_table(), perturb_table())
               if t is not None]
     for t in tables:
